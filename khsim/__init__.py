@@ -1,0 +1,33 @@
+"""khsim: a Khepera II tabletop simulator built on PyBullet.
+
+Public API::
+
+    from khsim import Simulation, load_scenario
+    sim = Simulation(load_scenario("paper-table1"), seed=1)
+    sim.robots[0].set_wheel_speeds(100.0, 100.0)
+    sim.step(1.0)
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+__version__ = "0.1.0"
+__all__ = ["Simulation", "load_scenario", "Scenario", "__version__"]
+
+if TYPE_CHECKING:
+    from khsim.scenario import Scenario, load_scenario
+    from khsim.simulation import Simulation
+
+
+def __getattr__(name: str) -> Any:
+    # Lazy imports keep `import khsim` cheap (PyBullet loads only when a world is built).
+    if name in ("load_scenario", "Scenario"):
+        from khsim import scenario
+
+        return getattr(scenario, name)
+    if name == "Simulation":
+        from khsim.simulation import Simulation
+
+        return Simulation
+    raise AttributeError(name)

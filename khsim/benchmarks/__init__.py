@@ -1,0 +1,1 @@
+"""Benchmarks for ``khsim bench``, one module each."""

@@ -1,0 +1,1 @@
+"""Subcommands of the ``khsim`` CLI, one module each (discovered by ``khsim.cli``)."""
