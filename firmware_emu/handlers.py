@@ -1,0 +1,165 @@
+"""One handler per command letter, and the table of argument counts and ranges.
+
+A handler gets the firmware and already-validated integer arguments and returns the reply
+line. :func:`dispatch` validates the arguments against :data:`COMMANDS` first.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from firmware_emu import decisions, replies
+
+if TYPE_CHECKING:
+    from firmware_emu.firmware import Firmware
+
+Range = tuple[int, int]
+Handler = Callable[["Firmware", tuple[int, ...]], bytes]
+
+_GAINS = (decisions.GAIN_RANGE,) * 3
+_POSITION = (-decisions.POSITION_TARGET_LIMIT, decisions.POSITION_TARGET_LIMIT)
+_BYTE = (0, 255)
+_ADDRESS = (0, decisions.EXTENSION_BUS_BYTES - 1)
+_PROFILE = (decisions.J_MAX_SPEED_RANGE, decisions.J_ACC_RANGE)
+
+
+def _reading(value: int) -> int:
+    """A 10-bit sensor value as the BIOS reports it."""
+    return max(0, min(1023, int(value)))
+
+
+def _set_speed_gains(fw: Firmware, args: tuple[int, ...]) -> bytes:
+    fw.motor.speed_gains = (args[0], args[1], args[2])
+    return replies.reply("a")
+
+
+def _version(fw: Firmware, args: tuple[int, ...]) -> bytes:
+    return replies.version()
+
+
+def _move_to(fw: Firmware, args: tuple[int, ...]) -> bytes:
+    fw.motor.move_to(fw.robot.encoders, args[0], args[1])
+    return replies.reply("c")
+
+
+def _set_speed(fw: Firmware, args: tuple[int, ...]) -> bytes:
+    fw.motor.set_speed(args[0], args[1])
+    return replies.reply("d")
+
+
+def _read_speed(fw: Firmware, args: tuple[int, ...]) -> bytes:
+    return replies.reply("e", fw.motor.measured_speeds())
+
+
+def _set_position_gains(fw: Firmware, args: tuple[int, ...]) -> bytes:
+    fw.motor.position_gains = (args[0], args[1], args[2])
+    return replies.reply("f")
+
+
+def _set_counters(fw: Firmware, args: tuple[int, ...]) -> bytes:
+    fw.motor.set_counters(fw.robot.encoders, (args[0], args[1]))
+    return replies.reply("g")
+
+
+def _read_counters(fw: Firmware, args: tuple[int, ...]) -> bytes:
+    return replies.reply("h", fw.motor.counters(fw.robot.encoders))
+
+
+def _read_adc(fw: Firmware, args: tuple[int, ...]) -> bytes:
+    return replies.reply("i", (_reading(fw.robot.adc(args[0])),))
+
+
+def _set_profile(fw: Firmware, args: tuple[int, ...]) -> bytes:
+    if len(args) == 2:
+        args = args + args  # one profile for both wheels
+    fw.motor.set_profile(args[0], args[1], args[2], args[3])
+    return replies.reply("j")
+
+
+def _status(fw: Firmware, args: tuple[int, ...]) -> bytes:
+    return replies.reply("k", fw.motor.status(fw.robot.encoders))
+
+
+def _led(fw: Firmware, args: tuple[int, ...]) -> bytes:
+    led, action = args
+    fw.set_led(led, not fw.leds[led] if action == 2 else bool(action))
+    return replies.reply("l")
+
+
+def _proximity(fw: Firmware, args: tuple[int, ...]) -> bytes:
+    return replies.reply("n", [_reading(v) for v in fw.robot.proximity()])
+
+
+def _ambient(fw: Firmware, args: tuple[int, ...]) -> bytes:
+    return replies.reply("o", [_reading(v) for v in fw.robot.ambient()])
+
+
+def _set_pwm(fw: Firmware, args: tuple[int, ...]) -> bytes:
+    fw.motor.set_pwm(args[0], args[1])
+    return replies.reply("p")
+
+
+def _read_bus(fw: Firmware, args: tuple[int, ...]) -> bytes:
+    return replies.reply("r", (fw.memory[args[0]],))
+
+
+def _write_bus(fw: Firmware, args: tuple[int, ...]) -> bytes:
+    data, address = args
+    fw.memory[address] = data
+    return replies.reply("w")
+
+
+def _turret(fw: Firmware, args: tuple[int, ...]) -> bytes:
+    return replies.turret_absent()
+
+
+@dataclass(frozen=True)
+class CommandSpec:
+    """What a command letter accepts: per allowed argument count, each argument's range."""
+
+    handler: Handler
+    arities: dict[int, tuple[Range, ...]]
+    any_arguments: bool = False  # T: the text is passed on unparsed
+
+    def accepts(self, args: tuple[int, ...] | None) -> bool:
+        """True if ``args`` has an allowed count and every value is in its range."""
+        if self.any_arguments:
+            return True
+        if args is None or len(args) not in self.arities:
+            return False
+        ranges = self.arities[len(args)]
+        return all(low <= value <= high for value, (low, high) in zip(args, ranges, strict=True))
+
+
+COMMANDS: dict[str, CommandSpec] = {
+    "A": CommandSpec(_set_speed_gains, {3: _GAINS}),
+    "B": CommandSpec(_version, {0: ()}),
+    "C": CommandSpec(_move_to, {2: (_POSITION, _POSITION)}),
+    "D": CommandSpec(_set_speed, {2: (decisions.SPEED_ARG_RANGE,) * 2}),
+    "E": CommandSpec(_read_speed, {0: ()}),
+    "F": CommandSpec(_set_position_gains, {3: _GAINS}),
+    "G": CommandSpec(_set_counters, {2: (decisions.COUNTER_RANGE,) * 2}),
+    "H": CommandSpec(_read_counters, {0: ()}),
+    "I": CommandSpec(_read_adc, {1: ((0, decisions.ADC_CHANNELS - 1),)}),
+    "J": CommandSpec(_set_profile, {2: _PROFILE, 4: _PROFILE + _PROFILE}),
+    "K": CommandSpec(_status, {0: ()}),
+    "L": CommandSpec(_led, {2: ((0, decisions.LED_COUNT - 1), (0, 2))}),
+    "N": CommandSpec(_proximity, {0: ()}),
+    "O": CommandSpec(_ambient, {0: ()}),
+    "P": CommandSpec(_set_pwm, {2: (decisions.PWM_RANGE,) * 2}),
+    "R": CommandSpec(_read_bus, {1: (_ADDRESS,)}),
+    "T": CommandSpec(_turret, {}, any_arguments=True),
+    "W": CommandSpec(_write_bus, {2: (_BYTE, _ADDRESS)}),
+}
+
+
+def dispatch(fw: Firmware, letter: str | None, args: tuple[int, ...] | None) -> bytes:
+    """Validate and run one command; return its reply line (or the error line)."""
+    spec = COMMANDS.get(letter) if letter is not None else None
+    if spec is None:
+        return replies.unknown_command()
+    if not spec.accepts(args):
+        return replies.protocol_error()
+    return spec.handler(fw, args if args is not None else ())
