@@ -1,0 +1,67 @@
+"""``khsim check`` and ``khsim scenarios``: exit codes and messages."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+from khsim.cli import main
+
+GOOD = (
+    "[arena]\nwidth = 500\nheight = 500\n[[obstacle]]\npolygon = [[200,200],[300,200],[250,300]]\n"
+    "[[robot]]\nstart = [100, 100, 0]\ngoal = [400, 400]\n"
+)
+BAD = "[arena]\nwidth = 500\nheight = 500\n[[obstacle]]\npolygon = [[0,0],[100,100],[100,0],[0,100]]\n"
+
+
+def test_check_ok(tmp_path, capsys):
+    path = tmp_path / "good.toml"
+    path.write_text(GOOD, encoding="utf-8")
+    assert main(["check", str(path)]) == 0
+    assert capsys.readouterr().out == f"{path}: ok (1 obstacles, 1 robots)\n"
+
+
+def test_check_bad_file_exits_2_with_field_and_reason(tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text(BAD, encoding="utf-8")
+    assert main(["check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err == f"khsim: error: {path}: obstacle[0].polygon: self-intersecting at (50.0, 50.0)\n"
+
+
+def test_check_subprocess_no_traceback(tmp_path):
+    (tmp_path / "bad.toml").write_text(
+        "[arena]\nwidth = 5\nheight = 5\nfoo = 1\n", encoding="utf-8"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-m", "khsim.cli", "check", "bad.toml"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("khsim: error: bad.toml: arena.foo: unknown key")
+    assert "Traceback" not in proc.stderr
+
+
+def test_check_missing_file(tmp_path, capsys):
+    assert main(["check", str(tmp_path / "gone.toml")]) == 2
+    assert "gone.toml: file: no such file" in capsys.readouterr().err
+
+
+def test_check_builtin_names(capsys):
+    assert main(["check", "paper-table1", "clutter-10x5-s1"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out == [
+        "paper-table1: ok (7 obstacles, 6 robots)",
+        "clutter-10x5-s1: ok (10 obstacles, 5 robots)",
+    ]
+
+
+def test_scenarios_lists_builtins(capsys):
+    assert main(["scenarios"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    names = [line.split()[0] for line in lines]
+    assert names[:3] == ["corridor", "empty", "paper-table1"]
+    assert names[-1].startswith("clutter-")
+    assert all(len(line.split(None, 1)) == 2 for line in lines)  # each has a description
