@@ -1,0 +1,98 @@
+"""``khsim run SCENARIO``: a headless scripted wander (Braitenberg obstacle avoidance).
+
+Structure, for options added later: ``add_arguments`` -> ``main``: load the scenario,
+``build_simulation``, ``run_loop``, ``print_summary``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from khsim.errors import KhsimError
+
+HELP = "run a scenario headless with every robot wandering (Braitenberg obstacle avoidance)"
+
+DEFAULT_SCENARIO = "paper-table1"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "scenario",
+        nargs="?",
+        default=DEFAULT_SCENARIO,
+        help=f"built-in scenario name or TOML file (default {DEFAULT_SCENARIO})",
+    )
+    parser.add_argument(
+        "--seconds", type=float, default=10.0, help="simulated seconds (default 10)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    from khsim.recording.cli_options import add_record_arguments
+
+    add_record_arguments(parser)
+
+
+def build_simulation(args: argparse.Namespace):
+    """The scenario and a ``Simulation`` with every robot wandering."""
+    from khsim.scenario import load_scenario
+    from khsim.simulation import Simulation
+    from khsim.wander import Wanderer
+
+    if not args.seconds > 0 or not np.isfinite(args.seconds):
+        raise KhsimError(f"--seconds must be a positive number, got {args.seconds}")
+    scenario = load_scenario(args.scenario)
+    sim = Simulation(scenario, seed=args.seed)
+    sim.add_tick_callback(Wanderer(sim))
+    return sim
+
+
+def run_loop(sim, seconds: float) -> dict:
+    """Step ``sim`` for ``seconds`` in 0.1 s slices; returns travel statistics."""
+    start_poses = sim.poses()
+    last = start_poses[:, :2].copy()
+    travelled = np.zeros(len(last))
+    wall0 = time.perf_counter()
+    ticks = round(seconds / 0.01)
+    while sim.ticks < ticks:
+        sim.step(min(0.1, (ticks - sim.ticks) * 0.01))
+        xy = sim.poses()[:, :2]
+        travelled += np.hypot(*(xy - last).T)
+        last = xy
+    return {"wall_s": time.perf_counter() - wall0, "start": start_poses, "travelled": travelled}
+
+
+def print_summary(sim, stats: dict) -> None:
+    """A few lines: what ran, how fast, where the robots went."""
+    s = sim.scenario
+    wall = stats["wall_s"]
+    print(
+        f"scenario {s.name}: {s.width:.0f} x {s.height:.0f} mm, {len(s.obstacles)} obstacles, "
+        f"{len(sim.robots)} robots, seed {sim.seed}"
+    )
+    print(
+        f"simulated {sim.time:.2f} s in {wall:.2f} s wall ({sim.time / max(wall, 1e-9):.1f}x real time)"
+    )
+    for i, robot in enumerate(sim.robots):
+        x, y, h = robot.pose
+        left, right = robot.encoders
+        print(
+            f"  robot {i}: at ({x:7.1f}, {y:7.1f}) mm heading {np.degrees(h):6.1f} deg, "
+            f"travelled {stats['travelled'][i]:7.1f} mm, encoders ({left}, {right})"
+        )
+
+
+def main(args: argparse.Namespace) -> int:
+    from khsim.recording.cli_options import recording_for
+
+    sim = build_simulation(args)
+    try:
+        with recording_for(args, sim, clock_mode="free") as session:
+            stats = run_loop(sim, args.seconds)
+        print_summary(sim, stats)
+        if session is not None:
+            print(session.describe())
+    finally:
+        sim.close()
+    return 0

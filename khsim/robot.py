@@ -1,0 +1,126 @@
+"""Khepera II robots: differential drive and wheel encoders (vectorised over the fleet),
+and ``Robot``, one robot's view as the firmware (``firmware_emu.robot_io.RobotIO``) and
+scripts see it.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from khsim.body import (
+    CONTROL_DT,
+    MAX_SPEED_UNITS,
+    MM_PER_PULSE,
+    SPEED_UNIT_MM_S,
+    WHEEL_BASE_MM,
+)
+
+if TYPE_CHECKING:
+    from khsim.simulation import Simulation
+
+MAX_WHEEL_MM_S = MAX_SPEED_UNITS * SPEED_UNIT_MM_S  # 1016 mm/s
+
+
+def body_velocity(
+    left_mm_s: NDArray, right_mm_s: NDArray, heading: NDArray, dt: float = CONTROL_DT
+) -> tuple[NDArray, NDArray, NDArray]:
+    """World-frame (vx, vy, omega) of differential-drive bodies for one tick.
+
+    The translation uses the mid-tick heading, so an arc is followed to second order.
+    """
+    v = 0.5 * (left_mm_s + right_mm_s)
+    omega = (right_mm_s - left_mm_s) / WHEEL_BASE_MM
+    mid = heading + 0.5 * omega * dt
+    return v * np.cos(mid), v * np.sin(mid), omega
+
+
+class Drive:
+    """Wheel commands, applied wheel speeds and encoder counters of ``n`` robots.
+
+    ``slip_std`` (relative, default 0 = off) is the seeded wheel-slip model: each tick each
+    wheel's ground speed is its wheel speed times ``1 + N(0, slip_std)``. The encoders count
+    the wheels' own rotation, so slip shows up as odometry error, as on the real robot.
+    """
+
+    def __init__(self, n: int, rng: np.random.Generator, slip_std: float = 0.0) -> None:
+        self.command = np.zeros((n, 2))  # mm/s, clamped
+        self.applied = np.zeros((n, 2))  # wheel surface speeds used in the last tick
+        self.pulses = np.zeros((n, 2))  # float accumulators; encoders floor them
+        self.slip_std = float(slip_std)
+        self._rng = rng
+
+    def set(self, index: int, left_mm_s: float, right_mm_s: float) -> None:
+        """Command one robot's wheel speeds (clamped to the motors' +-1016 mm/s)."""
+        self.command[index] = np.clip((left_mm_s, right_mm_s), -MAX_WHEEL_MM_S, MAX_WHEEL_MM_S)
+
+    def set_all(self, speeds_mm_s: NDArray) -> None:
+        """Command every robot at once from an ``(n, 2)`` array."""
+        np.clip(speeds_mm_s, -MAX_WHEEL_MM_S, MAX_WHEEL_MM_S, out=self.command)
+
+    def tick(self, dt: float = CONTROL_DT) -> NDArray:
+        """Apply the commands for one tick; returns the wheels' ground speeds ``(n, 2)``."""
+        self.applied[:] = self.command
+        self.pulses += self.applied * (dt / MM_PER_PULSE)
+        if self.slip_std > 0.0:
+            return self.applied * (
+                1.0 + self.slip_std * self._rng.standard_normal(self.applied.shape)
+            )
+        return self.applied
+
+
+class Robot:
+    """One simulated Khepera II. Satisfies ``firmware_emu.robot_io.RobotIO``.
+
+    Obtain robots from ``Simulation.robots``; all state lives in the simulation's arrays.
+    """
+
+    def __init__(self, sim: Simulation, index: int) -> None:
+        self._sim = sim
+        self.index = index
+
+    def __repr__(self) -> str:
+        x, y, h = self.pose
+        return f"Robot({self.index}, x={x:.1f} mm, y={y:.1f} mm, heading={h:.3f} rad)"
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        """(x_mm, y_mm, heading_rad), heading counter-clockwise from +x in (-pi, pi]."""
+        x, y, h = self._sim._poses[self.index].tolist()
+        return (x, y, h)
+
+    def place(self, x_mm: float, y_mm: float, heading_rad: float) -> None:
+        """Teleport the robot (stopped); encoders are left as they are."""
+        self._sim._place(self.index, x_mm, y_mm, heading_rad)
+
+    def set_wheel_speeds(self, left_mm_s: float, right_mm_s: float) -> None:
+        """Command wheel surface speeds in mm/s, used from the next control tick on."""
+        self._sim._drive.set(self.index, left_mm_s, right_mm_s)
+
+    @property
+    def wheel_speeds(self) -> tuple[float, float]:
+        """(left_mm_s, right_mm_s) the wheels turned at during the last control tick."""
+        left, right = self._sim._drive.applied[self.index].tolist()
+        return (left, right)
+
+    @property
+    def encoders(self) -> tuple[int, int]:
+        """Raw, unwrapped wheel counters in pulses of 0.08 mm since the world began."""
+        left, right = np.floor(self._sim._drive.pulses[self.index]).astype(np.int64).tolist()
+        return (left, right)
+
+    def proximity(self) -> list[int]:
+        """8 IR proximity readings 0..1023 from the latest 20 ms sensing tick."""
+        return self._sim._sensed()[0][self.index].tolist()
+
+    def ambient(self) -> list[int]:
+        """8 ambient-light readings 0..1023 (about 500 in the dark, lower = brighter)."""
+        return self._sim._sensed()[1][self.index].tolist()
+
+    def adc(self, channel: int) -> int:
+        """10-bit ADC reading of channel 0..5 (fixed values, see ``khsim.sensors.ambient``)."""
+        from khsim.sensors.ambient import adc_value
+
+        return adc_value(channel)

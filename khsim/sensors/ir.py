@@ -1,0 +1,116 @@
+"""IR proximity sensors: a fan of rays per sensor, the calibrated response, noise.
+
+Geometry: sensor k sits on the body rim at polar angle ``IR_POLAR_DEG[k]`` and looks
+along ``IR_DIRECTION_DEG[k]`` (``khsim.body``), at the body's mid-height. It casts
+``len(FAN_ANGLES_DEG)`` rays spread around its direction; each ray starts
+``RAY_START_MM`` outside the rim (so it never hits its own robot) and reaches
+``REACH_MM`` from the sensor. All arrays are built for the whole fleet at once.
+
+Response: ``khsim.calibration`` (fitted to the real Khepera II data), times a per-robot,
+per-sensor gain drawn once from the data's day-to-day spread, plus Gaussian noise,
+quantised to steps of 4 and clipped to 0..1020.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from khsim.body import BODY_RADIUS_MM, IR_COUNT, IR_DIRECTION_DEG, IR_POLAR_DEG
+from khsim.calibration import SATURATION, STEP, IRCalibration, fit_ir_response, ray_response
+
+FAN_ANGLES_DEG = (-15.0, 0.0, 15.0)  # ray directions relative to the sensor's axis
+FAN_WEIGHTS = (0.5, 1.0, 0.5)  # the central ray counts most (the emitter's lobe)
+REACH_MM = 100.0  # the response reaches its floor here (the data ends at 90 mm)
+RAY_START_MM = 0.5  # rays start this far along their direction from the sensor point
+
+
+def calibration() -> IRCalibration:
+    """The fitted response for this module's ray fan (cached)."""
+    return fit_ir_response(FAN_ANGLES_DEG, FAN_WEIGHTS, REACH_MM)
+
+
+def _sensor_frame() -> tuple[NDArray, NDArray]:
+    """Sensor points ``(8, 2)`` and ray unit directions ``(8, F, 2)`` in the robot frame."""
+    polar = np.radians(IR_POLAR_DEG)
+    points = BODY_RADIUS_MM * np.column_stack((np.cos(polar), np.sin(polar)))
+    angles = np.radians(np.asarray(IR_DIRECTION_DEG))[:, None] + np.radians(FAN_ANGLES_DEG)[None]
+    dirs = np.stack((np.cos(angles), np.sin(angles)), axis=-1)
+    return points, dirs
+
+
+class IRSensors:
+    """IR proximity of ``n`` robots: ray geometry in, readings out, all numpy."""
+
+    def __init__(
+        self, n: int, z_mm: float, noise_rng: np.random.Generator, gain_rng: np.random.Generator
+    ) -> None:
+        self.n = n
+        self.cal = calibration()
+        self._rng = noise_rng
+        points, dirs = _sensor_frame()
+        f = dirs.shape[1]
+        # Per ray (8 * F of them): origin and direction in the robot frame.
+        self._origin = np.repeat(points, f, axis=0) + RAY_START_MM * dirs.reshape(-1, 2)
+        self._dir = dirs.reshape(-1, 2)
+        self._length = REACH_MM - RAY_START_MM
+        self._z = z_mm
+        self._weights = np.asarray(FAN_WEIGHTS) / np.sum(FAN_WEIGHTS)
+        cal = self.cal
+        self._a = cal.amplitude[:, None]
+        self._c = cal.offset_mm[:, None]
+        self._p = cal.power[:, None]
+        self._tail = self._a * (REACH_MM + self._c) ** -self._p
+        # Per-robot, per-sensor gain: how far this robot's sensor drifts from the data
+        # (the data's day-to-day spread, truncated at 2 sigma).
+        z = np.clip(gain_rng.standard_normal((n, IR_COUNT)), -2.0, 2.0)
+        self.gain = 1.0 + cal.gain_spread * z
+
+    @property
+    def rays_per_robot(self) -> int:
+        return len(self._dir)
+
+    def rays(self, poses: NDArray) -> tuple[NDArray, NDArray]:
+        """Ray origins and ends ``(n * 8 * F, 3)`` in mm for robot poses ``(n, 3)``."""
+        c = np.cos(poses[:, 2])[:, None]
+        s = np.sin(poses[:, 2])[:, None]
+        ox, oy = self._origin[:, 0], self._origin[:, 1]
+        dx, dy = self._dir[:, 0], self._dir[:, 1]
+        m = len(poses) * len(ox)
+        start = np.empty((m, 3))
+        end = np.empty((m, 3))
+        sx = poses[:, :1] + c * ox - s * oy
+        sy = poses[:, 1:2] + s * ox + c * oy
+        start[:, 0] = sx.ravel()
+        start[:, 1] = sy.ravel()
+        start[:, 2] = self._z
+        end[:, 0] = (sx + self._length * (c * dx - s * dy)).ravel()
+        end[:, 1] = (sy + self._length * (s * dx + c * dy)).ravel()
+        end[:, 2] = self._z
+        return start, end
+
+    def readings(self, fractions: NDArray) -> NDArray[np.int64]:
+        """Readings ``(n, 8)`` from the rays' hit fractions (1.0 = nothing hit)."""
+        f = len(FAN_WEIGHTS)
+        frac = fractions.reshape(self.n, IR_COUNT, f)
+        x = np.where(frac < 1.0, RAY_START_MM + frac * self._length, np.inf)
+        h = self._response(x)
+        value = self.cal.floor + h @ self._weights
+        return self.quantise(
+            value * self.gain + self.cal.noise_std * self._rng.standard_normal(value.shape)
+        )
+
+    def _response(self, x: NDArray) -> NDArray:
+        """``ray_response`` for ``(n, 8, F)`` distances with each sensor's parameters."""
+        with np.errstate(divide="ignore"):
+            h = self._a * (x + self._c) ** -self._p - self._tail
+        return np.maximum(h, 0.0)
+
+    @staticmethod
+    def quantise(value: NDArray) -> NDArray[np.int64]:
+        """Steps of 4, clipped to 0..1020, as the real sensors report."""
+        q = np.floor(np.clip(value, 0.0, SATURATION) / STEP) * STEP
+        return q.astype(np.int64)
+
+
+__all__ = ["IRSensors", "calibration", "ray_response", "FAN_ANGLES_DEG", "FAN_WEIGHTS", "REACH_MM"]

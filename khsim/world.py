@@ -1,0 +1,269 @@
+"""The PyBullet world: table, walls, obstacle prisms and Khepera II bodies.
+
+Units: PyBullet works in *world units* of 1 dm (``MM_PER_UNIT = 100``), so a robot is
+0.7 units across and arenas are 1-60 units: inside the 0.1-10 range Bullet is tuned for.
+Everything outside this module speaks millimetres; conversion happens here only.
+
+Robots are velocity-driven rigid bodies (maximal coordinates, no gravity): each control
+tick sets their planar velocity from the wheel speeds and Bullet's contact solver stops
+them at walls, obstacles and each other. The collision shape is a capsule of the body's
+radius with a 1 mm straight part, vertical, centred at mid-height: its contact normals
+against vertical walls and other robots are horizontal, so robots never climb over each
+other (measured: with Bullet's cylinder shape, robots driven into each other slid on top
+of one another), and capsule pairs, unlike sphere pairs, get speculative contacts, so fast
+robots stop at each other instead of sinking in for a tick. The visual shape is the real
+70 x 30 mm cylinder. ``docs/readme-parts/world.md`` has the measurements.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from operator import itemgetter
+
+import numpy as np
+import pybullet as pb
+from numpy.typing import NDArray
+
+from khsim.body import BODY_HEIGHT_MM, BODY_MASS_KG, BODY_RADIUS_MM, CONTROL_DT
+from khsim.geometry import convex_decompose
+from khsim.scenario import Scenario
+
+MM_PER_UNIT = 100.0  # 1 world unit = 1 dm
+WALL_THICKNESS_MM = 100.0
+WALL_HEIGHT_MM = 60.0
+TABLE_THICKNESS_MM = 20.0
+ROBOT_Z_MM = BODY_HEIGHT_MM / 2  # body centre height; the IR rays are cast at this height
+RAY_BATCH_MAX = 16_383  # PyBullet's limit for one rayTestBatch call
+SOLVER_ITERATIONS = 10
+# Contacts with obstacle hulls tilt a robot by ~1e-4 per tick; it is levelled again once
+# z is 0.2 mm off or the tilt reaches ~0.2 degrees (quaternion x/y components).
+OFF_PLANE_TOL = 2e-3
+TWO_PI = 2.0 * np.pi
+# Contacts closer than this are handed to the solver before they touch (speculative
+# contacts), so a robot moving 10 mm per tick (1 m/s) or two closing at 20 mm per tick
+# stop at the surface instead of sinking in and being pushed back out the next tick.
+CONTACT_THRESHOLD_MM = 25.0
+
+GROUP_ROBOT = 1
+GROUP_STATIC = 2
+ROBOT_COLOURS = (
+    (0.85, 0.25, 0.2, 1.0),
+    (0.2, 0.45, 0.85, 1.0),
+    (0.2, 0.7, 0.3, 1.0),
+    (0.9, 0.7, 0.15, 1.0),
+    (0.6, 0.3, 0.75, 1.0),
+    (0.1, 0.7, 0.7, 1.0),
+)
+
+_hit_fraction = itemgetter(2)
+
+
+def u(mm: float) -> float:
+    """Millimetres to world units."""
+    return mm / MM_PER_UNIT
+
+
+class World:
+    """A PyBullet DIRECT client holding one scenario's static geometry and robot bodies.
+
+    Robot state crosses this boundary as numpy arrays in millimetres and radians.
+    """
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.client = pb.connect(pb.DIRECT)
+        self._closed = False
+        pb.setGravity(0, 0, 0, physicsClientId=self.client)
+        pb.setPhysicsEngineParameter(
+            fixedTimeStep=CONTROL_DT,
+            numSubSteps=1,
+            numSolverIterations=SOLVER_ITERATIONS,
+            deterministicOverlappingPairs=1,
+            contactBreakingThreshold=u(CONTACT_THRESHOLD_MM),
+            physicsClientId=self.client,
+        )
+        self.table_id = self._add_table()
+        self.wall_ids = self._add_walls()
+        self.obstacle_ids: list[list[int]] = [self._add_obstacle(o) for o in scenario.obstacles]
+        self.robot_ids: list[int] = self._add_robots()
+        self._z0 = u(ROBOT_Z_MM)
+
+    # ----------------------------------------------------------------- building
+    def _static_box(self, centre_mm: Sequence[float], half_mm: Sequence[float], rgba) -> int:
+        c = self.client
+        half = [u(h) for h in half_mm]
+        col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
+        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=c)
+        body = pb.createMultiBody(
+            0, col, vis, basePosition=[u(v) for v in centre_mm], physicsClientId=c
+        )
+        pb.setCollisionFilterGroupMask(body, -1, GROUP_STATIC, GROUP_ROBOT, physicsClientId=c)
+        return body
+
+    def _add_table(self) -> int:
+        w, h = self.scenario.width, self.scenario.height
+        t = TABLE_THICKNESS_MM
+        body = self._static_box(
+            (w / 2, h / 2, -t / 2),
+            (w / 2 + WALL_THICKNESS_MM, h / 2 + WALL_THICKNESS_MM, t / 2),
+            (0.92, 0.9, 0.85, 1.0),
+        )
+        # The robots glide just on the table; nothing collides with it (saves contacts).
+        pb.setCollisionFilterGroupMask(body, -1, 0, 0, physicsClientId=self.client)
+        return body
+
+    def _add_walls(self) -> list[int]:
+        w, h, t, z = self.scenario.width, self.scenario.height, WALL_THICKNESS_MM, WALL_HEIGHT_MM
+        grey = (0.55, 0.55, 0.6, 1.0)
+        return [
+            self._static_box((-t / 2, h / 2, z / 2), (t / 2, h / 2 + t, z / 2), grey),
+            self._static_box((w + t / 2, h / 2, z / 2), (t / 2, h / 2 + t, z / 2), grey),
+            self._static_box((w / 2, -t / 2, z / 2), (w / 2, t / 2, z / 2), grey),
+            self._static_box((w / 2, h + t / 2, z / 2), (w / 2, t / 2, z / 2), grey),
+        ]
+
+    def _add_obstacle(self, obstacle) -> list[int]:
+        """One static convex-hull prism per convex piece of the (maybe concave) polygon."""
+        return [
+            self._add_prism(piece, obstacle.height) for piece in convex_decompose(obstacle.polygon)
+        ]
+
+    def _add_prism(self, polygon: Sequence[tuple[float, float]], height_mm: float) -> int:
+        c = self.client
+        n = len(polygon)
+        verts = [[u(x), u(y), 0.0] for x, y in polygon] + [
+            [u(x), u(y), u(height_mm)] for x, y in polygon
+        ]
+        col = pb.createCollisionShape(pb.GEOM_MESH, vertices=verts, physicsClientId=c)
+        tris: list[int] = []
+        for i in range(1, n - 1):
+            tris += [0, i + 1, i, n, n + i, n + i + 1]  # bottom (down), top (up)
+        for i in range(n):
+            j = (i + 1) % n
+            tris += [i, j, n + j, i, n + j, n + i]
+        vis = pb.createVisualShape(
+            pb.GEOM_MESH,
+            vertices=verts,
+            indices=tris,
+            rgbaColor=(0.35, 0.35, 0.4, 1.0),
+            physicsClientId=c,
+        )
+        body = pb.createMultiBody(0, col, vis, physicsClientId=c)
+        pb.setCollisionFilterGroupMask(body, -1, GROUP_STATIC, GROUP_ROBOT, physicsClientId=c)
+        return body
+
+    def _add_robots(self) -> list[int]:
+        c = self.client
+        r = u(BODY_RADIUS_MM)
+        col = pb.createCollisionShape(pb.GEOM_CAPSULE, radius=r, height=u(1.0), physicsClientId=c)
+        visuals = [
+            pb.createVisualShape(
+                pb.GEOM_CYLINDER,
+                radius=r,
+                length=u(BODY_HEIGHT_MM),
+                rgbaColor=rgba,
+                physicsClientId=c,
+            )
+            for rgba in ROBOT_COLOURS
+        ]
+        ids = []
+        for i, spec in enumerate(self.scenario.robots):
+            x, y, heading_deg = spec.start
+            body = pb.createMultiBody(
+                BODY_MASS_KG,
+                col,
+                visuals[i % len(visuals)],
+                basePosition=[u(x), u(y), u(ROBOT_Z_MM)],
+                baseOrientation=pb.getQuaternionFromEuler([0, 0, np.radians(heading_deg)]),
+                useMaximalCoordinates=True,
+                physicsClientId=c,
+            )
+            pb.changeDynamics(
+                body,
+                -1,
+                lateralFriction=0.3,
+                restitution=0.0,
+                linearDamping=0.0,
+                angularDamping=0.0,
+                activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING,
+                physicsClientId=c,
+            )
+            pb.setCollisionFilterGroupMask(
+                body, -1, GROUP_ROBOT, GROUP_ROBOT | GROUP_STATIC, physicsClientId=c
+            )
+            ids.append(body)
+        return ids
+
+    # ----------------------------------------------------------------- robot state
+    def read_poses(self) -> NDArray[np.float64]:
+        """``(n, 3)`` array of x_mm, y_mm, heading_rad for every robot (one call each).
+
+        Any robot knocked off the plane (it should not happen: contacts are horizontal)
+        is put back at table height, level, keeping its x, y and heading.
+        """
+        c = self.client
+        get = pb.getBasePositionAndOrientation
+        raw = np.array([p + q for p, q in (get(b, physicsClientId=c) for b in self.robot_ids)])
+        raw = raw.reshape(-1, 7)
+        poses = raw[:, (0, 1, 5)] * (MM_PER_UNIT, MM_PER_UNIT, 2.0)
+        poses[:, 2] = 2.0 * np.arctan2(raw[:, 5], raw[:, 6])  # yaw of a level body
+        np.subtract(poses[:, 2], TWO_PI, out=poses[:, 2], where=poses[:, 2] > np.pi)
+        np.add(poses[:, 2], TWO_PI, out=poses[:, 2], where=poses[:, 2] <= -np.pi)
+        if np.abs(raw[:, 2:5] - (self._z0, 0.0, 0.0)).max(initial=0.0) > OFF_PLANE_TOL:
+            self._level(raw, poses)
+        return poses
+
+    def _level(self, raw: NDArray, poses: NDArray) -> None:
+        """Put robots that left the plane back on it (their yaw from the full quaternion)."""
+        x, y, z, qx, qy, qz, qw = raw.T
+        off = np.flatnonzero(
+            (np.abs(z - self._z0) > OFF_PLANE_TOL) | (np.abs(qx) + np.abs(qy) > OFF_PLANE_TOL)
+        )
+        for i in off:
+            heading = float(
+                np.arctan2(2 * (qw[i] * qz[i] + qx[i] * qy[i]), 1 - 2 * (qy[i] ** 2 + qz[i] ** 2))
+            )
+            poses[i, 2] = heading
+            self.set_pose(int(i), poses[i, 0], poses[i, 1], heading)
+
+    def set_velocities(self, vx_mm_s: NDArray, vy_mm_s: NDArray, omega: NDArray) -> None:
+        """Set every robot's planar velocity (world frame, mm/s and rad/s) for the next step."""
+        c = self.client
+        reset = pb.resetBaseVelocity
+        vx = (vx_mm_s / MM_PER_UNIT).tolist()
+        vy = (vy_mm_s / MM_PER_UNIT).tolist()
+        for body, x, y, w in zip(self.robot_ids, vx, vy, omega.tolist(), strict=True):
+            reset(body, (x, y, 0.0), (0.0, 0.0, w), physicsClientId=c)
+
+    def set_pose(self, index: int, x_mm: float, y_mm: float, heading_rad: float) -> None:
+        """Teleport robot ``index`` (level, on the table) and stop it."""
+        c = self.client
+        body = self.robot_ids[index]
+        quat = pb.getQuaternionFromEuler([0.0, 0.0, float(heading_rad)])
+        pb.resetBasePositionAndOrientation(
+            body, [u(x_mm), u(y_mm), self._z0], quat, physicsClientId=c
+        )
+        pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=c)
+
+    def step(self) -> None:
+        """Advance the physics by one control tick."""
+        pb.stepSimulation(physicsClientId=self.client)
+
+    # ----------------------------------------------------------------- sensing
+    def ray_fractions(self, origins_mm: NDArray, ends_mm: NDArray) -> NDArray[np.float64]:
+        """Hit fraction along each ray (1.0 = nothing hit), in batches of <= 16,383 rays."""
+        n = len(origins_mm)
+        out = np.empty(n)
+        a = np.ascontiguousarray(origins_mm, dtype=float) / MM_PER_UNIT
+        b = np.ascontiguousarray(ends_mm, dtype=float) / MM_PER_UNIT
+        ray, cid = pb.rayTestBatch, self.client
+        for s in range(0, n, RAY_BATCH_MAX):
+            res = ray(a[s : s + RAY_BATCH_MAX], b[s : s + RAY_BATCH_MAX], physicsClientId=cid)
+            out[s : s + len(res)] = np.fromiter(map(_hit_fraction, res), float, len(res))
+        return out
+
+    def close(self) -> None:
+        """Disconnect the PyBullet client (idempotent)."""
+        if not self._closed:
+            self._closed = True
+            pb.disconnect(physicsClientId=self.client)

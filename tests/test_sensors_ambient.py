@@ -1,0 +1,59 @@
+"""Ambient light from scenario lights (occluded by obstacles) and the fixed ADC channels."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from khsim.scenario import Light, Obstacle, RobotSpec, Scenario
+from khsim.sensors.ambient import ADC_VALUES
+from khsim.simulation import Simulation
+
+LAMP = (Light((500.0, 300.0)),)
+
+
+def scene(x: float, heading: float, obstacles=(), lights=LAMP) -> Scenario:
+    return Scenario(
+        "amb",
+        800.0,
+        600.0,
+        obstacles=tuple(obstacles),
+        robots=(RobotSpec((x, 300.0, heading)),),
+        lights=tuple(lights),
+    )
+
+
+def mean_ambient(sc: Scenario) -> np.ndarray:
+    with Simulation(sc, seed=1) as sim:
+        values = []
+        for _ in range(10):
+            sim.step(0.02)
+            values.append(sim.robots[0].ambient())
+        return np.mean(values, axis=0)
+
+
+def test_dark_reads_about_500():
+    amb = mean_ambient(scene(300.0, 0.0, lights=()))
+    assert np.all(np.abs(amb - 500) < 5)
+
+
+def test_readings_fall_near_a_lamp_on_the_side_facing_it():
+    far, near = mean_ambient(scene(100.0, 0.0)), mean_ambient(scene(420.0, 0.0))
+    assert near[2] < far[2] - 100  # front sensors, facing the lamp
+    assert near[2] < 160  # toward ~50 right next to it
+    assert np.all(near[6:] > 490)  # back sensors face away
+
+
+def test_obstacles_occlude_lamps():
+    wall = Obstacle(((440.0, 200.0), (460.0, 200.0), (460.0, 400.0), (440.0, 400.0)), height=100.0)
+    lit, shaded = mean_ambient(scene(380.0, 0.0)), mean_ambient(scene(380.0, 0.0, [wall]))
+    assert lit[2] < 300
+    assert shaded[2] > 490
+
+
+def test_adc_channels_are_fixed_and_checked():
+    with Simulation(scene(300.0, 0.0), sensing=False) as sim:
+        assert [sim.robots[0].adc(c) for c in range(6)] == list(ADC_VALUES)
+        assert all(0 <= v <= 1023 for v in ADC_VALUES)
+        with pytest.raises(ValueError):
+            sim.robots[0].adc(6)

@@ -1,0 +1,173 @@
+"""IR proximity: geometry, who is seen, the calibrated response, quantisation, batching."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from khsim.body import BODY_RADIUS_MM, IR_DIRECTION_DEG, IR_POLAR_DEG
+from khsim.calibration import load_calibration_data
+from khsim.scenario import Obstacle, RobotSpec, Scenario
+from khsim.sensors.ir import calibration
+from khsim.simulation import Simulation
+from khsim.world import RAY_BATCH_MAX, ROBOT_Z_MM
+
+W, H = 600.0, 600.0
+
+
+def one_robot(x=300.0, y=300.0, heading=0.0, **kw) -> Scenario:
+    return Scenario("ir", W, H, robots=(RobotSpec((x, y, heading)),), **kw)
+
+
+def face_east_wall(sim: Simulation, k: int, distance_mm: float, y: float = 300.0) -> None:
+    """Place robot 0 so that sensor k looks straight at the east wall from distance_mm."""
+    heading = -math.radians(IR_DIRECTION_DEG[k])
+    polar = heading + math.radians(IR_POLAR_DEG[k])
+    x = W - distance_mm - BODY_RADIUS_MM * math.cos(polar)
+    sim.robots[0].place(x, y - BODY_RADIUS_MM * math.sin(polar), heading)
+
+
+def mean_reading(sim: Simulation, k: int, ticks: int = 20) -> float:
+    values = []
+    for _ in range(ticks):
+        sim.step(0.02)
+        values.append(sim.robots[0].proximity()[k])
+    return float(np.mean(values))
+
+
+@pytest.mark.parametrize("k", range(8))
+def test_reading_rises_as_a_wall_approaches_along_the_sensor(k):
+    with Simulation(one_robot(), seed=k) as sim:
+        readings = []
+        for d in (50.0, 35.0, 25.0, 15.0, 8.0, 4.0):
+            face_east_wall(sim, k, d)
+            readings.append(mean_reading(sim, k, ticks=10))
+        assert all(b > a for a, b in zip(readings, readings[1:], strict=False)), readings
+        assert readings[-1] > readings[0] + 200
+        others = [j for j in range(8) if abs(IR_DIRECTION_DEG[j] - IR_DIRECTION_DEG[k]) > 60]
+        near = sim.robots[0].proximity()
+        assert all(near[j] < 300 for j in others)  # sensors looking away see nothing
+
+
+def test_response_matches_the_calibration_data_within_the_day_to_day_spread():
+    data = load_calibration_data()
+    mean = np.nanmean(data, axis=0)
+    spread = np.nanstd(data, axis=0, ddof=1)
+    cal = calibration()
+    with Simulation(one_robot(), seed=3) as sim:
+        gain = sim._sensors.ir.gain[0]
+        for k in range(8):
+            for j, d in enumerate(range(10, 100, 10)):  # d = 0 needs the body inside the wall
+                face_east_wall(sim, k, float(d))
+                reading = mean_reading(sim, k) / gain[k]
+                tol = 2 * spread[k, j + 1] + cal.fit_rms[k] + 4
+                assert reading == pytest.approx(mean[k, j + 1], abs=tol), (k, d)
+
+
+def test_fit_error_is_below_the_day_to_day_spread_for_every_sensor():
+    cal = calibration()
+    assert np.all(cal.fit_rms < cal.day_std)
+    assert np.all(cal.fit_rms < 8.0)  # reading units; the README table states the values
+    assert 2.0 < cal.noise_std < 15.0
+    model = cal.wall_reading(np.arange(10) * 10.0)
+    assert np.all(model <= 1020.0) and np.all(np.diff(model, axis=1) <= 0)  # falls with distance
+    assert np.all(model[:, -1] > 20.0)  # a floor, as the data shows
+
+
+def test_sensors_differ_and_robots_differ():
+    cal = calibration()
+    assert np.ptp(cal.floor) > 50.0  # per-sensor floors, as in the data (sensor 7 is high)
+    sc = Scenario(
+        "two", W, H, robots=(RobotSpec((150.0, 300.0, 0.0)), RobotSpec((450.0, 300.0, 0.0)))
+    )
+    with Simulation(sc, seed=1) as sim:
+        g = sim._sensors.ir.gain
+        assert not np.allclose(g[0], g[1])
+
+
+def test_an_isolated_robot_does_not_see_itself():
+    with Simulation(one_robot(), seed=2) as sim:
+        sim.step(0.2)
+        floor = calibration().floor * sim._sensors.ir.gain[0]
+        assert np.all(np.asarray(sim.robots[0].proximity()) < floor + 40)
+
+
+def test_readings_are_quantised_to_steps_of_4_and_saturate_at_1020():
+    with Simulation(one_robot(), seed=4) as sim:
+        face_east_wall(sim, 2, 0.5)
+        seen = []
+        for _ in range(20):
+            sim.step(0.02)
+            seen += sim.robots[0].proximity()
+        assert all(v % 4 == 0 and 0 <= v <= 1020 for v in seen)
+        assert max(seen) == 1020
+
+
+def test_robots_see_each_other_and_obstacles():
+    box = Obstacle(((400.0, 250.0), (450.0, 250.0), (450.0, 350.0), (400.0, 350.0)))
+    sc = Scenario(
+        "see",
+        W,
+        H,
+        obstacles=(box,),
+        robots=(
+            RobotSpec((355.0, 300.0, 0.0)),  # 11 mm from the box, facing it
+            RobotSpec((150.0, 300.0, 0.0)),
+            RobotSpec((150.0, 380.0, -90.0)),  # 10 mm apart
+        ),
+    )
+    with Simulation(sc, seed=5) as sim:
+        sim.step(0.1)
+        a, b, c = (r.proximity() for r in sim.robots)
+        assert min(a[2], a[3]) > 150  # front sensors see the obstacle
+        assert b[0] > 100 and b[0] > b[5] + 50  # robot 1 sees robot 2 on its left
+        assert min(c[2], c[3]) > 150  # robot 2 looks straight at robot 1
+        assert max(a[6], a[7]) < 250 and max(b[4], b[5]) < 200
+
+
+def test_sensing_off_senses_on_demand():
+    with Simulation(one_robot(), seed=6, sensing=False) as sim:
+        face_east_wall(sim, 3, 10.0)
+        assert sim.robots[0].proximity()[3] > 150
+        face_east_wall(sim, 3, 95.0)
+        assert sim.robots[0].proximity()[3] < 150
+
+
+def test_ray_batches_above_the_pybullet_limit():
+    with Simulation(one_robot(), sensing=False) as sim:
+        n = RAY_BATCH_MAX * 2 + 5
+        start = np.column_stack(
+            (np.full(n, 100.0), np.linspace(400, 550, n), np.full(n, ROBOT_Z_MM))
+        )
+        end = start.copy()
+        end[:, 0] = 700.0  # through the east wall at x = 600
+        frac = sim.world.ray_fractions(start, end)
+        assert frac.shape == (n,)
+        assert np.allclose(frac * 600.0 + 100.0, 600.0, atol=1e-3)
+
+
+def test_skipping_rays_of_robots_with_nothing_near_changes_no_reading():
+    from khsim.clutter import random_clutter
+    from khsim.sensors import SensorSuite
+    from khsim.wander import Wanderer
+
+    sc = random_clutter(8, 30, seed=3)
+    with Simulation(sc, seed=1) as sim:
+        sim.add_tick_callback(Wanderer(sim))
+
+        def suite(cull):
+            rngs = [np.random.default_rng(s) for s in (1, 2, 3)]
+            return SensorSuite(sc, ROBOT_Z_MM, *rngs, cull=cull)
+
+        culled, full = suite(True), suite(False)
+        skipped = 0
+        for _ in range(20):
+            sim.step(0.1)
+            poses = sim.poses()
+            skipped += int((~culled._nearby.near(poses)).sum())
+            a = culled.sense(poses, sim.world.ray_fractions)
+            b = full.sense(poses, sim.world.ray_fractions)
+            assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+        assert skipped > 0  # the culling did skip robots
