@@ -1,0 +1,257 @@
+"""The emulator's clock: when the simulation advances and when each reply goes out.
+
+All robots share one clock. Two modes:
+
+``realtime``
+    The simulation is paced by the wall clock (``speedup`` x faster). A reply leaves
+    ``wire_time / speedup`` wall seconds after its command arrived, later if the same
+    link is still busy with an earlier exchange.
+
+``virtual``
+    Simulated time advances only by the wire time of serial exchanges, so a run driven
+    over serial is the same whatever the host's load. The rule for several links:
+
+    * A command that arrives on a link starts at the current global virtual time ``T``
+      (or when that link's previous exchange ends, if it is still pending), and is
+      answered by the firmware at once, from the world as it is at ``T``. Its exchange
+      ends at ``start + wire_time``.
+    * Pending exchanges complete in order of end time. Before a reply is sent, ``T``
+      moves to its end time and the simulation is stepped there.
+    * Commands that arrive within a gathering ``window`` (real time, default 2 ms) of the
+      last input or reply count as pending together: their wire times overlap. The clock
+      waits for the window to pass with no input before completing an exchange.
+
+    So a single-threaded client that talks to six robots in turn spends the SUM of the
+    wire times (each command arrives only after the previous reply), while commands
+    written to several links at once (within the window) OVERLAP: ``T`` advances by the
+    longest. Limits: a multi-threaded client whose threads are held up for longer than
+    the window sees its exchanges serialised (sum instead of max) -- a valid timeline,
+    but not the one an unloaded host would give; with one robot no window is needed and
+    none is used. Virtual time is kept exactly, as an integer count of bit times; the
+    simulation steps in whole 10 ms control ticks, so it trails ``T`` by less than one
+    tick and the remainder carries over to the next exchange (no rounding drift).
+    With no serial traffic virtual time stands still (KiKS's convention).
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+from firmware_emu.pacing import check_baud, wire_bits
+from khsim.body import CONTROL_DT
+from khsim.errors import KhsimError
+
+TICKS_PER_SECOND = round(1.0 / CONTROL_DT)  # 100 control ticks per simulated second
+DEFAULT_WINDOW_S = 0.002  # virtual clock's gathering window (real seconds)
+MAX_CATCHUP_TICKS = 10  # realtime: ticks stepped before serving I/O again when behind
+# Realtime: the loop wakes this long before a reply is due and polls until it is, since a
+# timed sleep overshoots by 0.1-0.3 ms on a busy or virtual host (about 5 % of an N
+# exchange at 115200 baud). Costs a little CPU per paced exchange; ticks are not spun for.
+RELEASE_SPIN_S = 0.0004
+CLOCK_MODES = ("realtime", "virtual")
+
+
+class ClockError(KhsimError):
+    """A clock configuration that cannot work."""
+
+
+@dataclass(frozen=True)
+class Release:
+    """A reply whose exchange has ended: send ``data`` on ``link``; ``t`` is clock time (s)."""
+
+    link: int
+    data: bytes
+    t: float
+
+
+class Clock(ABC):
+    """What the server loop asks of a clock. ``wall`` is ``time.monotonic()`` seconds."""
+
+    kind: str
+
+    @abstractmethod
+    def start(self, wall: float) -> None:
+        """Start counting from ``wall``."""
+
+    @abstractmethod
+    def submit(self, link: int, command_len: int, reply: bytes, wall: float) -> bool:
+        """A command of ``command_len`` bytes arrived on ``link``; the firmware said ``reply``.
+
+        Returns True if the reply is due at once (nothing queued: send it now), False if
+        the clock queued it for ``pop_due``."""
+
+    def note_input(self, wall: float) -> None:  # noqa: B027 - optional hook
+        """Bytes arrived (of a complete command or not)."""
+
+    @abstractmethod
+    def pop_due(self, wall: float) -> list[Release]:
+        """Replies to send now (the server steps the simulation first, see ``take_ticks``)."""
+
+    @abstractmethod
+    def take_ticks(self, wall: float) -> int:
+        """How many 10 ms control ticks the simulation must run now (counted as run)."""
+
+    @abstractmethod
+    def timeout(self, wall: float) -> float | None:
+        """Seconds the loop may wait for input before the clock needs it; None: no limit."""
+
+    @abstractmethod
+    def drop_link(self, link: int) -> None:
+        """Forget the pending exchanges of a link whose client went away."""
+
+    @abstractmethod
+    def elapsed(self) -> float:
+        """Simulated seconds since start as this clock counts them."""
+
+
+class RealtimeClock(Clock):
+    """Wall-clock pacing, ``speedup`` times faster than real time."""
+
+    kind = "realtime"
+
+    def __init__(self, baud: int, speedup: float = 1.0) -> None:
+        self.baud = check_baud(baud)
+        if not speedup > 0:
+            raise ClockError(f"speed-up must be a positive number, not {speedup!r}")
+        self.speedup = float(speedup)
+        self._wall0 = 0.0
+        self._ticks_done = 0
+        self._pending: list[tuple[float, int, int, bytes]] = []
+        self._busy: dict[int, float] = {}
+        self._seq = itertools.count()
+        self.max_lag_ticks = 0  # worst backlog of control ticks seen (host too slow)
+
+    def start(self, wall: float) -> None:
+        self._wall0 = wall
+
+    def _wire_wall(self, command_len: int, reply_len: int) -> float:
+        if self.baud == 0:
+            return 0.0
+        return wire_bits(command_len, reply_len) / self.baud / self.speedup
+
+    def submit(self, link: int, command_len: int, reply: bytes, wall: float) -> bool:
+        if self.baud == 0:
+            return True  # an unlimited line: no exchange ever waits
+        start = max(wall, self._busy.get(link, wall))
+        end = start + self._wire_wall(command_len, len(reply))
+        self._busy[link] = end
+        heapq.heappush(self._pending, (end, next(self._seq), link, reply))
+        return False
+
+    def pop_due(self, wall: float) -> list[Release]:
+        if not self._pending or self._pending[0][0] > wall:
+            return []
+        out = []
+        t = self.elapsed()
+        while self._pending and self._pending[0][0] <= wall:
+            _, _, link, reply = heapq.heappop(self._pending)
+            out.append(Release(link, reply, t))
+        return out
+
+    def _ticks_due(self, wall: float) -> int:
+        return int((wall - self._wall0) * self.speedup * TICKS_PER_SECOND)
+
+    def take_ticks(self, wall: float) -> int:
+        behind = self._ticks_due(wall) - self._ticks_done
+        self.max_lag_ticks = max(self.max_lag_ticks, behind)
+        n = max(0, min(behind, MAX_CATCHUP_TICKS))
+        self._ticks_done += n
+        return n
+
+    def timeout(self, wall: float) -> float | None:
+        next_tick = self._wall0 + (self._ticks_done + 1) / (self.speedup * TICKS_PER_SECOND)
+        if self._pending:
+            next_tick = min(next_tick, self._pending[0][0] - RELEASE_SPIN_S)
+        return max(0.0, next_tick - wall)
+
+    def drop_link(self, link: int) -> None:
+        self._pending = [p for p in self._pending if p[2] != link]
+        heapq.heapify(self._pending)
+        self._busy.pop(link, None)
+
+    def elapsed(self) -> float:
+        return self._ticks_done / TICKS_PER_SECOND
+
+
+class VirtualClock(Clock):
+    """Simulated time advances by the wire time of exchanges (see the module docstring)."""
+
+    kind = "virtual"
+
+    def __init__(self, baud: int, window: float = DEFAULT_WINDOW_S, links: int = 2) -> None:
+        if check_baud(baud) == 0:
+            raise ClockError(
+                "the virtual clock needs a baud rate: it advances by wire time, "
+                "which is zero at --baud 0 (use --clock realtime for an unlimited line)"
+            )
+        if window < 0:
+            raise ClockError(f"gathering window must be >= 0 s, not {window!r}")
+        self.baud = baud
+        self.window = window if links > 1 else 0.0
+        self.bits = 0  # virtual time since start, in bit times (1 / baud s)
+        self._ticks_done = 0
+        self._pending: list[tuple[int, int, int, bytes]] = []
+        self._busy: dict[int, int] = {}
+        self._seq = itertools.count()
+        self._last_activity = 0.0
+
+    def start(self, wall: float) -> None:
+        self._last_activity = wall
+
+    def submit(self, link: int, command_len: int, reply: bytes, wall: float) -> bool:
+        start = max(self.bits, self._busy.get(link, 0))
+        end = start + wire_bits(command_len, len(reply))
+        self._busy[link] = end
+        heapq.heappush(self._pending, (end, next(self._seq), link, reply))
+        self._last_activity = wall
+        return False
+
+    def note_input(self, wall: float) -> None:
+        self._last_activity = wall
+
+    def pop_due(self, wall: float) -> list[Release]:
+        if not self._pending or wall - self._last_activity < self.window:
+            return []
+        end = self._pending[0][0]
+        self.bits = max(self.bits, end)
+        out = []
+        while self._pending and self._pending[0][0] == end:
+            _, _, link, reply = heapq.heappop(self._pending)
+            out.append(Release(link, reply, self.elapsed()))
+        self._last_activity = wall
+        return out
+
+    def take_ticks(self, wall: float) -> int:
+        due = self.bits * TICKS_PER_SECOND // self.baud
+        n = due - self._ticks_done
+        self._ticks_done = due
+        return n
+
+    def timeout(self, wall: float) -> float | None:
+        if not self._pending:
+            return None
+        return max(0.0, self._last_activity + self.window - wall)
+
+    def drop_link(self, link: int) -> None:
+        self._pending = [p for p in self._pending if p[2] != link]
+        heapq.heapify(self._pending)
+        self._busy.pop(link, None)
+
+    def elapsed(self) -> float:
+        return self.bits / self.baud
+
+
+def make_clock(
+    kind: str, baud: int, speedup: float = 1.0, window: float = DEFAULT_WINDOW_S, links: int = 2
+) -> Clock:
+    """Build the clock named ``kind`` ("realtime" or "virtual")."""
+    if kind == "realtime":
+        return RealtimeClock(baud, speedup)
+    if kind == "virtual":
+        if speedup != 1.0:
+            raise ClockError("--speedup applies to the realtime clock only")
+        return VirtualClock(baud, window, links)
+    raise ClockError(f"unknown clock {kind!r}: choose one of {', '.join(CLOCK_MODES)}")

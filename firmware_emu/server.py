@@ -1,0 +1,369 @@
+"""The emulator server: the world, one Firmware per robot, their transports and the clock.
+
+Everything that touches the simulation runs in ONE thread, the server loop (PyBullet is
+not thread-safe): it ``select()``s over every transport's fds and a wake-up pipe, feeds
+complete input to the firmware, steps the simulation as the clock says, and sends the
+replies the clock releases. Other threads talk to it only through :meth:`Server.call`
+(run a function in the loop) and :meth:`Server.stop`.
+
+Use it from Python::
+
+    with Server.from_scenario("paper-table1", transport="pty", baud=115200) as srv:
+        print(srv.ports)              # ['/dev/pts/5', ...]
+        ...                           # the loop runs in a background thread
+
+or call :meth:`serve_forever` in the main thread (``khsim serve`` does).
+
+Observer hooks, both called in the loop thread:
+
+* ``on_exchange(robot_id, direction, data, t_sim, t_wall)``: every chunk of bytes received
+  (``"rx"``) and every reply sent (``"tx"``); ``t_sim`` is the clock's simulated time of
+  the event (s since the simulation began), ``t_wall`` is ``time.time()``.
+* ``on_step(sim)``: after every 10 ms control tick the loop steps.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import select
+import threading
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future
+from dataclasses import dataclass, field
+from typing import Any
+
+from firmware_emu.clock import DEFAULT_WINDOW_S, make_clock
+from firmware_emu.firmware import Firmware
+from firmware_emu.pacing import DEFAULT_BAUD
+from firmware_emu.transports import Received, Transport, TransportError, open_transport
+from khsim.body import CONTROL_DT
+
+ExchangeHook = Callable[[int, str, bytes, float, float], None]
+StepHook = Callable[[Any], None]
+TRANSPORT_KINDS = ("pty", "tcp", "inproc")
+_TERMINATOR = re.compile(rb"[\r\n]")
+
+
+@dataclass
+class RobotLink:
+    """One robot's firmware and the transport its client talks through."""
+
+    robot_id: int
+    firmware: Firmware
+    transport: Transport
+    command_len: int = 0  # bytes received since this link's last reply (the next command)
+    exchanges: int = field(default=0)
+
+
+class Server:
+    """Serve every robot of ``sim`` over its own transport, on one shared clock."""
+
+    def __init__(
+        self,
+        sim: Any,
+        *,
+        transport: str | Sequence[Transport] = "pty",
+        baud: int = DEFAULT_BAUD,
+        clock: str = "realtime",
+        speedup: float = 1.0,
+        link: str | None = None,
+        tcp_host: str = "127.0.0.1",
+        tcp_port: int = 0,
+        window: float = DEFAULT_WINDOW_S,
+        on_exchange: ExchangeHook | None = None,
+        on_step: StepHook | None = None,
+        own_sim: bool = False,
+    ) -> None:
+        self.sim = sim
+        self.own_sim = own_sim
+        self.baud = baud
+        n = len(sim.robots)
+        self.clock = make_clock(clock, baud, speedup, window, links=n)
+        self.on_exchange = on_exchange
+        self.on_step = on_step
+        self._sim_t0 = float(sim.time)
+        self._calls: list[tuple[Callable[[Any], Any], Future]] = []
+        self._calls_lock = threading.Lock()
+        self._stop = False
+        self._thread: threading.Thread | None = None
+        self._loop_thread_id: int | None = None
+        self._loop_done = threading.Event()
+        self._loop_done.set()
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
+        self.links: list[RobotLink] = []
+        self._transports: list[Transport] = []
+        try:
+            self._transports = _build_transports(transport, n, link, tcp_host, tcp_port)
+            for i, (robot, tr) in enumerate(zip(sim.robots, self._transports, strict=True)):
+                fw = Firmware(robot, robot_id=i)
+                sim.add_tick_callback(fw.tick)
+                if hasattr(tr, "wake"):
+                    tr.wake = self.wake
+                self.links.append(RobotLink(i, fw, tr))
+        except BaseException:
+            self.close()
+            raise
+
+    @classmethod
+    def from_scenario(
+        cls, scenario: Any, *, seed: int = 0, sensing: bool = True, **kwargs: Any
+    ) -> Server:
+        """Build the world from a scenario (name, path, dict or Scenario) and serve it."""
+        from khsim.scenario import Scenario, load_scenario
+        from khsim.simulation import Simulation
+
+        if not isinstance(scenario, Scenario):
+            scenario = load_scenario(scenario)
+        sim = Simulation(scenario, seed=seed, sensing=sensing)
+        try:
+            return cls(sim, own_sim=True, **kwargs)
+        except BaseException:
+            sim.close()
+            raise
+
+    # -- what clients need ---------------------------------------------------------------
+    @property
+    def ports(self) -> list[str]:
+        """What a client opens for each robot (device path or URL), by robot id."""
+        return [lk.transport.port for lk in self.links]
+
+    @property
+    def link_paths(self) -> list[str | None]:
+        """The stable symlink of each robot's pty, if asked for."""
+        return [lk.transport.link for lk in self.links]
+
+    @property
+    def firmwares(self) -> list[Firmware]:
+        return [lk.firmware for lk in self.links]
+
+    def client(self, robot_id: int, timeout: float | None = 1.0) -> Any:
+        """A pyserial-like client of an ``inproc`` link (opens a new connection)."""
+        tr = self.links[robot_id].transport
+        if not hasattr(tr, "client"):
+            raise TransportError(f"robot {robot_id} is served over {tr.scheme}, not inproc")
+        return tr.client(timeout)
+
+    def sim_time(self) -> float:
+        """The clock's simulated time (s). Virtual: exact, up to one tick ahead of sim.time."""
+        return self._sim_t0 + self.clock.elapsed()
+
+    # -- running -------------------------------------------------------------------------
+    def start(self) -> Server:
+        """Run the loop in a background thread (returns at once)."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self.serve_forever, name="khsim-serve")
+            self._thread.daemon = True
+            self._thread.start()
+        return self
+
+    def serve_forever(self) -> None:
+        """Run the loop in this thread until :meth:`stop` (or :meth:`request_stop`)."""
+        self._loop_done.clear()
+        self._loop_thread_id = threading.get_ident()
+        self.clock.start(time.monotonic())
+        try:
+            while not self._stop:
+                self._iterate()
+        finally:
+            self._loop_thread_id = None
+            self._fail_calls()
+            self._loop_done.set()
+
+    def request_stop(self) -> None:
+        """Ask the loop to stop; safe from signal handlers and other threads."""
+        self._stop = True
+        self.wake()
+
+    def stop(self) -> None:
+        """Stop the loop and wait for its thread, if it runs in one."""
+        self.request_stop()
+        if self._loop_thread_id not in (None, threading.get_ident()):
+            self._loop_done.wait()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join()
+            self._thread = None
+
+    def close(self) -> None:
+        """Stop, close every transport (removing links) and, if owned, the simulation."""
+        self.stop()
+        for tr in self._transports:
+            tr.close()
+        self._transports = []
+        self.links = []
+        if self._wake_w is not None:
+            os.close(self._wake_r)
+            os.close(self._wake_w)
+            self._wake_w = None
+        if self.own_sim and self.sim is not None:
+            self.sim.close()
+            self.sim = None
+
+    def __enter__(self) -> Server:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def wake(self) -> None:
+        """Interrupt the loop's select()."""
+        with contextlib.suppress(OSError, TypeError):  # already woken (pipe full) or closed
+            os.write(self._wake_w, b"\0")
+
+    def call(self, fn: Callable[[Any], Any], timeout: float | None = 10.0) -> Any:
+        """Run ``fn(sim)`` in the loop thread and return its result (directly if no loop)."""
+        running = self._loop_thread_id is not None
+        if not running or self._loop_thread_id == threading.get_ident():
+            return fn(self.sim)
+        fut: Future = Future()
+        with self._calls_lock:
+            self._calls.append((fn, fut))
+        self.wake()
+        return fut.result(timeout)
+
+    # -- the loop ------------------------------------------------------------------------
+    def _timeout(self, wall: float) -> float | None:
+        best = self.clock.timeout(wall)
+        for tr in self._transports:
+            wait = tr.probe_in(wall)
+            if wait is not None and (best is None or wait < best):
+                best = wait
+        return best
+
+    def _iterate(self) -> None:
+        now = time.monotonic()
+        readers: dict[int, RobotLink] = {}
+        writers: dict[int, RobotLink] = {}
+        for lk in self.links:
+            for fd in lk.transport.read_fds():
+                readers[fd] = lk
+            for fd in lk.transport.write_fds():
+                writers[fd] = lk
+        rlist, wlist, _ = select.select(
+            [self._wake_r, *readers], list(writers), [], self._timeout(now)
+        )
+        now = time.monotonic()
+        for fd in wlist:
+            writers[fd].transport.on_writable(fd)
+        got_input = False
+        for fd in rlist:
+            if fd == self._wake_r:
+                self._drain_wake()
+                continue
+            got_input |= self._receive(readers[fd], readers[fd].transport.on_readable(fd), now)
+        for lk in self.links:
+            wait = lk.transport.probe_in(now)
+            if wait is not None and wait <= 0:
+                got_input |= self._receive(lk, lk.transport.probe(now), now)
+        if got_input:
+            self.clock.note_input(now)
+        self._advance(now)
+
+    def _advance(self, now: float) -> None:
+        # Replies go out before the world steps on: the reply was computed when its command
+        # arrived, and the client's next command is read only after this step anyway.
+        for rel in self.clock.pop_due(now):
+            self._send(self.links[rel.link], rel.data, rel.t)
+        for _ in range(self.clock.take_ticks(now)):
+            self.sim.step(CONTROL_DT)
+            if self.on_step is not None:
+                self.on_step(self.sim)
+
+    def _send(self, lk: RobotLink, data: bytes, t: float) -> None:
+        lk.exchanges += 1
+        lk.transport.send(data)
+        if self.on_exchange is not None:
+            self.on_exchange(lk.robot_id, "tx", data, self._sim_t0 + t, time.time())
+
+    def _receive(self, lk: RobotLink, got: Received, now: float) -> bool:
+        """Handle what a transport read; True if bytes arrived."""
+        if got.client_changed:
+            lk.firmware.reset_input()
+            self.clock.drop_link(lk.robot_id)
+            lk.command_len = 0
+        data = got.data
+        if not data:
+            return False
+        if self.on_exchange is not None:
+            self.on_exchange(lk.robot_id, "rx", data, self.sim_time(), time.time())
+        if data.count(b"\r") + data.count(b"\n") <= 1 and data[-1] in b"\r\n":
+            self._feed(lk, data, now)  # the common case: one command, whole
+            return True
+        start = 0
+        for m in _TERMINATOR.finditer(data):
+            self._feed(lk, data[start : m.end()], now)
+            start = m.end()
+        if start < len(data):
+            self._feed(lk, data[start:], now)
+        return True
+
+    def _feed(self, lk: RobotLink, segment: bytes, now: float) -> None:
+        """Feed at most one line's worth of bytes; each reply is one exchange."""
+        lk.command_len += len(segment)
+        for reply in lk.firmware.feed(segment):
+            if self.clock.submit(lk.robot_id, lk.command_len, reply, now):
+                self._send(lk, reply, self.clock.elapsed())
+            lk.command_len = 0
+
+    def _drain_wake(self) -> None:
+        try:
+            while os.read(self._wake_r, 4096):
+                pass
+        except BlockingIOError:
+            pass
+        with self._calls_lock:
+            calls, self._calls = self._calls, []
+        for fn, fut in calls:
+            if fut.set_running_or_notify_cancel():
+                try:
+                    fut.set_result(fn(self.sim))
+                except BaseException as err:  # handed to the caller
+                    fut.set_exception(err)
+
+    def _fail_calls(self) -> None:
+        with self._calls_lock:
+            calls, self._calls = self._calls, []
+        for _, fut in calls:
+            if fut.set_running_or_notify_cancel():
+                fut.set_exception(RuntimeError("server stopped"))
+
+
+def _build_transports(
+    spec: str | Sequence[Transport], n: int, link: str | None, host: str, port: int
+) -> list[Transport]:
+    if not isinstance(spec, str):
+        if len(spec) != n:
+            raise TransportError(f"{len(spec)} transports given for {n} robots")
+        return list(spec)
+    if spec not in TRANSPORT_KINDS:
+        raise TransportError(f"unknown transport {spec!r}: use one of {', '.join(TRANSPORT_KINDS)}")
+    if link and spec != "pty":
+        raise TransportError("--link applies to pty transports only")
+    out: list[Transport] = []
+    try:
+        for i in range(n):
+            if spec == "pty":
+                out.append(open_transport("pty://" + (link_path(link, i, n) if link else "")))
+            elif spec == "tcp":
+                out.append(open_transport(f"tcp://{host}:{port + i if port else 0}"))
+            else:
+                out.append(open_transport("inproc://"))
+    except BaseException:
+        for tr in out:
+            tr.close()
+        raise
+    return out
+
+
+def link_path(pattern: str, i: int, n: int) -> str:
+    """The symlink path for robot ``i`` from a pattern like ``/tmp/khepera{i}``."""
+    if n > 1 and "{i}" not in pattern:
+        raise TransportError(f"link pattern {pattern!r} needs {{i}} (one link per robot)")
+    try:
+        return pattern.format(i=i)
+    except (KeyError, IndexError, ValueError) as err:
+        raise TransportError(f"bad link pattern {pattern!r}: only {{i}} may be used") from err

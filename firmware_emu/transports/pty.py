@@ -1,0 +1,217 @@
+"""A pseudo-terminal per robot: clients open the slave (``/dev/pts/N``) like a serial port.
+
+* Raw mode (no echo, no line editing, no CR/LF translation), so bytes pass unchanged.
+* Owner-only permissions (0600) on the slave device.
+* Optionally a stable symlink (e.g. ``/tmp/khepera0``) to the slave, removed on close.
+
+Reconnects: the server does not keep the slave open itself, and watches the slave with
+inotify. Every open of the slave (IN_OPEN, queued by the kernel before the client can
+write a byte) is a *client change*: the server drops any half-received line and any reply
+still pending for the old client. While no client has the slave open, reading the master
+fails with EIO (Linux's hang-up), so the transport stops selecting on it until the next
+open. Without inotify (not Linux) the transport instead probes a hung-up master every
+``PROBE_INTERVAL_S`` until a read answers EAGAIN or data; that cannot see a close and
+reopen quicker than the probe. The slave's termios settings survive close and reopen
+(the master keeps the pty). Limit: bytes that an old client wrote just before it closed
+and that the server had not read yet when a new client opened arrive after the reset;
+the new client's first command then gets an error reply (the driver flushes the line
+with a bare CR when it opens the port, as the real robot needs too).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import errno
+import os
+import struct
+import tty
+
+from firmware_emu.transports import (
+    NOTHING,
+    Received,
+    Transport,
+    TransportError,
+    read_nonblocking,
+    split_url,
+)
+
+PROBE_INTERVAL_S = 0.02  # without inotify: how often a hung-up pty is checked for a client
+_IN_OPEN = 0x20
+_IN_NONBLOCK = os.O_NONBLOCK
+_IN_CLOEXEC = os.O_CLOEXEC
+_EVENT = struct.Struct("iIII")  # wd, mask, cookie, len (then len bytes of name)
+
+
+def _libc() -> ctypes.CDLL | None:
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.inotify_init1  # noqa: B018 - probe the symbol
+        return libc
+    except (OSError, AttributeError):
+        return None
+
+
+_LIBC = _libc()
+
+
+def watch_opens(path: str) -> int | None:
+    """An inotify fd reporting every open of ``path``, or None where inotify is missing."""
+    if _LIBC is None:
+        return None
+    fd = _LIBC.inotify_init1(_IN_NONBLOCK | _IN_CLOEXEC)
+    if fd < 0:
+        return None
+    if _LIBC.inotify_add_watch(fd, os.fsencode(path), _IN_OPEN) < 0:
+        os.close(fd)
+        return None
+    return fd
+
+
+def count_opens(fd: int) -> int:
+    """Read pending inotify events from ``fd``; how many were opens."""
+    opens = 0
+    while data := read_nonblocking(fd):
+        off = 0
+        while off + _EVENT.size <= len(data):
+            _, mask, _, name_len = _EVENT.unpack_from(data, off)
+            off += _EVENT.size + name_len
+            opens += bool(mask & _IN_OPEN)
+    return opens
+
+
+class PtyTransport(Transport):
+    """Server side (master) of a pseudo-terminal; ``port`` is the slave's path."""
+
+    scheme = "pty"
+
+    def __init__(self, link: str | None = None) -> None:
+        super().__init__()
+        master, slave = os.openpty()
+        try:
+            tty.setraw(slave)
+            self.port = os.ttyname(slave)
+            os.chmod(self.port, 0o600)
+        finally:
+            os.close(slave)  # the client's open is the only one: its close is a hang-up
+        os.set_blocking(master, False)
+        self._master: int | None = master
+        self._connected = False
+        self._next_probe = 0.0
+        self._opens = watch_opens(self.port)
+        self.link = None
+        if link:
+            try:
+                make_link(link, self.port)
+            except BaseException:
+                self.close()
+                raise
+            self.link = link
+
+    @property
+    def connected(self) -> bool:
+        """Whether a client has the slave open (as of the last read or probe)."""
+        return self._connected
+
+    def read_fds(self) -> list[int]:
+        # The inotify fd first: the server handles fds in this order, so an open is seen
+        # before the new client's bytes.
+        fds = [self._opens] if self._opens is not None else []
+        if self._connected and self._master is not None:
+            fds.append(self._master)
+        return fds
+
+    def _read(self) -> Received | None:
+        """Read the master: Received, or None if the slave is closed (hang-up)."""
+        try:
+            data = read_nonblocking(self._master)
+        except OSError as err:
+            if err.errno == errno.EIO:
+                return None
+            raise
+        return Received(data or b"")
+
+    def on_readable(self, fd: int) -> Received:
+        if fd == self._opens:
+            if not count_opens(fd):
+                return NOTHING
+            self._connected = True
+            self._discard_output()
+            return Received(b"", client_changed=True)
+        got = self._read()
+        if got is None:
+            self._connected = False
+            self._discard_output()
+            return Received(b"", client_changed=True)
+        return got
+
+    def probe_in(self, wall: float) -> float | None:
+        if self._connected or self._master is None or self._opens is not None:
+            return None
+        return max(0.0, self._next_probe - wall)
+
+    def probe(self, wall: float) -> Received:
+        if self._connected or self._master is None or self._opens is not None:
+            return NOTHING
+        if wall < self._next_probe:
+            return NOTHING
+        self._next_probe = wall + PROBE_INTERVAL_S
+        got = self._read()
+        if got is None:
+            return NOTHING
+        self._connected = True
+        got.client_changed = True
+        return got
+
+    def _output_fd(self) -> int | None:
+        return self._master if self._connected else None
+
+    def _write_some(self, data: bytes | bytearray) -> int:
+        try:
+            return os.write(self._master, data)
+        except BlockingIOError:
+            return 0
+        except OSError as err:
+            if err.errno == errno.EIO:
+                self._connected = False
+            raise
+
+    def close(self) -> None:
+        if self.link:
+            remove_link(self.link, self.port)
+            self.link = None
+        if self._master is not None:
+            os.close(self._master)
+            self._master = None
+        if self._opens is not None:
+            os.close(self._opens)
+            self._opens = None
+        self._connected = False
+
+
+def make_link(path: str, target: str) -> None:
+    """Point the symlink ``path`` at ``target``, replacing a stale symlink (never a file)."""
+    if os.path.lexists(path) and not os.path.islink(path):
+        raise TransportError(f"cannot link {path} -> {target}: {path} exists and is not a symlink")
+    tmp = f"{path}.{os.getpid()}.tmp"
+    try:
+        os.symlink(target, tmp)
+        os.replace(tmp, path)
+    except OSError as err:
+        if os.path.lexists(tmp):
+            os.unlink(tmp)
+        raise TransportError(f"cannot link {path} -> {target}: {err.strerror}") from None
+
+
+def remove_link(path: str, target: str) -> None:
+    """Remove the symlink ``path`` if it still points at ``target`` (another run may own it)."""
+    try:
+        if os.path.islink(path) and os.readlink(path) == target:
+            os.unlink(path)
+    except OSError:
+        pass
+
+
+def from_url(url: str) -> PtyTransport:
+    """``pty://`` or ``pty:///path/of/link``."""
+    _, _, _, path = split_url(url)
+    return PtyTransport(link=path or None)
