@@ -29,9 +29,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--seconds", type=float, default=10.0, help="simulated seconds (default 10)"
     )
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    add_planned_arguments(parser)
     from khsim.recording.cli_options import add_record_arguments
 
     add_record_arguments(parser)
+
+
+def add_planned_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--planner`` and its options: plan and drive over serial (khsim.planned_run)."""
+    from khsim.commands.drive import ALGORITHMS, add_planner_arguments
+
+    group = parser.add_argument_group("planned run (instead of wandering)")
+    group.add_argument(
+        "--planner", choices=ALGORITHMS, default=None,
+        help="plan with this optimiser and drive the robots over emulated serial links",
+    )
+    group.add_argument(
+        "--fast", action="store_true", help="with --planner: in-process links instead of ptys"
+    )
+    group.add_argument("--baud", type=int, default=9600, help="with --planner: line speed")
+    group.add_argument("--json", action="store_true", help="with --planner: JSON lines")
+    add_planner_arguments(group, flag="--planner")
 
 
 def build_simulation(args: argparse.Namespace):
@@ -84,6 +102,10 @@ def print_summary(sim, stats: dict) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.planner is not None:
+        from khsim.planned_run import main as planned_main
+
+        return planned_main(args)
     from khsim.recording.cli_options import recording_for
 
     sim = build_simulation(args)

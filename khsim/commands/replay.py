@@ -1,0 +1,119 @@
+"""``khsim replay RUN.mcap``: summary, video, stills and resimulation of a recording."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+HELP = "summarise a recording; render it to video or stills; resimulate its serial commands"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("recording", help="an MCAP file written by khsim (finalised or not)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--video", metavar="OUT", help="render to OUT (.mp4 H.264 or .webm VP9)")
+    parser.add_argument("--stills", metavar="DIR", help="write PNG stills into DIR")
+    parser.add_argument(
+        "--stills-count",
+        type=int,
+        default=3,
+        help="stills at evenly spaced instants: initial, intermediate, final (default 3)",
+    )
+    parser.add_argument("--start", type=float, default=None, help="start of the time range, s")
+    parser.add_argument("--end", type=float, default=None, help="end of the time range, s")
+    parser.add_argument(
+        "--size",
+        default=None,
+        metavar="WxH",
+        help="image size (default 1280x720 for video, 1920x1080 for stills; max 3840x2160)",
+    )
+    parser.add_argument("--fps", type=float, default=30.0, help="video frame rate (default 30)")
+    parser.add_argument("--speed", type=float, default=1.0, help="playback speed-up (default 1)")
+    parser.add_argument("--view", choices=("2d", "3d"), default="2d", help="2d top-down or 3d view")
+    parser.add_argument(
+        "--preset",
+        default="ultrafast",
+        help="x264 preset (default ultrafast: >= 60 fps at 1080p; veryfast: 4x smaller files)",
+    )
+    parser.add_argument(
+        "--resimulate",
+        action="store_true",
+        help="feed the recorded serial commands into a fresh simulator; report divergence",
+    )
+    parser.add_argument(
+        "--scenario", default=None, help="scenario for recordings without one attached (e.g. taps)"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def parse_size(text: str | None, default: tuple[int, int]) -> tuple[int, int]:
+    """``"1920x1080"`` -> (1920, 1080), checked against 16x16 .. 3840x2160."""
+    from khsim.errors import KhsimError
+
+    if text is None:
+        return default
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise KhsimError(f"--size {text!r}: expected WIDTHxHEIGHT, e.g. 1920x1080") from None
+    if not (16 <= w <= 3840 and 16 <= h <= 2160):
+        raise KhsimError(f"--size {text}: must be between 16x16 and 3840x2160")
+    return w, h
+
+
+def main(args: argparse.Namespace) -> int:
+    from khsim import replay
+    from khsim.recording.reader import open_recording
+
+    rec = open_recording(args.recording)
+    summary = rec.summary()
+    out: dict = {"summary": summary}
+    if args.video:
+        w, h = parse_size(args.size, (1280, 720))
+        out["video"] = {
+            "path": args.video,
+            "frames": replay.write_video(
+                rec,
+                args.video,
+                width=w,
+                height=h,
+                fps=args.fps,
+                speed=args.speed,
+                start=args.start,
+                end=args.end,
+                view=args.view,
+                preset=args.preset,
+                progress=not args.no_progress and not args.json,
+            ),
+        }
+    if args.stills:
+        w, h = parse_size(args.size, (1920, 1080))
+        paths = replay.write_stills(
+            rec,
+            args.stills,
+            count=args.stills_count,
+            width=w,
+            height=h,
+            start=args.start,
+            end=args.end,
+            view=args.view,
+        )
+        out["stills"] = [str(p) for p in paths]
+    if args.resimulate:
+        scenario = None
+        if args.scenario:
+            from khsim.scenario import load_scenario
+
+            scenario = load_scenario(args.scenario)
+        out["resimulation"] = replay.resimulate(rec, scenario)
+    if args.json:
+        print(json.dumps(out if len(out) > 1 else summary, indent=1))
+        return 0
+    print(replay.format_summary(summary))
+    if "video" in out:
+        print(f"video      {out['video']['path']} ({out['video']['frames']} frames)")
+    for p in out.get("stills", []):
+        print(f"still      {p}")
+    if "resimulation" in out:
+        print(replay.format_divergence(out["resimulation"]))
+    return 0

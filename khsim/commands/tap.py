@@ -1,0 +1,72 @@
+"""``khsim tap --device DEV --record PATH``: record the serial traffic of a real robot."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+HELP = "open a pty that forwards to a real robot's serial device and record every exchange"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--device", required=True, help="the robot's device, e.g. /dev/ttyUSB0 (or a pyserial URL)"
+    )
+    parser.add_argument("--baud", type=int, default=9600, help="baud rate (default 9600)")
+    parser.add_argument("--link", default=None, help="also make this symlink to the tap's pty")
+    parser.add_argument(
+        "--record",
+        default=None,
+        metavar="PATH",
+        help="MCAP file (default recordings/tap-<UTC timestamp>.mcap)",
+    )
+    parser.add_argument(
+        "--scenario",
+        default=None,
+        help="attach this scenario (lets `replay --resimulate` compare with the simulator)",
+    )
+    parser.add_argument("--robot-id", type=int, default=0, help="robot id recorded for this link")
+    parser.add_argument("--seconds", type=float, default=None, help="stop after this many seconds")
+
+
+def main(args: argparse.Namespace) -> int:
+    from khsim.recording.writer import Recorder, default_recording_path, interrupt_on_sigterm
+    from khsim.tap import SerialTap, open_device
+
+    scenario = None
+    if args.scenario:
+        from khsim.scenario import load_scenario
+
+        scenario = load_scenario(args.scenario)
+    open_device(args.device, args.baud).close()  # fail early, before creating a file
+    path = args.record or default_recording_path(f"{scenario.name}-tap" if scenario else "tap")
+    with (
+        interrupt_on_sigterm(),
+        Recorder(
+            path,
+            scenario,
+            clock_mode="tap",
+            baud=args.baud,
+            extra_metadata={"device": args.device, "robot_id": str(args.robot_id)},
+        ) as rec,
+    ):
+        tap = SerialTap(args.device, args.baud, rec, link=args.link, robot_id=args.robot_id)
+        try:
+            print(
+                f"tap: {tap.port}"
+                + (f" (link {args.link})" if args.link else "")
+                + f" <-> {args.device} at {args.baud} baud; recording to {path}",
+                flush=True,
+            )
+            deadline = None if args.seconds is None else time.monotonic() + args.seconds
+            tap.start()
+            try:
+                while deadline is None or time.monotonic() < deadline:
+                    time.sleep(0.1)
+            except KeyboardInterrupt:
+                print("tap: stopping", file=sys.stderr)
+        finally:
+            tap.close()
+        print(f"tap: {tap.bytes_rx} bytes to the robot, {tap.bytes_tx} from it; wrote {path}")
+    return 0

@@ -1,0 +1,251 @@
+"""Builders of Foxglove well-known messages (as JSON-ready dicts) from khsim objects.
+
+Foxglove works in metres; khsim in millimetres. Everything here converts. The table
+frame is ``world`` (origin at the table's lower-left corner, z up); robot ``i`` is the
+frame ``robot<i>``, moved by ``/tf``; the robot bodies in ``/scene`` are locked to their
+frames, so Foxglove's 3D panel shows them moving with no set-up.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from khsim.body import BODY_HEIGHT_MM, BODY_RADIUS_MM
+from khsim.render.palette import robot_color_rgb
+from khsim.scenario import Scenario
+
+JSON = dict[str, Any]
+MM = 0.001  # metres per millimetre
+WORLD = "world"
+WALL_THICKNESS_MM = 10.0
+WALL_HEIGHT_MM = 50.0
+
+_IDENTITY_Q = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+_ORIGIN = {"x": 0.0, "y": 0.0, "z": 0.0}
+
+
+def stamp(t: float) -> JSON:
+    """``{sec, nsec}`` of a non-negative time in seconds."""
+    ns = time_ns(t)
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def time_ns(t: float) -> int:
+    """Seconds to integer nanoseconds (rounded; negative times clamp to 0)."""
+    return max(0, int(round(t * 1e9)))
+
+
+def robot_frame(robot_id: int) -> str:
+    return f"robot{robot_id}"
+
+
+def yaw_quaternion(heading_rad: float) -> JSON:
+    half = 0.5 * heading_rad
+    return {"x": 0.0, "y": 0.0, "z": math.sin(half), "w": math.cos(half)}
+
+
+def heading_from_quaternion(q: JSON) -> float:
+    """Yaw of a quaternion (rotation about z), radians."""
+    return 2.0 * math.atan2(q["z"], q["w"])
+
+
+def color(rgb: tuple[float, float, float], a: float = 1.0) -> JSON:
+    return {"r": rgb[0], "g": rgb[1], "b": rgb[2], "a": a}
+
+
+def pose(x_mm: float, y_mm: float, z_mm: float = 0.0, heading_rad: float = 0.0) -> JSON:
+    return {
+        "position": {"x": x_mm * MM, "y": y_mm * MM, "z": z_mm * MM},
+        "orientation": yaw_quaternion(heading_rad) if heading_rad else dict(_IDENTITY_Q),
+    }
+
+
+def frame_transforms(t: float, ids: list[int], poses: list[tuple[float, float, float]]) -> JSON:
+    """``foxglove.FrameTransforms``: ``world`` -> ``robot<i>`` for every robot."""
+    ts = stamp(t)
+    return {
+        "transforms": [
+            {
+                "timestamp": ts,
+                "parent_frame_id": WORLD,
+                "child_frame_id": robot_frame(i),
+                "translation": {"x": x * MM, "y": y * MM, "z": 0.0},
+                "rotation": yaw_quaternion(h),
+            }
+            for i, (x, y, h) in zip(ids, poses, strict=True)
+        ]
+    }
+
+
+def log(t: float, level: int, message: str, name: str, file: str = "", line: int = 0) -> JSON:
+    """``foxglove.Log``. ``level``: 1 DEBUG, 2 INFO, 3 WARNING, 4 ERROR, 5 FATAL."""
+    return {
+        "timestamp": stamp(t),
+        "level": int(level),
+        "message": message,
+        "name": name,
+        "file": file,
+        "line": max(0, int(line)),
+    }
+
+
+def _entity(t: float, entity_id: str, frame_id: str = WORLD, **primitives: list[JSON]) -> JSON:
+    entity: JSON = {
+        "timestamp": stamp(t),
+        "frame_id": frame_id,
+        "id": entity_id,
+        "lifetime": {"sec": 0, "nsec": 0},
+        "frame_locked": frame_id != WORLD,
+        "metadata": [],
+    }
+    for kind in ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts"):
+        entity[kind] = primitives.get(kind, [])
+    entity["models"] = []
+    return entity
+
+
+def _line(points_mm: list[tuple[float, float, float]], rgb, thickness_m: float, loop: bool) -> JSON:
+    return {
+        "type": 1 if loop else 0,
+        "pose": {"position": dict(_ORIGIN), "orientation": dict(_IDENTITY_Q)},
+        "thickness": thickness_m,
+        "scale_invariant": False,
+        "points": [{"x": x * MM, "y": y * MM, "z": z * MM} for x, y, z in points_mm],
+        "color": color(rgb),
+        "colors": [],
+        "indices": [],
+    }
+
+
+def _prism_triangles(polygon: tuple[tuple[float, float], ...], height_mm: float) -> list[JSON]:
+    """Side walls and a fan-triangulated top of an extruded polygon (convex or star-shaped)."""
+    pts: list[JSON] = []
+    n = len(polygon)
+    for k in range(n):
+        (x0, y0), (x1, y1) = polygon[k], polygon[(k + 1) % n]
+        quad = [(x0, y0, 0), (x1, y1, 0), (x1, y1, height_mm), (x0, y0, height_mm)]
+        for a, b, c in ((0, 1, 2), (0, 2, 3)):
+            pts.extend(
+                {"x": p[0] * MM, "y": p[1] * MM, "z": p[2] * MM}
+                for p in (quad[a], quad[b], quad[c])
+            )
+    for k in range(1, n - 1):
+        for x, y in (polygon[0], polygon[k], polygon[k + 1]):
+            pts.append({"x": x * MM, "y": y * MM, "z": height_mm * MM})
+    return [
+        {
+            "pose": {"position": dict(_ORIGIN), "orientation": dict(_IDENTITY_Q)},
+            "points": pts,
+            "color": color((0.45, 0.42, 0.40)),
+            "colors": [],
+            "indices": [],
+        }
+    ]
+
+
+def _walls(scenario: Scenario) -> list[JSON]:
+    w, h, t, z = scenario.width, scenario.height, WALL_THICKNESS_MM, WALL_HEIGHT_MM
+    boxes = [  # centre x, centre y, size x, size y
+        (w / 2, -t / 2, w + 2 * t, t),
+        (w / 2, h + t / 2, w + 2 * t, t),
+        (-t / 2, h / 2, t, h),
+        (w + t / 2, h / 2, t, h),
+    ]
+    return [
+        {
+            "pose": pose(cx, cy, z / 2),
+            "size": {"x": sx * MM, "y": sy * MM, "z": z * MM},
+            "color": color((0.30, 0.30, 0.34)),
+        }
+        for cx, cy, sx, sy in boxes
+    ]
+
+
+def scene_update(scenario: Scenario, t: float = 0.0) -> JSON:
+    """``foxglove.SceneUpdate`` with the table, walls, obstacles, goals and robot bodies."""
+    w, h = scenario.width, scenario.height
+    entities = [
+        _entity(
+            t,
+            "table",
+            cubes=[
+                {
+                    "pose": pose(w / 2, h / 2, -1.0),
+                    "size": {"x": w * MM, "y": h * MM, "z": 0.002},
+                    "color": color((0.93, 0.91, 0.86)),
+                }
+            ]
+            + _walls(scenario),
+        )
+    ]
+    for k, obstacle in enumerate(scenario.obstacles):
+        entities.append(
+            _entity(
+                t, f"obstacle{k}", triangles=_prism_triangles(obstacle.polygon, obstacle.height)
+            )
+        )
+    for i, spec in enumerate(scenario.robots):
+        rgb = robot_color_rgb(i)
+        body = {
+            "pose": pose(0.0, 0.0, BODY_HEIGHT_MM / 2),
+            "size": {
+                "x": 2 * BODY_RADIUS_MM * MM,
+                "y": 2 * BODY_RADIUS_MM * MM,
+                "z": BODY_HEIGHT_MM * MM,
+            },
+            "bottom_scale": 1.0,
+            "top_scale": 1.0,
+            "color": color(rgb),
+        }
+        arrow = {
+            "pose": pose(0.0, 0.0, BODY_HEIGHT_MM + 2.0),
+            "shaft_length": 0.8 * BODY_RADIUS_MM * MM,
+            "shaft_diameter": 0.006,
+            "head_length": 0.012,
+            "head_diameter": 0.014,
+            "color": color((1.0, 1.0, 1.0)),
+        }
+        label = {
+            "pose": pose(0.0, 0.0, BODY_HEIGHT_MM + 20.0),
+            "billboard": True,
+            "font_size": 14.0,
+            "scale_invariant": True,
+            "color": color((0.1, 0.1, 0.1)),
+            "text": f"R{i}",
+        }
+        entities.append(
+            _entity(
+                t, robot_frame(i), robot_frame(i), cylinders=[body], arrows=[arrow], texts=[label]
+            )
+        )
+        if spec.goal is not None:
+            gx, gy = spec.goal
+            goal = {
+                "pose": pose(gx, gy, 5.0),
+                "size": {"x": 0.02, "y": 0.02, "z": 0.01},
+                "bottom_scale": 1.0,
+                "top_scale": 0.0,
+                "color": color(rgb, 0.8),
+            }
+            entities.append(_entity(t, f"goal{i}", cylinders=[goal]))
+    return {"deletions": [], "entities": entities}
+
+
+def waypoint_markers(t: float, robot_id: int, path_mm: list[tuple[float, float]]) -> JSON:
+    """``foxglove.SceneUpdate`` replacing robot ``robot_id``'s drawn waypoint path."""
+    rgb = robot_color_rgb(robot_id)
+    points = [(x, y, 3.0) for x, y in path_mm]
+    lines = [_line(points, rgb, 0.004, loop=False)] if len(points) >= 2 else []
+    spheres = [
+        {
+            "pose": pose(x, y, 3.0),
+            "size": {"x": 0.01, "y": 0.01, "z": 0.01},
+            "color": color(rgb),
+        }
+        for x, y, _ in points
+    ]
+    return {
+        "deletions": [],
+        "entities": [_entity(t, f"waypoints{robot_id}", lines=lines, spheres=spheres)],
+    }

@@ -1,0 +1,142 @@
+"""Sampling a running simulation into recorded messages.
+
+A :class:`SimProbe` hooks the simulation's 10 ms control tick and, every ``k``-th tick,
+publishes the robots' poses (``/tf``), sensors and wheel state to its
+sinks (a :class:`~khsim.recording.writer.Recorder`, a live video renderer, ...). Rates
+are whole numbers of control ticks counted from t = 0, so the instants sampled are
+deterministic.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable
+from typing import Any
+
+from khsim.body import CONTROL_DT
+from khsim.recording import foxglove
+
+JSON = dict[str, Any]
+Sink = Callable[[str, JSON, float], None]
+
+
+def _every(hz: float) -> int:
+    """Control ticks between samples at ``hz`` (0 disables the stream)."""
+    return 0 if hz <= 0 else max(1, round(1.0 / (hz * CONTROL_DT)))
+
+
+class SimProbe:
+    """Publishes a simulation's robot state at fixed rates to ``sinks``.
+
+    ``sim`` is a :class:`khsim.simulation.Simulation` (its ``poses()``,
+    ``proximity_array()`` and ``ambient_array()`` are read in one call each) or anything
+    with ``robots`` whose items have ``pose``, ``encoders``, ``wheel_speeds``,
+    ``proximity()`` and ``ambient()``. Sensor streams start at the first sensing tick and
+    are off for a simulation built with ``sensing=False`` (reading them would sense on
+    demand and so change the run being recorded).
+    """
+
+    def __init__(
+        self,
+        sim: Any,
+        sinks: list[Sink],
+        *,
+        pose_hz: float = 50.0,
+        sensor_hz: float = 25.0,
+        ambient_hz: float = 5.0,
+    ) -> None:
+        self.sim = sim
+        self.robots = list(sim.robots)
+        self.ids = list(range(len(self.robots)))
+        self.sinks = list(sinks)
+        sensing = bool(getattr(sim, "sensing", True))
+        self._pose_every = _every(pose_hz)
+        self._sensor_every = _every(sensor_hz) if sensing else 0
+        self._ambient_every = _every(ambient_hz) if sensing else 0
+        self.active = True
+        self._sim_poses = getattr(sim, "poses", None)
+        self._sim_prox = getattr(sim, "proximity_array", None)
+        self._sim_amb = getattr(sim, "ambient_array", None)
+
+    def attach(self) -> SimProbe:
+        """Register on the simulation's control tick (``sim.add_tick_callback``)."""
+        self.sim.add_tick_callback(self.on_tick)
+        return self
+
+    def detach(self) -> None:
+        """Stop sampling (and unregister when the simulation allows it)."""
+        self.active = False
+        remove = getattr(self.sim, "remove_tick_callback", None)
+        if remove is not None:
+            with contextlib.suppress(ValueError):
+                remove(self.on_tick)
+
+    def on_tick(self, sim_time: float) -> None:
+        """The tick callback: samples whatever streams are due at ``sim_time``."""
+        if not self.active:
+            return
+        tick = round(sim_time / CONTROL_DT)
+        sensed = tick > 0  # nothing is sensed before the first tick's sensing step
+        self.sample(
+            sim_time,
+            poses=bool(self._pose_every) and tick % self._pose_every == 0,
+            sensors=sensed and bool(self._sensor_every) and tick % self._sensor_every == 0,
+            ambient=sensed and bool(self._ambient_every) and tick % self._ambient_every == 0,
+        )
+
+    def sample(
+        self, t: float, *, poses: bool = True, sensors: bool = True, ambient: bool = True
+    ) -> None:
+        """Publish the selected streams now, stamped ``t`` (e.g. once more at the end)."""
+        sensors = sensors and bool(self._sensor_every)
+        ambient = ambient and bool(self._ambient_every)
+        if poses:
+            self._publish_poses(t)
+        if sensors:
+            self._publish_sensors(t)
+        if ambient:
+            self._publish("/robots/ambient", self._readings(t, self._ambient()), t)
+
+    def _publish(self, topic: str, message: JSON, t: float) -> None:
+        for sink in self.sinks:
+            sink(topic, message, t)
+
+    def _poses(self) -> list[list[float]]:
+        if self._sim_poses is not None:
+            return self._sim_poses().tolist()
+        return [list(r.pose) for r in self.robots]
+
+    def _proximity(self) -> list[list[int]]:
+        if self._sim_prox is not None:
+            return self._sim_prox().tolist()
+        return [list(r.proximity()) for r in self.robots]
+
+    def _ambient(self) -> list[list[int]]:
+        if self._sim_amb is not None:
+            return self._sim_amb().tolist()
+        return [list(r.ambient()) for r in self.robots]
+
+    def _pairs(self, array_method: str, robot_attr: str, kind: type) -> tuple[list, list]:
+        """(left list, right list) from ``sim.<array_method>()`` or each robot's attribute."""
+        method = getattr(self.sim, array_method, None)
+        if method is not None:
+            a = method()
+            return a[:, 0].tolist(), a[:, 1].tolist()
+        pairs = [getattr(r, robot_attr) for r in self.robots]
+        return [kind(p[0]) for p in pairs], [kind(p[1]) for p in pairs]
+
+    def _publish_poses(self, t: float) -> None:
+        self._publish("/tf", foxglove.frame_transforms(t, self.ids, self._poses()), t)
+
+    def _readings(self, t: float, values: list[list[int]]) -> JSON:
+        return {"timestamp": foxglove.stamp(t), "robots": self.ids, "values": values}
+
+    def _publish_sensors(self, t: float) -> None:
+        stamp = foxglove.stamp(t)
+        self._publish("/robots/proximity", self._readings(t, self._proximity()), t)
+        left, right = self._pairs("encoders_array", "encoders", int)
+        message = {"timestamp": stamp, "robots": self.ids, "left": left, "right": right}
+        self._publish("/robots/encoders", message, t)
+        sl, sr = self._pairs("wheel_speeds_array", "wheel_speeds", float)
+        message = {"timestamp": stamp, "robots": self.ids, "left_mm_s": sl, "right_mm_s": sr}
+        self._publish("/robots/wheel_speeds", message, t)

@@ -1,0 +1,35 @@
+"""Robot colours by id, shared by the 2D view, the 3D view and the Foxglove scene."""
+
+from __future__ import annotations
+
+import colorsys
+
+# Tableau 10, in RGB 0..1: distinct and readable on a light table.
+_BASE = (
+    (0.122, 0.467, 0.706),
+    (1.000, 0.498, 0.055),
+    (0.173, 0.627, 0.173),
+    (0.839, 0.153, 0.157),
+    (0.580, 0.404, 0.741),
+    (0.549, 0.337, 0.294),
+    (0.890, 0.467, 0.761),
+    (0.498, 0.498, 0.498),
+    (0.737, 0.741, 0.133),
+    (0.090, 0.745, 0.812),
+)
+_GOLDEN = 0.618033988749895
+
+
+def robot_color_rgb(robot_id: int) -> tuple[float, float, float]:
+    """RGB in 0..1 for robot ``robot_id``: Tableau 10 first, then golden-ratio hues."""
+    if robot_id < len(_BASE):
+        return _BASE[robot_id]
+    hue = (robot_id * _GOLDEN) % 1.0
+    r, g, b = colorsys.hsv_to_rgb(hue, 0.65, 0.85)
+    return (r, g, b)
+
+
+def robot_color_bgr(robot_id: int) -> tuple[int, int, int]:
+    """OpenCV BGR 0..255 for robot ``robot_id``."""
+    r, g, b = robot_color_rgb(robot_id)
+    return (int(round(b * 255)), int(round(g * 255)), int(round(r * 255)))

@@ -1,0 +1,339 @@
+"""Playback of recordings: summaries, videos, stills and resimulation.
+
+Everything here reads a :class:`khsim.recording.reader.Recording` and reuses the live
+path: frames come from :class:`khsim.render.frame.FrameBuilder` fed with the recorded
+messages, videos from :class:`khsim.render.movie.MovieMaker`.
+
+Resimulation feeds the recorded serial commands (``/serial`` rx) into a fresh
+simulation of the recorded scenario and seed, through fresh ``Firmware`` instances, each
+at the control tick it originally reached the firmware (the server feeds bytes when the
+simulation has done ``floor(t_sim / 10 ms)`` ticks, on both clocks), and compares the
+poses with the recorded ``/tf`` at the same ticks (in the file's own metres and
+quaternions, converting the fresh poses the same way, so equal poses compare exactly
+equal), and the replies with the
+recorded ones. A deterministic simulated run gives zero divergence; for a tapped real
+run (no recorded poses) the replies' numbers (e.g. encoder counts) give the sim-to-real gap.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from khsim.body import CONTROL_DT, MM_PER_PULSE
+from khsim.errors import KhsimError
+from khsim.recording import foxglove
+from khsim.recording.reader import Recording
+from khsim.render.frame import Frame, FrameBuilder
+from khsim.scenario import Scenario
+
+JSON = dict[str, Any]
+FRAME_TOPICS = ("/tf", "/robots/proximity", "/planner/steps")
+_NUMBER = re.compile(rb"-?\d+")
+
+
+class ReplayError(KhsimError):
+    """The recording cannot be played back as asked."""
+
+
+def _scenario(rec: Recording, override: Scenario | None = None) -> Scenario:
+    scenario = override or rec.scenario
+    if scenario is None:
+        raise ReplayError(f"{rec.path}: no scenario attached; pass --scenario")
+    return scenario
+
+
+def time_range(rec: Recording, start: float | None, end: float | None) -> tuple[float, float]:
+    """The ``[start, end]`` actually covered by the recording (seconds)."""
+    duration = rec.summary()["duration_s"]
+    s = max(0.0, start or 0.0)
+    e = duration if end is None else min(end, duration)
+    if e < s:
+        raise ReplayError(f"empty time range: start {s:g} s is after end {e:g} s")
+    return s, e
+
+
+def format_summary(summary: JSON) -> str:
+    """The human-readable summary ``khsim replay`` prints."""
+    lines = [
+        f"recording  {summary['path']}"
+        + ("" if summary["complete"] else "  (truncated: no footer)"),
+        f"scenario   {summary['scenario']}  ({summary['robots']} robots, seed {summary['seed']}, "
+        f"clock {summary['clock_mode'] or '-'}, baud {summary['baud'] or '-'})",
+        f"duration   {summary['duration_s']:.2f} s simulated, {summary['sim_steps']} control steps, "
+        f"{summary['planner_steps']} planner steps, status {summary['status']}",
+        "messages   " + ", ".join(f"{k} {v}" for k, v in summary["messages"].items()),
+    ]
+    metrics = summary.get("metrics")
+    if metrics:
+        lines.append(
+            "metrics    " + ", ".join(f"{k} {_fmt(v)}" for k, v in metrics["summary"].items())
+        )
+        for row in metrics["per_robot"]:
+            rest = ", ".join(f"{k} {_fmt(v)}" for k, v in row.items() if k != "robot")
+            lines.append(f"  robot {row['robot']}: {rest}")
+    return "\n".join(lines)
+
+
+def _fmt(v: Any) -> str:
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+# ---------------------------------------------------------------- frames
+
+
+def frames_at(
+    rec: Recording, times: list[float], scenario: Scenario | None = None
+) -> Iterator[Frame]:
+    """One frame per instant in ``times`` (ascending), each showing the state then."""
+    builder = FrameBuilder(_scenario(rec, scenario))
+    pending = sorted(times)
+    k = 0
+    for m in rec.messages(FRAME_TOPICS):
+        while k < len(pending) and pending[k] < m.t - 1e-9:
+            yield builder.frame(pending[k]).copy()
+            k += 1
+        builder.apply(m.topic, m.data, m.t)
+    while k < len(pending):
+        yield builder.frame(pending[k]).copy()
+        k += 1
+
+
+def write_stills(
+    rec: Recording,
+    out_dir: str | Path,
+    *,
+    count: int = 3,
+    width: int = 1920,
+    height: int = 1080,
+    start: float | None = None,
+    end: float | None = None,
+    view: str = "2d",
+) -> list[Path]:
+    """PNG stills at ``count`` evenly spaced instants (initial, intermediate, final)."""
+    import cv2
+
+    from khsim.render.movie import make_renderer
+
+    if count < 1:
+        raise ReplayError("--stills-count must be at least 1")
+    s, e = time_range(rec, start, end)
+    times = [s] if count == 1 else list(np.linspace(s, e, count))
+    scenario = _scenario(rec)
+    renderer = make_renderer(scenario, width, height, view)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for k, frame in enumerate(frames_at(rec, times)):
+        label = "initial" if k == 0 else "final" if k == len(times) - 1 else f"step{frame.step}"
+        path = out / f"{scenario.name}-{k:02d}-{label}.png"
+        if not cv2.imwrite(str(path), renderer.render(frame)):
+            raise ReplayError(f"{path}: cannot write PNG")
+        paths.append(path)
+    return paths
+
+
+def write_video(
+    rec: Recording,
+    out: str | Path,
+    *,
+    width: int = 1280,
+    height: int = 720,
+    fps: float = 30.0,
+    speed: float = 1.0,
+    start: float | None = None,
+    end: float | None = None,
+    view: str = "2d",
+    preset: str = "ultrafast",
+    progress: bool = True,
+) -> int:
+    """Render the recording (or ``[start, end]`` of it) into ``out``; returns frames."""
+    from khsim.render.movie import MovieMaker
+
+    if fps <= 0 or speed <= 0:
+        raise ReplayError("--fps and --speed must be positive")
+    s, e = time_range(rec, start, end)
+    total = int(math.floor((e - s) * fps / speed + 1e-9)) + 1
+    maker = MovieMaker(
+        _scenario(rec),
+        out,
+        width,
+        height,
+        fps=fps,
+        speed=speed,
+        start=s,
+        end=e,
+        view=view,
+        preset=preset,
+        progress=progress,
+        total_frames=total,
+    )
+    for m in rec.messages(FRAME_TOPICS):
+        maker(m.topic, m.data, m.t)
+    return maker.close(e)
+
+
+# ---------------------------------------------------------------- resimulation
+
+
+@dataclass
+class _Recorded:
+    rx: list[tuple[int, int, int, bytes]]  # (tick, order, robot, data)
+    poses: list[tuple[int, np.ndarray]]  # (tick, (n, 3)): x_m, y_m, heading_rad as in /tf
+    tx: dict[int, bytes]
+
+
+def _collect(rec: Recording) -> _Recorded:
+    import base64
+
+    rx: list[tuple[int, int, int, bytes]] = []
+    poses: list[tuple[int, np.ndarray]] = []
+    tx: dict[int, bytes] = {}
+    for k, m in enumerate(rec.messages(["/serial", "/tf"])):
+        if m.topic == "/serial":
+            data = base64.b64decode(m.data["data_base64"])
+            robot = int(m.data["robot"])
+            if m.data["direction"] == "rx":
+                tick = int(math.floor(float(m.data["t_sim"]) / CONTROL_DT + 1e-6))
+                rx.append((tick, k, robot, data))
+            else:
+                tx[robot] = tx.get(robot, b"") + data
+        else:
+            poses.append((int(round(m.t / CONTROL_DT)), _tf_poses(m.data)))
+    rx.sort()
+    poses.sort(key=lambda p: p[0])
+    return _Recorded(rx, poses, tx)
+
+
+def _tf_poses(message: JSON) -> np.ndarray:
+    """``/tf`` robot frames as rows (x_m, y_m, heading_rad), indexed by robot id."""
+    rows: dict[int, tuple[float, float, float]] = {}
+    for tf in message["transforms"]:
+        if tf["child_frame_id"].startswith("robot"):
+            q = tf["rotation"]
+            rows[int(tf["child_frame_id"][5:])] = (
+                tf["translation"]["x"],
+                tf["translation"]["y"],
+                foxglove.heading_from_quaternion(q),
+            )
+    arr = np.full((max(rows) + 1 if rows else 0, 3), np.nan)
+    for i, row in rows.items():
+        arr[i] = row
+    return arr
+
+
+def _as_recorded(poses: np.ndarray, t: float) -> np.ndarray:
+    """Fresh poses through the same conversion the recorder applies (mm -> /tf -> rows)."""
+    return _tf_poses(foxglove.frame_transforms(t, list(range(len(poses))), poses.tolist()))
+
+
+def resimulate(rec: Recording, scenario: Scenario | None = None, seed: int | None = None) -> JSON:
+    """Replay the recorded serial commands into a fresh simulation; divergence per robot."""
+    from firmware_emu.firmware import Firmware
+    from khsim.simulation import Simulation
+
+    scenario = _scenario(rec, scenario)
+    seed = rec.seed if seed is None else seed
+    data = _collect(rec)
+    if not data.rx:
+        raise ReplayError(
+            f"{rec.path}: no serial commands recorded (/serial rx): nothing to resimulate"
+        )
+    sensing = rec.run_info.get("sensing", "True") != "False"
+    n = len(scenario.robots)
+    err_pos = np.zeros(n)
+    err_head = np.zeros(n)
+    final_pos = np.full(n, np.nan)
+    samples = 0
+    replies: dict[int, bytes] = {i: b"" for i in range(n)}
+    with Simulation(scenario, seed=seed or 0, sensing=sensing) as sim:
+        fws = [Firmware(r, robot_id=i) for i, r in enumerate(sim.robots)]
+        for fw in fws:
+            sim.add_tick_callback(fw.tick)
+        events = [(t, 0, None, arr) for t, arr in data.poses]
+        events += [(t, 1, (robot, payload), None) for t, _, robot, payload in data.rx]
+        events.sort(key=lambda e: (e[0], e[1]))
+        for tick, kind, feed, recorded in events:
+            if tick > sim.ticks:
+                sim.step((tick - sim.ticks) * CONTROL_DT)
+            if kind == 0:
+                now = _as_recorded(sim.poses(), sim.time)
+                m = min(len(now), len(recorded))
+                d = 1000.0 * np.hypot(*(now[:m, :2] - recorded[:m, :2]).T)
+                dh = np.abs(np.angle(np.exp(1j * (now[:m, 2] - recorded[:m, 2]))))
+                err_pos[:m] = np.fmax(err_pos[:m], d)
+                err_head[:m] = np.fmax(err_head[:m], dh)
+                final_pos[:m] = d
+                samples += 1
+            else:
+                robot, payload = feed
+                if robot < n:
+                    replies[robot] += b"".join(fws[robot].feed(payload))
+        end_poses = sim.poses()
+    robots = []
+    for i in range(n):
+        robots.append({"robot": i, **_compare_replies(replies[i], data.tx.get(i, b""))})
+        if samples:
+            robots[-1].update(
+                max_position_error_mm=float(err_pos[i]),
+                final_position_error_mm=float(final_pos[i]),
+                max_heading_error_rad=float(err_head[i]),
+            )
+        robots[-1]["final_pose"] = [float(v) for v in end_poses[i]]
+    return {
+        "scenario": scenario.name,
+        "seed": seed,
+        "commands": len(data.rx),
+        "pose_samples": samples,
+        "max_position_error_mm": float(err_pos.max()) if samples and n else None,
+        "robots": robots,
+    }
+
+
+def _compare_replies(simulated: bytes, recorded: bytes) -> JSON:
+    """Reply lines compared in order; numeric gap of the encoder (``h``) replies in mm."""
+    sim_lines = [ln for ln in simulated.split(b"\r\n") if ln]
+    rec_lines = [ln for ln in recorded.split(b"\r\n") if ln]
+    compared = min(len(sim_lines), len(rec_lines))
+    identical = sum(a == b for a, b in zip(sim_lines, rec_lines, strict=False))
+    gap = 0.0
+    for a, b in zip(sim_lines, rec_lines, strict=False):
+        if a[:1] == b"h" and b[:1] == b"h":
+            na, nb = _NUMBER.findall(a), _NUMBER.findall(b)
+            if len(na) == len(nb):
+                gap = max(
+                    [
+                        gap,
+                        *(abs(int(x) - int(y)) * MM_PER_PULSE for x, y in zip(na, nb, strict=True)),
+                    ]
+                )
+    return {
+        "replies_recorded": len(rec_lines),
+        "replies_simulated": len(sim_lines),
+        "replies_identical": identical,
+        "replies_compared": compared,
+        "max_encoder_gap_mm": gap,
+    }
+
+
+def format_divergence(result: JSON) -> str:
+    lines = [
+        f"resimulated {result['commands']} serial commands of {result['scenario']} "
+        f"(seed {result['seed']}), {result['pose_samples']} pose samples compared"
+    ]
+    for r in result["robots"]:
+        line = f"  robot {r['robot']}: replies {r['replies_identical']}/{r['replies_compared']} identical"
+        if "max_position_error_mm" in r:
+            line += (
+                f", pose divergence max {r['max_position_error_mm']:.6g} mm, final "
+                f"{r['final_position_error_mm']:.6g} mm, heading max {r['max_heading_error_rad']:.3g} rad"
+            )
+        line += f", encoder gap {r['max_encoder_gap_mm']:.3g} mm"
+        lines.append(line)
+    return "\n".join(lines)
