@@ -1,0 +1,152 @@
+"""``khsim bench planner``: the vectorised planner against a plain-Python per-particle loop.
+
+Cases (``paper-table1``, 6 robots, N = 50 particles, T = 30 iterations, IPSO–IGSA):
+
+* ``step-<variant>``: mean wall time of one planning step for all robots (batched swarms);
+* ``run-<variant>``: one whole planning-only run to the goals (map preprocessing excluded,
+  reported separately as ``world``);
+* ``baseline-step``: the same hybrid update written as plain Python loops over robots,
+  particles and dimensions, calling the same fitness one candidate at a time; measured on
+  the first planning step of the same run. ``ratio`` = baseline / vectorised step.
+
+Timings come from one process on a shared machine; the ratio is what to compare.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+
+import numpy as np
+
+HELP = "planning step and whole-run timings vs a plain-Python per-particle baseline"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--baseline-steps", type=int, default=1, help="steps of the slow loop")
+
+
+def main(args: argparse.Namespace) -> int:
+    from khsim.body import BODY_RADIUS_MM
+    from khsim.scenario import load_scenario
+    from planner.experiments import STEP_MM
+    from planner.step_planner import PlannerConfig, PlanningWorld, StepPlanner
+
+    sc = load_scenario("paper-table1")
+    t0 = time.perf_counter()
+    world = PlanningWorld(sc, BODY_RADIUS_MM)
+    rows = [("world", time.perf_counter() - t0, None)]
+    step_time = {}
+    for variant in ("geodesic", "paper"):
+        cfg = PlannerConfig(variant=variant, radius=BODY_RADIUS_MM, step=STEP_MM)
+        pl = StepPlanner(sc, cfg, rng=args.seed, world=world)
+        t0 = time.perf_counter()
+        res = pl.run()
+        run_s = time.perf_counter() - t0
+        step_time[variant] = run_s / max(res.steps, 1)
+        rows.append((f"step-{variant}", step_time[variant], None))
+        rows.append((f"run-{variant}", run_s, None))
+    cfg = PlannerConfig(variant="geodesic", radius=BODY_RADIUS_MM, step=STEP_MM)
+    pl = StepPlanner(sc, cfg, rng=args.seed, world=world)
+    base = 0.0
+    for _ in range(args.baseline_steps):
+        base += _baseline_step(pl)
+    base /= args.baseline_steps
+    rows.append(("baseline-step", base, base / step_time["geodesic"]))
+    for case, seconds, ratio in rows:
+        if args.json:
+            print(json.dumps({"case": case, "seconds": seconds, "ratio": ratio}))
+        else:
+            extra = f"  ratio {ratio:.1f}x (baseline / vectorised)" if ratio else ""
+            print(f"{case:16s} {seconds * 1e3:10.2f} ms{extra}")
+    return 0
+
+
+def _baseline_step(planner) -> float:
+    """One planning step with the optimiser as nested Python loops (same equations)."""
+    from planner.fitness import StepFitness
+
+    idx = np.flatnonzero(planner._active())
+    pos = planner.pos
+    planned = pos + np.array([rb.last_move for rb in planner.robots])
+    others = np.stack([pos, planned], axis=1)
+    t0 = time.perf_counter()
+    pb = planner._problem(idx, others)
+    fit = StepFitness(pb, planner.cfg.fitness)
+    p = planner.opt
+    rng = planner.rng
+    moves = []
+    for b in range(len(idx)):
+        lo = [pb.centres[b, d] - pb.step[b] for d in range(2)]
+        hi = [pb.centres[b, d] + pb.step[b] for d in range(2)]
+
+        def f(x, b=b):
+            arr = np.zeros((len(idx), 1, 2))
+            arr[:] = pb.centres[:, None, :]
+            arr[b, 0] = x
+            return float(fit(arr)[b, 0])
+
+        moves.append(_hybrid_loop(f, lo, hi, p, rng))
+    seconds = time.perf_counter() - t0
+    del moves
+    return seconds
+
+
+def _hybrid_loop(f, lo, hi, p, rng) -> list[float]:
+    n, iters, dim = p.n_particles, p.iterations, len(lo)
+    x = [[lo[d] + rng.random() * (hi[d] - lo[d]) for d in range(dim)] for _ in range(n)]
+    v = [[0.0] * dim for _ in range(n)]
+    pbest = [xi[:] for xi in x]
+    pfit = [math.inf] * n
+    gbest, gfit = x[0][:], math.inf
+    frame = [p.gsa_frame / (hi[d] - lo[d]) for d in range(dim)]
+    for t in range(iters):
+        fit = [f(xi) for xi in x]
+        for i in range(n):
+            if fit[i] < pfit[i]:
+                pfit[i], pbest[i] = fit[i], x[i][:]
+            if pfit[i] < gfit:
+                gfit, gbest = pfit[i], pbest[i][:]
+        if t == iters - 1:
+            break
+        frac = t / iters
+        best, worst = min(fit), max(fit)
+        m = [1.0 if best == worst else (fi - worst) / (best - worst) for fi in fit]
+        total = sum(m)
+        mass = [mi / total for mi in m]
+        k = max(1, int(round(n - (n - p.k_final) * t / max(iters - 1, 1))))
+        heavy = sorted(range(n), key=lambda j: fit[j])[:k]
+        g = p.g0 * math.exp(-(p.alpha_max - (p.alpha_max - p.alpha_min) * frac) * t / iters)
+        dist = [math.dist(gbest, xi) for xi in x]
+        dmax = max(dist) or 1.0
+        c1 = p.c1_i - (p.c1_i - p.c1_f) * frac
+        c2 = p.c2_i + (p.c2_f - p.c2_i) * frac
+        for i in range(n):
+            acc = [0.0] * dim
+            for j in heavy:
+                if j == i:
+                    continue
+                r = math.sqrt(sum(((x[j][d] - x[i][d]) * frame[d]) ** 2 for d in range(dim)))
+                w = rng.random() * g * mass[j] / (r + p.eps)
+                for d in range(dim):
+                    acc[d] += w * (x[j][d] - x[i][d])
+            wi = p.w_min + (p.w_max - p.w_min) * dist[i] / dmax
+            for d in range(dim):
+                r1, r2, r3, r4 = rng.random(), rng.random(), rng.random(), rng.random()
+                v_pso = (
+                    wi * v[i][d]
+                    + c1 * r1 * (pbest[i][d] - x[i][d])
+                    + c2 * r2 * (gbest[d] - x[i][d])
+                )
+                v_gsa = r4 * v[i][d] + acc[d]
+                vel = p.c3 * r3 * v_pso + p.c4 * (1 - r3) * v_gsa
+                span = hi[d] - lo[d]
+                vel = max(-span, min(span, vel))
+                nx = x[i][d] + vel
+                if nx < lo[d] or nx > hi[d]:
+                    nx, vel = max(lo[d], min(hi[d], nx)), 0.0
+                x[i][d], v[i][d] = nx, vel
+    return gbest

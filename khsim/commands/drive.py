@@ -1,0 +1,212 @@
+"""``khsim drive --scenario S --port P1 --port P2 ...``: plan and drive robots over serial.
+
+The HIL executive (``planner.executive``) against any ports: the emulator's ptys
+(``khsim serve``), ``socket://HOST:PORT`` URLs, or real Khepera IIs on ``/dev/ttyUSB*``.
+The scenario gives the map, the start poses (the odometry's origin: put the robots
+there) and the goals; ports map to the scenario's robots in order.
+
+Prints one short line per planning step and a summary (``--json``: one JSON object per
+line, ``{"event": "step", ...}`` then ``{"event": "summary", ...}``). Exit status 0 when
+every robot reached its goal, 1 when not, 130 when interrupted (Ctrl-C stops every robot
+with ``D,0,0`` first).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any
+
+from khsim.errors import KhsimError
+
+HELP = "plan with IPSO-IGSA and drive robots to their goals over serial links"
+
+ALGORITHMS = ("ipso-igsa", "ipso", "igsa", "straight")
+VARIANTS = ("geodesic", "paper")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", required=True, help="scenario file (.toml) or built-in name")
+    parser.add_argument(
+        "--port",
+        action="append",
+        default=[],
+        metavar="PORT",
+        help="serial port or pyserial URL of the next scenario robot (repeat, in order)",
+    )
+    add_planner_arguments(parser)
+    parser.add_argument("--baud", type=int, default=9600, help="line speed (default 9600)")
+    parser.add_argument(
+        "--clock",
+        choices=("realtime", "virtual"),
+        default="realtime",
+        help="the far end's clock: realtime (real robots; sleep while robots move) or "
+        "virtual (khsim serve --clock virtual; time moves only with exchanges)",
+    )
+    parser.add_argument("--timeout", type=float, default=1.0, help="reply timeout, s (default 1)")
+    parser.add_argument("--json", action="store_true", help="one JSON object per line")
+
+
+def add_planner_arguments(parser: Any, flag: str = "--algorithm") -> None:
+    """The planner options shared by ``drive`` and ``run --planner``."""
+    if flag == "--algorithm":
+        parser.add_argument(
+            "--algorithm",
+            choices=ALGORITHMS,
+            default="ipso-igsa",
+            help="optimiser of the step planner (default ipso-igsa); straight: head for "
+            "the goal ignoring everything (link bring-up, bumper tests)",
+        )
+        parser.add_argument("--seed", type=int, default=0, help="planner seed (default 0)")
+    parser.add_argument(
+        "--variant",
+        choices=VARIANTS,
+        default="geodesic",
+        help="fitness variant: geodesic (cost-to-go on the visibility graph) or paper "
+        "(straight-line goal term, as published); default geodesic",
+    )
+    parser.add_argument("--max-steps", type=int, default=None, help="planning step limit")
+    parser.add_argument(
+        "--step-mm",
+        type=float,
+        default=None,
+        help="planner step length, mm (default: the planner's table default)",
+    )
+
+
+def main(args: argparse.Namespace) -> int:
+    from khsim.scenario import load_scenario
+    from planner.executive import Executive, ExecutiveConfig, build_planner, scenario_starts
+
+    scenario = load_scenario(args.scenario)
+    if not args.port:
+        raise KhsimError("give one --port per scenario robot (none given)")
+    if len(args.port) != len(scenario.robots):
+        raise KhsimError(
+            f"{len(args.port)} --port given but scenario {scenario.name!r} has "
+            f"{len(scenario.robots)} robots: give one port per robot, in order"
+        )
+    if args.baud < 0:
+        raise KhsimError(f"--baud must be >= 0, not {args.baud}")
+    if args.clock == "virtual" and args.baud == 0:
+        raise KhsimError("--clock virtual needs the line's baud rate (the server's --baud)")
+    planner = build_planner(scenario, args.algorithm, args.variant, args.seed, step_mm=args.step_mm)
+    config = ExecutiveConfig(clock=args.clock, baud=args.baud)
+    if args.max_steps is not None:
+        config.max_steps = args.max_steps
+    robots = open_robots(args.port, args.baud, args.timeout)
+    try:
+        executive = Executive(
+            robots,
+            scenario_starts(scenario),
+            planner,
+            config,
+            on_step=StepPrinter(args.json),
+            goals=[r.goal for r in scenario.robots],
+        )
+        result = executive.run()
+    finally:
+        for robot in robots:
+            robot.close()
+    print_summary(result.summary(), args.json, header=f"{scenario.name}, {args.algorithm}")
+    if result.interrupted:
+        return 130
+    return 0 if result.success else 1
+
+
+def open_robots(ports: list[str], baud: int, timeout: float) -> list[Any]:
+    """Open a ``Khepera`` per port; on any failure close those opened and raise."""
+    from planner.khepera import Khepera, KheperaError
+
+    robots: list[Any] = []
+    try:
+        for i, port in enumerate(ports):
+            try:
+                robots.append(Khepera(port, baud=baud, timeout=timeout))
+            except KheperaError as err:
+                raise KhsimError(f"robot {i}: {err}") from None
+            except OSError as err:
+                raise KhsimError(f"robot {i}: cannot open {port}: {err}") from None
+    except BaseException:
+        for robot in robots:
+            robot.close()
+        raise
+    return robots
+
+
+class StepPrinter:
+    """The executive's ``on_step``: one short line (or JSON object) per planning step."""
+
+    def __init__(self, as_json: bool) -> None:
+        self.as_json = as_json
+
+    def __call__(self, step: int, positions: Any, waypoints: Any, info: dict[str, Any]) -> None:
+        at_goal = [bool(b) for b in info["at_goal"]]
+        if self.as_json:
+            rec = {
+                "event": "step",
+                "step": step,
+                "positions": [[round(float(v), 2) for v in p] for p in info["arrived"]],
+                "waypoints": [[round(float(v), 2) for v in w] for w in waypoints],
+                "at_goal": at_goal,
+            }
+            if "best_fitness" in info:
+                rec["best_fitness"] = [_num(v) for v in info["best_fitness"]]
+            print(json.dumps(rec), flush=True)
+            return
+        line = f"step {step:3d}: {sum(at_goal)}/{len(at_goal)} at goal"
+        stops = sum(info.get("safety_stops", []))
+        if stops:
+            line += f", {stops} safety stops so far"
+        print(line, flush=True)
+
+
+def print_summary(summary: dict[str, Any], as_json: bool, header: str = "") -> None:
+    """The run's final summary, as text or as one JSON object."""
+    if as_json:
+        print(json.dumps({"event": "summary", **summary}), flush=True)
+        return
+    out = sys.stdout
+    verdict = "all robots at their goals" if summary["success"] else "NOT all robots at goals"
+    if summary.get("stalled"):
+        verdict += " (stalled: nothing moved for many steps)"
+    if summary.get("interrupted"):
+        verdict = "interrupted: all robots stopped"
+    print(f"{header}: {summary['steps']} steps, {verdict}", file=out)
+    for i, (err, length, stops) in enumerate(
+        zip(
+            summary["goal_errors_mm"],
+            summary["path_lengths_mm"],
+            summary["safety_stops"],
+            strict=True,
+        )
+    ):
+        err_txt = "no goal" if err is None else f"goal error {err:6.1f} mm"
+        held = summary.get("withheld_drives", [0] * (i + 1))[i]
+        held_txt = f" ({held} drives withheld)" if held else ""
+        print(
+            f"  robot {i}: {err_txt}, path {length:7.1f} mm, {stops} safety stops{held_txt}",
+            file=out,
+        )
+    sep = summary["min_separation_mm"]
+    sep_txt = "n/a" if sep is None else f"{sep:.1f} mm"
+    print(
+        f"  odometry: min separation {sep_txt}, {summary['collisions']} collisions; "
+        f"{summary['exchanges']} exchanges "
+        f"({', '.join(f'{k} {v}' for k, v in summary['exchanges_by_command'].items())}), "
+        f"line time {summary['line_time_s']:.2f} s",
+        file=out,
+    )
+    for key, value in summary.items():
+        if key.startswith("true_"):
+            print(f"  {key[5:].replace('_', ' ')} (simulator): {value}", file=out)
+        elif key in ("odometry_errors_mm", "sim_time_s"):
+            print(f"  {key.replace('_', ' ')}: {value}", file=out)
+    out.flush()
+
+
+def _num(v: Any) -> float | None:
+    f = float(v)
+    return round(f, 4) if math.isfinite(f) else None

@@ -1,0 +1,207 @@
+"""World, emulators and the HIL executive in one process: ``khsim run SCENARIO --planner``.
+
+The emulator server (``firmware_emu.server.Server``) runs in its own thread with the
+virtual clock and serves every robot over a pty (default) or the in-process transport
+(``--fast``); the executive drives those links exactly as ``khsim drive`` drives real
+ports. Nothing here touches the robots except through their serial links; the world is
+only *watched* (a per-tick hook in the server's loop thread) to judge the run by the
+robots' true poses: minimum robot-robot separation, minimum clearance to obstacles and
+walls, and contact events. With the virtual clock the whole run is deterministic by seed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from khsim.body import BODY_RADIUS_MM
+from khsim.errors import KhsimError
+
+CONTACT_TOLERANCE_MM = 0.5  # a gap this small counts as contact (PyBullet's margin)
+
+
+@dataclass
+class TruthWatch:
+    """Per-tick judge of true poses; ``__call__(sim)`` is the server's ``on_step`` hook."""
+
+    scenario: Any
+    radius: float = BODY_RADIUS_MM
+    min_separation_mm: float = math.inf  # centre to centre, over robot pairs
+    min_clearance_mm: float = math.inf  # rim to obstacle or wall, any robot
+    clearance_by_robot: NDArray[np.float64] | None = None  # the same, per robot
+    robot_contacts: int = 0  # pair contact events (a pair coming into contact)
+    obstacle_contacts: int = 0  # robot-obstacle/wall contact events
+    ticks: int = 0
+    _pair_touching: NDArray[np.bool_] | None = field(default=None, repr=False)
+    _wall_touching: NDArray[np.bool_] | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        from planner.geometry import polygon_edges
+
+        self._edges = polygon_edges([o.polygon for o in self.scenario.obstacles])
+        n = len(self.scenario.robots)
+        self._i, self._j = np.triu_indices(n, 1)
+
+    def __call__(self, sim: Any) -> None:
+        xy = sim.poses()[:, :2]
+        self.ticks += 1
+        if len(self._i):
+            sep = np.hypot(*(xy[self._i] - xy[self._j]).T)
+            self.min_separation_mm = min(self.min_separation_mm, float(sep.min()))
+            touching = sep < 2.0 * self.radius + CONTACT_TOLERANCE_MM
+            self.robot_contacts += _new_events(self._pair_touching, touching)
+            self._pair_touching = touching
+        clearance = self._clearance(xy)
+        self.min_clearance_mm = min(self.min_clearance_mm, float(clearance.min()))
+        if self.clearance_by_robot is None:
+            self.clearance_by_robot = clearance.copy()
+        np.minimum(self.clearance_by_robot, clearance, out=self.clearance_by_robot)
+        touching = clearance < CONTACT_TOLERANCE_MM
+        self.obstacle_contacts += _new_events(self._wall_touching, touching)
+        self._wall_touching = touching
+
+    def _clearance(self, xy: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Per robot: rim distance to the nearest obstacle edge or wall (mm)."""
+        from planner.geometry import point_segment_distance
+
+        s = self.scenario
+        walls = np.minimum.reduce([xy[:, 0], s.width - xy[:, 0], xy[:, 1], s.height - xy[:, 1]])
+        if len(self._edges):
+            d = point_segment_distance(
+                xy[:, None, :], self._edges[None, :, 0], self._edges[None, :, 1]
+            ).min(axis=1)
+            walls = np.minimum(walls, d)
+        return walls - self.radius
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "true_min_separation_mm": _finite(self.min_separation_mm),
+            "true_min_clearance_mm": _finite(self.min_clearance_mm),
+            "true_robot_contacts": self.robot_contacts,
+            "true_obstacle_contacts": self.obstacle_contacts,
+        }
+
+
+def _new_events(before: NDArray[np.bool_] | None, now: NDArray[np.bool_]) -> int:
+    if before is None:
+        return int(now.sum())
+    return int((now & ~before).sum())
+
+
+def _finite(v: float) -> float | None:
+    return round(v, 2) if math.isfinite(v) else None
+
+
+@dataclass
+class PlannedRun:
+    """What :func:`run_planned` returns."""
+
+    result: Any  # planner.executive.ExecutionResult
+    truth: TruthWatch
+    true_poses: NDArray[np.float64]  # (n, 3) at the end, mm, mm, rad
+    sim_time: float  # simulated seconds
+
+    def odometry_errors_mm(self) -> NDArray[np.float64]:
+        """Per robot: distance between the odometry's and the simulator's final position."""
+        odo = np.array([[r.final_pose[0], r.final_pose[1]] for r in self.result.robots])
+        return np.hypot(*(odo - self.true_poses[:, :2]).T)
+
+    def summary(self) -> dict[str, Any]:
+        out = self.result.summary()
+        out.update(self.truth.summary())
+        out["true_goal_errors_mm"] = [
+            None if r.goal is None else round(math.hypot(p[0] - r.goal[0], p[1] - r.goal[1]), 2)
+            for r, p in zip(self.result.robots, self.true_poses, strict=True)
+        ]
+        out["odometry_errors_mm"] = [round(float(e), 2) for e in self.odometry_errors_mm()]
+        out["sim_time_s"] = round(self.sim_time, 3)
+        return out
+
+
+def run_planned(
+    scenario: Any,
+    planner: Any,
+    *,
+    transport: str = "inproc",
+    baud: int = 9600,
+    seed: int = 0,
+    config: Any = None,
+    on_step: Any = None,
+    timeout: float = 2.0,
+) -> PlannedRun:
+    """Serve ``scenario`` in-process (virtual clock) and drive it with ``planner``.
+
+    ``transport`` is ``"inproc"`` (fast, no device files) or ``"pty"`` (real ptys, opened
+    by name like any serial port). ``config`` is an ``ExecutiveConfig`` (its clock and
+    baud are set to the server's).
+    """
+    from firmware_emu.server import Server
+    from planner.executive import Executive, ExecutiveConfig, scenario_starts
+    from planner.khepera import Khepera
+
+    if transport not in ("inproc", "pty"):
+        raise KhsimError(f"transport must be inproc or pty, not {transport!r}")
+    config = config or ExecutiveConfig()
+    config.clock, config.baud = "virtual", baud
+    truth = TruthWatch(scenario)
+    server = Server.from_scenario(
+        scenario, seed=seed, transport=transport, baud=baud, clock="virtual", on_step=truth
+    )
+    robots: list[Any] = []
+    try:
+        server.start()
+        for i, port in enumerate(server.ports):
+            link = server.client(i, timeout) if transport == "inproc" else port
+            robots.append(Khepera(link, baud=baud, timeout=timeout))
+        executive = Executive(
+            robots,
+            scenario_starts(scenario),
+            planner,
+            config,
+            on_step=on_step,
+            goals=[r.goal for r in scenario.robots],
+        )
+        result = executive.run()
+        true_poses, sim_time = server.call(lambda sim: (sim.poses(), sim.time))
+    finally:
+        for robot in robots:
+            robot.close()
+        server.close()
+    return PlannedRun(result, truth, true_poses, sim_time)
+
+
+def main(args: argparse.Namespace) -> int:
+    """``khsim run SCENARIO --planner ALGO [--fast] [--variant V] ...``."""
+    from khsim.commands.drive import StepPrinter, print_summary
+    from khsim.scenario import load_scenario
+    from planner.executive import ExecutiveConfig, build_planner
+
+    scenario = load_scenario(args.scenario)
+    planner = build_planner(scenario, args.planner, args.variant, args.seed, step_mm=args.step_mm)
+    config = ExecutiveConfig()
+    if args.max_steps is not None:
+        config.max_steps = args.max_steps
+    as_json = bool(getattr(args, "json", False))
+    run = run_planned(
+        scenario,
+        planner,
+        transport="inproc" if args.fast else "pty",
+        baud=args.baud,
+        seed=args.seed,
+        config=config,
+        on_step=StepPrinter(as_json),
+    )
+    header = (
+        f"{scenario.name}, {args.planner} ({args.variant}), seed {args.seed}, "
+        + ("in-process links" if args.fast else "ptys")
+        + f", {args.baud} baud virtual clock, {run.sim_time:.2f} s simulated"
+    )
+    print_summary(run.summary(), as_json, header=header)
+    if run.result.interrupted:
+        return 130
+    return 0 if run.result.success else 1

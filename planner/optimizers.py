@@ -1,0 +1,293 @@
+"""Swarm optimisers: the hybrid IPSO–IGSA of Das et al. (2016), its two halves, and the
+classic references (Shi–Eberhart PSO, Rashedi's GSA).
+
+One vectorised implementation serves every case. A *batch* of ``B`` independent problems
+(one per robot when planning) is optimised at once: positions are ``(B, N, D)`` arrays and
+the fitness callable maps ``(B, N, D) -> (B, N)``, so one planning step for all robots is
+a single loop of ``T`` iterations with no Python inside it over robots or particles.
+
+Hybrid velocity (Eq. 24–27)::
+
+    V_PSO = w_i V + C1 φ1 (pbest − x) + C2 φ2 (gbest − x)        (adaptive w_i, Eq. 5–7;
+                                                                  C1, C2 linear in t, Eq. 8–9)
+    V_GSA = β V + a                                             (IGSA, Eq. 13–23)
+    V     = C3 φ3 V_PSO + C4 (1 − φ3) V_GSA ;  x ← x + V
+
+``ipso`` is this code with ``C4 = 0`` and ``igsa`` with ``C3 = 0`` (the other coefficient
+keeps the paper's 0.5, so exactly one switch differs between the three algorithms).
+
+Choices where the paper is silent (documented, tested):
+
+* Positions leaving the box are clipped to it and that velocity component is zeroed.
+  Velocities are clamped to ``vmax_frac`` × box width per dimension (1.0: a particle never
+  jumps more than the whole box in one iteration).
+* GSA accelerations are computed in a frame where the box is ``gsa_frame`` units wide
+  per dimension (default 24: the paper's search box of ±12 px around a robot, the pixel
+  scale its G0 = 10 was tuned in), so IGSA behaves the same in pixels or millimetres.
+  ``gsa_frame=None`` uses native coordinates (Rashedi's GSA on its benchmark domains).
+* ``rand_j`` in F_i = Σ_j rand_j F_ij is drawn per (i, j) pair; φ1, φ2, φ3 and β per
+  particle and dimension. Kbest falls linearly (rounded) from N to ``k_final``.
+* All-equal fitness: all masses are equal (the paper's m_i formula is 0/0 there).
+* ``T`` iterations = ``T`` fitness evaluations of the swarm; the best is tracked over all.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+BatchFitness = Callable[[NDArray[np.float64]], NDArray[np.float64]]
+Fitness = Callable[[NDArray[np.float64]], NDArray[np.float64]]
+
+ALGORITHMS = ("ipso-igsa", "ipso", "igsa", "pso", "gsa")
+
+
+@dataclass(frozen=True)
+class Params:
+    """Optimiser parameters; the defaults are the paper's hybrid IPSO–IGSA."""
+
+    kind: str = "hybrid"  # "hybrid" (IPSO–IGSA family), "pso" (classic), "gsa" (Rashedi)
+    n_particles: int = 50
+    iterations: int = 30
+    w_min: float = 0.4
+    w_max: float = 0.9
+    c1_i: float = 2.5
+    c1_f: float = 0.5
+    c2_i: float = 0.5
+    c2_f: float = 2.5
+    c3: float = 0.5
+    c4: float = 0.5
+    g0: float = 10.0
+    alpha_min: float = 0.2
+    alpha_max: float = 0.4
+    k_final: float = 1.0  # final Kbest: >= 1 an agent count, < 1 a fraction of N
+    gsa_frame: float | None = 24.0
+    vmax_frac: float = 1.0
+    eps: float = 1e-9  # the ε in R_ij + ε, in GSA-frame units
+
+
+def params_for(algorithm: str, **overrides: float | int | str | None) -> Params:
+    """Default parameters of ``algorithm`` (one of :data:`ALGORITHMS`), with overrides.
+
+    ``pso`` is Shi & Eberhart's PSO (inertia 0.9 → 0.4, C1 = C2 = 2, vmax = 20 % of the box);
+    ``gsa`` is Rashedi et al.'s GSA (G0 = 100, α = 20, Kbest to 2 %, native coordinates).
+    """
+    presets: dict[str, Params] = {
+        "ipso-igsa": Params(),
+        "ipso": Params(c4=0.0),
+        "igsa": Params(c3=0.0),
+        "pso": Params(
+            kind="pso", w_min=0.4, w_max=0.9, c1_i=2.0, c1_f=2.0, c2_i=2.0, c2_f=2.0, vmax_frac=0.2
+        ),
+        "gsa": Params(
+            kind="gsa", g0=100.0, alpha_min=20.0, alpha_max=20.0, k_final=0.02, gsa_frame=None
+        ),
+    }
+    if algorithm not in presets:
+        raise ValueError(f"unknown algorithm {algorithm!r}; choose one of {', '.join(ALGORITHMS)}")
+    return replace(presets[algorithm], **overrides)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    best_x: NDArray[np.float64]  # (B, D)
+    best_f: NDArray[np.float64]  # (B,)
+    history: NDArray[np.float64]  # (T, B): best fitness after each iteration
+
+
+@dataclass(frozen=True)
+class Result:
+    best_x: NDArray[np.float64]  # (D,)
+    best_f: float
+    history: NDArray[np.float64]  # (T,)
+
+
+def _bounds(lo: ArrayLike, hi: ArrayLike) -> tuple[NDArray, NDArray]:
+    lo_a = np.atleast_2d(np.asarray(lo, dtype=float))
+    hi_a = np.atleast_2d(np.asarray(hi, dtype=float))
+    lo_a, hi_a = np.broadcast_arrays(lo_a, hi_a)
+    if np.any(hi_a < lo_a):
+        raise ValueError("every upper bound must be >= its lower bound")
+    return lo_a.copy(), hi_a.copy()
+
+
+def gsa_acceleration(
+    x: NDArray, fit: NDArray, g: float, k: int, rand: NDArray, eps: float
+) -> NDArray:
+    """IGSA acceleration a_i = Σ_{j∈Kbest, j≠i} rand_ij G M_j (x_j − x_i) / (R_ij + ε).
+
+    ``x`` (B, N, D) in the GSA frame, ``fit`` (B, N) (lower is better, finite), ``rand``
+    (B, N, K) or wider (column j weighs the j-th heaviest agent). Masses
+    m_i = (fit_i − worst)/(best − worst), M = m/Σm; all equal if best == worst. Only the
+    K heaviest agents attract, so the work is (B, N, K), not (B, N, N); the j = i term is
+    exactly zero (its weight is cleared, as is the weight of any agent at distance < 1e-6
+    of i, whose pull is zero anyway).
+    """
+    b, n, _ = x.shape
+    k = max(1, min(int(k), n))
+    ranks = np.argsort(fit, axis=1, kind="stable")
+    order = ranks[:, :k]  # (B, K), heaviest first
+    rows = np.arange(b)[:, None]
+    best = fit[rows[:, 0], order[:, 0]][:, None]
+    worst = fit.max(axis=1, keepdims=True)
+    span = best - worst  # <= 0
+    flat = span == 0
+    m = np.where(flat, 1.0, (fit - worst) / np.where(flat, -1.0, span))
+    total = m.sum(axis=1, keepdims=True)
+    mk = m[rows, order] / np.where(total > 0, total, 1.0)  # (B, K)
+    xk = x[rows, order]  # (B, K, D)
+    sq = np.einsum("bnd,bnd->bn", x, x)
+    r2 = sq[:, :, None] + sq[rows, order][:, None, :] - 2.0 * np.matmul(x, xk.transpose(0, 2, 1))
+    r = np.sqrt(np.maximum(r2, 0.0))
+    w = rand[:, :, :k] * (g * mk[:, None, :]) / (r + eps)  # (B, N, K)
+    w[r < 1e-6] = 0.0  # includes j == i
+    return np.matmul(w, xk) - w.sum(axis=2, keepdims=True) * x
+
+
+def _k_best(p: Params, n: int, t: int, iters: int) -> int:
+    final = p.k_final if p.k_final >= 1 else max(1.0, p.k_final * n)
+    frac = t / max(iters - 1, 1)
+    return max(1, int(round(n - (n - final) * frac)))
+
+
+def minimise_batch(
+    fitness: BatchFitness,
+    lo: ArrayLike,
+    hi: ArrayLike,
+    rng: np.random.Generator,
+    params: Params | None = None,
+    x0: ArrayLike | None = None,
+) -> BatchResult:
+    """Minimise ``B`` problems at once. ``lo``/``hi`` are ``(B, D)`` (or broadcastable).
+
+    ``fitness`` maps positions ``(B, N, D)`` to values ``(B, N)``. ``x0`` optionally seeds
+    the first particles, shape ``(B, K, D)`` with ``K <= N`` (clipped to the box); the
+    rest start uniformly at random. Every random draw comes from ``rng``.
+    """
+    p = params or Params()
+    lo_a, hi_a = _bounds(lo, hi)
+    b, d = lo_a.shape
+    n, iters = int(p.n_particles), int(p.iterations)
+    if n < 1 or iters < 1:
+        raise ValueError("n_particles and iterations must be >= 1")
+    lo3, hi3 = lo_a[:, None, :], hi_a[:, None, :]
+    width = hi3 - lo3
+    x = lo3 + rng.random((b, n, d)) * width
+    if x0 is not None:
+        seeds = np.asarray(x0, dtype=float).reshape(b, -1, d)[:, :n]
+        x[:, : seeds.shape[1]] = np.clip(seeds, lo3, hi3)
+    v = np.zeros_like(x)
+    vmax = p.vmax_frac * width
+    frame = 1.0 if p.gsa_frame is None else p.gsa_frame / np.where(width > 0, width, 1.0)
+    pbest_x, pbest_f = x.copy(), np.full((b, n), np.inf)
+    gbest_x, gbest_f = x[:, 0].copy(), np.full(b, np.inf)
+    history = np.empty((iters, b))
+    rows = np.arange(b)
+    for t in range(iters):
+        fit = np.asarray(fitness(x), dtype=float).reshape(b, n)
+        fit[np.isnan(fit)] = np.inf
+        better = fit < pbest_f
+        pbest_f[better] = fit[better]
+        pbest_x[better] = x[better]
+        arg = np.argmin(pbest_f, axis=1)
+        cand = pbest_f[rows, arg]
+        improve = cand < gbest_f
+        gbest_f[improve] = cand[improve]
+        gbest_x[improve] = pbest_x[rows[improve], arg[improve]]
+        history[t] = gbest_f
+        if t == iters - 1:
+            break
+        v = _velocity(p, x, v, fit, pbest_x, gbest_x, t, iters, frame, rng)
+        np.clip(v, -vmax, vmax, out=v)
+        x = x + v
+        out = (x < lo3) | (x > hi3)
+        np.clip(x, lo3, hi3, out=x)
+        v[out] = 0.0
+    return BatchResult(best_x=gbest_x, best_f=gbest_f, history=history)
+
+
+def _velocity(
+    p: Params,
+    x: NDArray,
+    v: NDArray,
+    fit: NDArray,
+    pbest_x: NDArray,
+    gbest_x: NDArray,
+    t: int,
+    iters: int,
+    frame: NDArray | float,
+    rng: np.random.Generator,
+) -> NDArray:
+    b, n, d = x.shape
+    frac = t / iters
+    if p.kind == "pso":  # Shi & Eberhart: inertia falls linearly, fixed C1 = C2
+        r = rng.random((2, b, n, d))
+        w = p.w_max - (p.w_max - p.w_min) * frac
+        return w * v + p.c1_i * r[0] * (pbest_x - x) + p.c2_i * r[1] * (gbest_x[:, None] - x)
+    if p.kind == "gsa":  # Rashedi: v = rand·v + a, G = G0 exp(−α t/T)
+        r = rng.random((b, n, d))
+        a = _gsa(p, x, fit, t, iters, frame, rng, alpha=p.alpha_max)
+        return r * v + a
+    use_pso, use_gsa = p.c3 != 0.0, p.c4 != 0.0
+    r = rng.random((4, b, n, d))
+    total = np.zeros_like(x)
+    if use_pso:
+        dist = np.linalg.norm(gbest_x[:, None] - x, axis=2)  # (B, N)
+        dmax = dist.max(axis=1, keepdims=True)
+        w = p.w_min + (p.w_max - p.w_min) * dist / np.where(dmax > 0, dmax, 1.0)
+        c1 = p.c1_i - (p.c1_i - p.c1_f) * frac
+        c2 = p.c2_i + (p.c2_f - p.c2_i) * frac
+        v_pso = w[..., None] * v + c1 * r[0] * (pbest_x - x) + c2 * r[1] * (gbest_x[:, None] - x)
+        total += p.c3 * r[2] * v_pso
+    if use_gsa:
+        alpha = p.alpha_max - (p.alpha_max - p.alpha_min) * frac
+        a = _gsa(p, x, fit, t, iters, frame, rng, alpha=alpha)
+        total += p.c4 * (1.0 - r[2]) * (r[3] * v + a)
+    return total
+
+
+def _gsa(
+    p: Params,
+    x: NDArray,
+    fit: NDArray,
+    t: int,
+    iters: int,
+    frame: NDArray | float,
+    rng: np.random.Generator,
+    alpha: float,
+) -> NDArray:
+    b, n, _ = x.shape
+    g = p.g0 * np.exp(-alpha * t / iters)
+    k = _k_best(p, n, t, iters)
+    rand = rng.random((b, n, k), dtype=np.float32)
+    finite = np.isfinite(fit)
+    if not finite.all():  # infinite fitness weighs like the worst finite agent
+        worst = np.where(finite, fit, -np.inf).max(axis=1, keepdims=True)
+        fit = np.where(finite, fit, np.where(np.isfinite(worst), worst, 0.0))
+    acc = gsa_acceleration(x * frame, fit, g, k, rand, p.eps)
+    return acc / frame
+
+
+def minimise(
+    fitness: Fitness,
+    bounds: ArrayLike,
+    rng: np.random.Generator,
+    params: Params | None = None,
+    x0: ArrayLike | None = None,
+) -> Result:
+    """Minimise one problem. ``bounds`` is ``(D, 2)`` rows of (low, high); ``fitness``
+    maps ``(N, D) -> (N,)``. See :func:`minimise_batch`."""
+    bnd = np.asarray(bounds, dtype=float).reshape(-1, 2)
+    seeds = None if x0 is None else np.asarray(x0, dtype=float).reshape(1, -1, len(bnd))
+    res = minimise_batch(
+        lambda xb: np.asarray(fitness(xb[0]), dtype=float)[None, :],
+        bnd[:, 0][None],
+        bnd[:, 1][None],
+        rng,
+        params,
+        seeds,
+    )
+    return Result(best_x=res.best_x[0], best_f=float(res.best_f[0]), history=res.history[:, 0])

@@ -1,0 +1,360 @@
+"""Exact shortest collision-free paths for a disc robot among polygons: a visibility graph
+on the obstacles inflated by the robot's radius, searched with Dijkstra.
+
+Rounded corners. Growing a polygon by a disc gives circular arcs at its convex corners,
+which a visibility graph (straight edges between vertices) cannot represent exactly. We
+replace each arc by a polygonal offset with ``quad_segs`` vertices per quarter circle:
+
+* ``outer=True`` (default) puts the vertices on a circle of radius r/cos(π/(4q)), so every
+  chord stays at least r from the corner: the offset *contains* the exact configuration-
+  space obstacle. Paths around it are collision-free and their length is an upper bound
+  on the true optimum L*.
+* ``outer=False`` puts the vertices on the circle of radius r (shapely's plain buffer):
+  the offset lies *inside* the exact obstacle and the shortest path is a lower bound.
+
+So L_inner ≤ L* ≤ L_outer; both converge to L* as q grows (the gap is O(r/q²) per
+corner). The project's metrics use the outer graph with q = 8 (offset excess
+r·(sec(π/32) − 1) = 0.48 % of r, 0.17 mm for a Khepera II) and report the inner/outer gap.
+
+Free space is the table shrunk by r minus the union of the inflated obstacles. Graph
+nodes are its reflex vertices (convex corners of obstacles: the only places a shortest
+path can bend) plus the query points; two points see each other when the open segment
+between them stays in free space.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+from numpy.typing import ArrayLike, NDArray
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+from shapely.geometry import box
+
+from planner.geometry import (
+    FAR,
+    in_triangle,
+    norm2,
+    point_segment_distance,
+    segments_cross,
+    segments_touch,
+)
+from planner.geometry import inflate as inflate_polygons
+
+_CHUNK = 1_500_000  # max elements of one (points × targets × edges) block
+
+
+def _rings(geom: shapely.Geometry) -> list[NDArray]:
+    polys = [geom] if geom.geom_type == "Polygon" else list(getattr(geom, "geoms", []))
+    out = []
+    for p in polys:
+        if p.is_empty:
+            continue
+        p = shapely.geometry.polygon.orient(p, sign=1.0)  # exterior CCW, holes CW
+        for ring in [p.exterior, *p.interiors]:
+            out.append(np.asarray(ring.coords)[:-1])
+    return out
+
+
+@dataclass
+class VisibilityGraph:
+    """Visibility graph of the free space of a disc robot (see module docstring)."""
+
+    free: shapely.Geometry
+    nodes: NDArray[np.float64]  # (M, 2) reflex vertices of the free space
+    edges: NDArray[np.float64]  # (E, 2, 2) boundary edges of the free space
+    weights: NDArray[np.float64]  # (M, M) node-to-node distances, inf where not visible
+    radius: float
+    quad_segs: int
+    outer: bool
+    tol: float = 1e-7
+    _free_tol: shapely.Geometry = field(default=None, repr=False)  # type: ignore[assignment]
+
+    @classmethod
+    def build(
+        cls,
+        width: float,
+        height: float,
+        polygons: list[ArrayLike],
+        radius: float,
+        quad_segs: int = 8,
+        outer: bool = True,
+    ) -> VisibilityGraph:
+        """Free space of a disc of ``radius`` on a ``width`` × ``height`` table."""
+        tol = 1e-9 * max(width, height, 1.0)
+        free = box(radius, radius, width - radius, height - radius)
+        if polygons:
+            free = free.difference(inflate_polygons(polygons, radius, quad_segs, outer))
+        rings = _rings(free)
+        nodes, edges = [], []
+        for ring in rings:
+            prev, nxt = np.roll(ring, 1, axis=0), np.roll(ring, -1, axis=0)
+            turn = (ring[:, 0] - prev[:, 0]) * (nxt[:, 1] - ring[:, 1]) - (
+                ring[:, 1] - prev[:, 1]
+            ) * (nxt[:, 0] - ring[:, 0])
+            nodes.append(ring[turn < 0])  # free space on the left: right turns are reflex
+            edges.append(np.stack([ring, nxt], axis=1))
+        g = cls(
+            free=free,
+            nodes=np.concatenate(nodes) if nodes else np.zeros((0, 2)),
+            edges=np.concatenate(edges) if edges else np.zeros((0, 2, 2)),
+            weights=np.zeros((0, 0)),
+            radius=radius,
+            quad_segs=quad_segs,
+            outer=outer,
+            tol=tol,
+        )
+        g._free_tol = free.buffer(100 * tol)
+        shapely.prepare(g._free_tol)
+        vis = g.visible(g.nodes, g.nodes, check_interior=True)
+        dist = norm2(g.nodes[:, None, :] - g.nodes[None, :, :])
+        g.weights = np.where(vis, dist, np.inf)
+        return g
+
+    @classmethod
+    def for_scenario(cls, scenario, radius: float, quad_segs: int = 8, outer: bool = True):
+        """The graph of a :class:`khsim.scenario.Scenario` for robots of ``radius``."""
+        return cls.build(
+            scenario.width,
+            scenario.height,
+            [o.polygon for o in scenario.obstacles],
+            radius,
+            quad_segs,
+            outer,
+        )
+
+    def in_free(self, points: ArrayLike) -> NDArray[np.bool_]:
+        """Is each point in free space (boundary included, within a tiny tolerance)?"""
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        return shapely.contains_xy(self._free_tol, p[:, 0], p[:, 1])
+
+    def visible(
+        self, p: ArrayLike, q: ArrayLike, check_interior: bool = False
+    ) -> NDArray[np.bool_]:
+        """``(P, Q)``: does the segment from each ``p`` to each ``q`` stay in free space?
+
+        Both ends must be in free space. A segment is blocked when it properly crosses a
+        boundary edge; ``check_interior`` also samples it at 1/4, 1/2 and 3/4, which
+        catches chords between two boundary vertices that run inside an obstacle
+        (needed for vertex-to-vertex tests; a generic point needs only the crossings).
+        """
+        p = np.asarray(p, dtype=float).reshape(-1, 2)
+        q = np.asarray(q, dtype=float).reshape(-1, 2)
+        out = np.zeros((len(p), len(q)), dtype=bool)
+        if len(p) == 0 or len(q) == 0:
+            return out
+        ok_p, ok_q = self.in_free(p), self.in_free(q)
+        e0, e1 = self.edges[:, 0], self.edges[:, 1]
+        eps = self.tol * self.tol
+        rows = max(1, _CHUNK // max(1, len(q) * max(1, len(e0))))
+        for s in range(0, len(p), rows):
+            ps = p[s : s + rows, None, None, :]
+            hit = segments_cross(ps, q[None, :, None, :], e0, e1, eps).any(axis=2)
+            out[s : s + rows] = ~hit
+        out &= ok_p[:, None] & ok_q[None, :]
+        if check_interior:
+            i, j = np.nonzero(out)
+            for f in (0.25, 0.5, 0.75):
+                m = p[i] + f * (q[j] - p[i])
+                bad = ~self.in_free(m)
+                out[i[bad], j[bad]] = False
+        return out
+
+    def _augmented(self, extra: NDArray) -> tuple[NDArray, NDArray]:
+        """Weights of the graph with ``extra`` points appended (as the last nodes)."""
+        pts = np.concatenate([self.nodes, extra])
+        m, k = len(self.nodes), len(extra)
+        w = np.full((m + k, m + k), np.inf)
+        w[:m, :m] = self.weights
+        vis = self.visible(extra, pts, check_interior=True)
+        d = norm2(extra[:, None, :] - pts[None, :, :])
+        w[m:, :] = np.where(vis, d, np.inf)
+        w[:, m:] = w[m:, :].T
+        np.fill_diagonal(w, np.inf)
+        return pts, w
+
+    @staticmethod
+    def _dijkstra(w: NDArray, source: int) -> tuple[NDArray, NDArray]:
+        i, j = np.nonzero(np.isfinite(w))
+        n = len(w)
+        # Zero-length edges would vanish in a sparse matrix; lift them to a tiny weight.
+        mat = coo_matrix((np.maximum(w[i, j], 1e-300), (i, j)), shape=(n, n)).tocsr()
+        dist, pred = dijkstra(mat, directed=False, indices=source, return_predecessors=True)
+        return dist, pred
+
+    def shortest_path(self, start: ArrayLike, goal: ArrayLike) -> tuple[float, NDArray]:
+        """Length and vertices ``(K, 2)`` of the shortest free path; ``(inf, [])`` if none."""
+        s = np.asarray(start, dtype=float).reshape(2)
+        g = np.asarray(goal, dtype=float).reshape(2)
+        if np.array_equal(s, g):
+            return (0.0, s[None].copy()) if self.in_free(s[None])[0] else (np.inf, s[:0])
+        pts, w = self._augmented(np.stack([s, g]))
+        n = len(pts)
+        dist, pred = self._dijkstra(w, n - 1)
+        if not np.isfinite(dist[n - 2]):
+            return float("inf"), np.zeros((0, 2))
+        path, k = [n - 2], n - 2
+        while k != n - 1:
+            k = int(pred[k])
+            path.append(k)
+        return float(dist[n - 2]), pts[path]
+
+    def cost_to_go(self, goal: ArrayLike) -> CostToGo:
+        """Exact shortest free distance to ``goal`` from every node (see :class:`CostToGo`)."""
+        g = np.asarray(goal, dtype=float).reshape(1, 2)
+        pts, w = self._augmented(g)
+        dist, _ = self._dijkstra(w, len(pts) - 1)
+        return CostToGo(self, g[0], pts, dist)
+
+
+@dataclass
+class CostToGo:
+    """D(x): the exact shortest collision-free distance from x to one goal.
+
+    D(x) = min over graph points u visible from x of |x − u| + D(u) (the goal itself is
+    one of the points, with D = 0), since a shortest path's first bend is at a visible
+    reflex vertex. ``points`` is the nodes with the goal last; ``dist`` their D.
+    """
+
+    graph: VisibilityGraph
+    goal: NDArray[np.float64]
+    points: NDArray[np.float64]
+    dist: NDArray[np.float64]
+
+    def query(self, x: ArrayLike) -> NDArray[np.float64]:
+        """D at each point ``(P, 2)``; inf outside free space or where the goal is cut off."""
+        return self.query_with_parent(x)[0]
+
+    def query_with_parent(self, x: ArrayLike) -> tuple[NDArray, NDArray]:
+        """D and the index into ``points`` of the first waypoint (-1 if none)."""
+        x = np.asarray(x, dtype=float).reshape(-1, 2)
+        vis = self.graph.visible(x, self.points)
+        total = norm2(x[:, None, :] - self.points[None]) + self.dist[None, :]
+        total = np.where(vis, total, np.inf)
+        arg = np.argmin(total, axis=1)
+        best = total[np.arange(len(x)), arg]
+        return best, np.where(np.isfinite(best), arg, -1)
+
+    def next_waypoint(self, x: ArrayLike) -> NDArray[np.float64]:
+        """The first point on the shortest path from each ``x`` (the goal if in sight)."""
+        _, parent = self.query_with_parent(x)
+        return self.points[np.where(parent >= 0, parent, len(self.points) - 1)]
+
+
+def _cone_pairs(c: NDArray, v: float, pts: NDArray, edges: NDArray) -> tuple[NDArray, NDArray]:
+    """(point, edge) index pairs where the edge meets the hull of the disc B(c, v) and the
+    point u: only those edges can cut a segment from a point of the disc to u. Edges with
+    an end at u are left out (a segment ending at u cannot properly cross them)."""
+    e0, e1 = edges[None, :, 0], edges[None, :, 1]
+    u = pts[:, None, :]
+    meets = point_segment_distance(c, e0, e1) <= v * (1.0 + 1e-9)  # (1, E): the disc
+    d = c - pts
+    length = norm2(d)
+    far = length > v * (1.0 + 1e-9)
+    if far.any():
+        safe = np.where(far, length, 1.0)
+        sin_a = np.where(far, v / safe, 0.0)
+        cos_a = np.sqrt(1.0 - sin_a**2)
+        tl = np.sqrt(np.maximum(safe**2 - v**2, 0.0))
+        dx, dy = d[:, 0] / safe, d[:, 1] / safe
+        t1 = pts + tl[:, None] * np.stack([dx * cos_a - dy * sin_a, dx * sin_a + dy * cos_a], 1)
+        t2 = pts + tl[:, None] * np.stack([dx * cos_a + dy * sin_a, -dx * sin_a + dy * cos_a], 1)
+        t1, t2 = t1[:, None, :], t2[:, None, :]
+        tri = (
+            segments_touch(e0, e1, u, t1)
+            | segments_touch(e0, e1, t1, t2)
+            | segments_touch(e0, e1, t2, u)
+            | in_triangle(e0, u, t1, t2)
+        )
+        meets = meets | (tri & far[:, None])
+    else:
+        meets = np.broadcast_to(meets, (len(pts), len(edges)))
+    touch = np.all(e0 == u, axis=2) | np.all(e1 == u, axis=2)
+    return np.nonzero(meets & ~touch)
+
+
+@dataclass
+class LocalCostToGo:
+    """Exact D for candidates within ``reach`` of known centres, for a batch of robots.
+
+    For a feasible candidate n with |n − c| ≤ v: D(n) ≤ D(c) + v, and its first waypoint u
+    satisfies |c − u| + D(u) ≤ D(c) + 2v; only those points are kept. Only boundary edges
+    within v of the segment c→u can cut a segment n→u; those (point, edge) pairs are the
+    only crossing tests done per candidate. The result is exact, not an estimate.
+    """
+
+    points: NDArray[np.float64]  # (B, U, 2), padded far away
+    dist: NDArray[np.float64]  # (B, U), inf padding
+    pair_points: NDArray[np.float64]  # (B, P, 2): the point of each (point, edge) pair
+    pair_edges: NDArray[np.float64]  # (B, P, 2, 2)
+    onehot: NDArray[np.float64]  # (B, P, U): pair -> point
+    eps: float
+
+    @classmethod
+    def build(
+        cls, ctg: list[CostToGo], centres: NDArray, d_centres: NDArray, reach: NDArray
+    ) -> LocalCostToGo:
+        sel_pts, sel_d, pair_p, pair_e, pair_u = [], [], [], [], []
+        for k, c in enumerate(ctg):
+            cen, v = centres[k], float(reach[k])
+            bound = d_centres[k] + 2.0 * v + 1e-9 * (1.0 + abs(d_centres[k]))
+            if not np.isfinite(bound):
+                bound = np.inf
+            score = norm2(c.points - cen) + c.dist
+            keep = np.flatnonzero(np.isfinite(c.dist) & (score <= bound))
+            pts = c.points[keep]
+            edges = c.graph.edges
+            if len(pts) and len(edges):
+                iu, ie = _cone_pairs(cen, v, pts, edges)
+            else:
+                iu = ie = np.zeros(0, dtype=int)
+            sel_pts.append(pts)
+            sel_d.append(c.dist[keep])
+            pair_p.append(pts[iu])
+            pair_e.append(edges[ie])
+            pair_u.append(iu)
+        b = len(ctg)
+        umax = max(1, max(len(p) for p in sel_pts))
+        pmax = max(len(p) for p in pair_p)
+        points = np.full((b, umax, 2), FAR)
+        dist = np.full((b, umax), np.inf)
+        pp = np.full((b, pmax, 2), FAR)
+        pe = np.full((b, pmax, 2, 2), FAR)
+        onehot = np.zeros((b, pmax, umax))
+        for k in range(b):
+            points[k, : len(sel_pts[k])] = sel_pts[k]
+            dist[k, : len(sel_d[k])] = sel_d[k]
+            n = len(pair_p[k])
+            pp[k, :n] = pair_p[k]
+            pe[k, :n] = pair_e[k]
+            onehot[k, np.arange(n), pair_u[k]] = 1.0
+        tol = ctg[0].graph.tol if ctg else 1e-9
+        return cls(points, dist, pp, pe, onehot, tol * tol)
+
+    def query(self, x: NDArray) -> NDArray[np.float64]:
+        """D at candidates ``(B, N, 2)`` -> ``(B, N)`` (inf where no kept point is visible)."""
+        return self._totals(x).min(axis=2)
+
+    def query_waypoint(self, x: NDArray) -> tuple[NDArray, NDArray]:
+        """D ``(B, N)`` and the first waypoint ``(B, N, 2)`` of the path from each ``x``."""
+        total = self._totals(x)
+        arg = np.argmin(total, axis=2)
+        d = np.take_along_axis(total, arg[..., None], axis=2)[..., 0]
+        pts = np.take_along_axis(self.points, arg.reshape(len(arg), -1)[..., None], axis=1)
+        return d, pts.reshape(*arg.shape, 2)
+
+    def _totals(self, x: NDArray) -> NDArray:
+        total = norm2(x[:, :, None, :] - self.points[:, None, :, :]) + self.dist[:, None, :]
+        if self.pair_edges.shape[1]:
+            hit = segments_cross(
+                x[:, :, None, :],
+                self.pair_points[:, None, :, :],
+                self.pair_edges[:, None, :, 0],
+                self.pair_edges[:, None, :, 1],
+                self.eps,
+            )
+            blocked = np.matmul(hit.astype(float), self.onehot) > 0
+            total = np.where(blocked, np.inf, total)
+        return total
