@@ -122,6 +122,14 @@ class Simulation:
         """All robots' poses ``(n, 3)``: x_mm, y_mm, heading_rad (a copy)."""
         return self._poses.copy()
 
+    def encoders_array(self) -> NDArray[np.int64]:
+        """All robots' raw unwrapped encoder counts ``(n, 2)`` (left, right), as ``encoders``."""
+        return np.floor(self._drive.pulses).astype(np.int64)
+
+    def wheel_speeds_array(self) -> NDArray[np.float64]:
+        """All robots' applied (left, right) wheel speeds ``(n, 2)``, mm/s (a copy)."""
+        return self._drive.applied.copy()
+
     def set_wheel_speeds_array(self, speeds_mm_s: NDArray) -> None:
         """Command every robot's (left, right) wheel speeds from an ``(n, 2)`` array."""
         self._drive.set_all(np.asarray(speeds_mm_s, dtype=float))

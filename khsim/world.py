@@ -18,12 +18,13 @@ robots stop at each other instead of sinking in for a tick. The visual shape is 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from itertools import chain, repeat
 from operator import itemgetter
 
 import numpy as np
-import pybullet as pb
 from numpy.typing import NDArray
 
+from khsim._pybullet import pb
 from khsim.body import BODY_HEIGHT_MM, BODY_MASS_KG, BODY_RADIUS_MM, CONTROL_DT
 from khsim.geometry import convex_decompose
 from khsim.scenario import Scenario
@@ -34,6 +35,9 @@ WALL_HEIGHT_MM = 60.0
 TABLE_THICKNESS_MM = 20.0
 ROBOT_Z_MM = BODY_HEIGHT_MM / 2  # body centre height; the IR rays are cast at this height
 RAY_BATCH_MAX = 16_383  # PyBullet's limit for one rayTestBatch call
+# Ray batches this large are cast with numThreads=0 (all cores); smaller ones on one
+# thread, where starting the threads costs more than it saves (measured: 144 rays).
+RAY_THREADS_MIN = 1_000
 SOLVER_ITERATIONS = 10
 # Contacts with obstacle hulls tilt a robot by ~1e-4 per tick; it is levelled again once
 # z is 0.2 mm off or the tilt reaches ~0.2 degrees (quaternion x/y components).
@@ -56,6 +60,11 @@ ROBOT_COLOURS = (
 )
 
 _hit_fraction = itemgetter(2)
+
+
+def ray_threads(rays: int) -> int:
+    """``numThreads`` for a ``rayTestBatch`` of ``rays`` rays (0 = all cores)."""
+    return 0 if rays >= RAY_THREADS_MIN else 1
 
 
 def u(mm: float) -> float:
@@ -87,6 +96,7 @@ class World:
         self.obstacle_ids: list[list[int]] = [self._add_obstacle(o) for o in scenario.obstacles]
         self.robot_ids: list[int] = self._add_robots()
         self._z0 = u(ROBOT_Z_MM)
+        self._level_state = np.array([self._z0, 0.0, 0.0])
 
     # ----------------------------------------------------------------- building
     def _static_box(self, centre_mm: Sequence[float], half_mm: Sequence[float], rgba) -> int:
@@ -95,7 +105,12 @@ class World:
         col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
         vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=c)
         body = pb.createMultiBody(
-            0, col, vis, basePosition=[u(v) for v in centre_mm], physicsClientId=c
+            0,
+            col,
+            vis,
+            basePosition=[u(v) for v in centre_mm],
+            useMaximalCoordinates=True,
+            physicsClientId=c,
         )
         pb.setCollisionFilterGroupMask(body, -1, GROUP_STATIC, GROUP_ROBOT, physicsClientId=c)
         return body
@@ -148,7 +163,7 @@ class World:
             rgbaColor=(0.35, 0.35, 0.4, 1.0),
             physicsClientId=c,
         )
-        body = pb.createMultiBody(0, col, vis, physicsClientId=c)
+        body = pb.createMultiBody(0, col, vis, useMaximalCoordinates=True, physicsClientId=c)
         pb.setCollisionFilterGroupMask(body, -1, GROUP_STATIC, GROUP_ROBOT, physicsClientId=c)
         return body
 
@@ -201,15 +216,16 @@ class World:
         Any robot knocked off the plane (it should not happen: contacts are horizontal)
         is put back at table height, level, keeping its x, y and heading.
         """
-        c = self.client
-        get = pb.getBasePositionAndOrientation
-        raw = np.array([p + q for p, q in (get(b, physicsClientId=c) for b in self.robot_ids)])
-        raw = raw.reshape(-1, 7)
-        poses = raw[:, (0, 1, 5)] * (MM_PER_UNIT, MM_PER_UNIT, 2.0)
-        poses[:, 2] = 2.0 * np.arctan2(raw[:, 5], raw[:, 6])  # yaw of a level body
-        np.subtract(poses[:, 2], TWO_PI, out=poses[:, 2], where=poses[:, 2] > np.pi)
-        np.add(poses[:, 2], TWO_PI, out=poses[:, 2], where=poses[:, 2] <= -np.pi)
-        if np.abs(raw[:, 2:5] - (self._z0, 0.0, 0.0)).max(initial=0.0) > OFF_PLANE_TOL:
+        n = len(self.robot_ids)
+        states = map(pb.getBasePositionAndOrientation, self.robot_ids, repeat(self.client, n))
+        raw = np.fromiter(chain.from_iterable(chain.from_iterable(states)), float, 7 * n)
+        raw = raw.reshape(n, 7)
+        poses = np.empty((n, 3))
+        np.multiply(raw[:, :2], MM_PER_UNIT, out=poses[:, :2])
+        qz, qw = raw[:, 5], raw[:, 6]
+        np.arctan2(qz * qw * 2.0, (qw - qz) * (qw + qz), out=poses[:, 2])  # yaw of a level body
+        off = raw[:, 2:5] - self._level_state  # z, qx, qy against a level body on the table
+        if n and np.abs(off, out=off).max() > OFF_PLANE_TOL:
             self._level(raw, poses)
         return poses
 
@@ -228,12 +244,11 @@ class World:
 
     def set_velocities(self, vx_mm_s: NDArray, vy_mm_s: NDArray, omega: NDArray) -> None:
         """Set every robot's planar velocity (world frame, mm/s and rad/s) for the next step."""
-        c = self.client
-        reset = pb.resetBaseVelocity
-        vx = (vx_mm_s / MM_PER_UNIT).tolist()
-        vy = (vy_mm_s / MM_PER_UNIT).tolist()
+        reset, c = pb.resetBaseVelocity, self.client
+        vx = (vx_mm_s * (1.0 / MM_PER_UNIT)).tolist()
+        vy = (vy_mm_s * (1.0 / MM_PER_UNIT)).tolist()
         for body, x, y, w in zip(self.robot_ids, vx, vy, omega.tolist(), strict=True):
-            reset(body, (x, y, 0.0), (0.0, 0.0, w), physicsClientId=c)
+            reset(body, (x, y, 0.0), (0.0, 0.0, w), c)
 
     def set_pose(self, index: int, x_mm: float, y_mm: float, heading_rad: float) -> None:
         """Teleport robot ``index`` (level, on the table) and stop it."""
@@ -251,14 +266,19 @@ class World:
 
     # ----------------------------------------------------------------- sensing
     def ray_fractions(self, origins_mm: NDArray, ends_mm: NDArray) -> NDArray[np.float64]:
-        """Hit fraction along each ray (1.0 = nothing hit), in batches of <= 16,383 rays."""
+        """Hit fraction along each ray (1.0 = nothing hit), in batches of <= 16,383 rays.
+
+        Batches of at least ``RAY_THREADS_MIN`` rays are cast on all cores
+        (``numThreads=0``); each ray's result does not depend on the thread count.
+        """
         n = len(origins_mm)
         out = np.empty(n)
         a = np.ascontiguousarray(origins_mm, dtype=float) / MM_PER_UNIT
         b = np.ascontiguousarray(ends_mm, dtype=float) / MM_PER_UNIT
         ray, cid = pb.rayTestBatch, self.client
         for s in range(0, n, RAY_BATCH_MAX):
-            res = ray(a[s : s + RAY_BATCH_MAX], b[s : s + RAY_BATCH_MAX], physicsClientId=cid)
+            ca, cb = a[s : s + RAY_BATCH_MAX], b[s : s + RAY_BATCH_MAX]
+            res = ray(ca, cb, numThreads=ray_threads(len(ca)), physicsClientId=cid)
             out[s : s + len(res)] = np.fromiter(map(_hit_fraction, res), float, len(res))
         return out
 

@@ -24,7 +24,8 @@ import json
 import time
 
 import numpy as np
-import pybullet as pb
+
+from khsim._pybullet import pb
 
 HELP = "simulator real-time factor (1, 6, 100, 1000 robots) against bare PyBullet"
 
@@ -85,7 +86,7 @@ def time_simulation(scenario, seconds: float) -> tuple[float, np.ndarray]:
 def time_bare(scenario, seconds: float, poses: np.ndarray) -> tuple[float, int]:
     """Real-time factor of bare PyBullet (2 steps + one ray batch per 20 ms) and ray count."""
     from khsim.sensors.ir import IRSensors
-    from khsim.world import MM_PER_UNIT, RAY_BATCH_MAX, ROBOT_Z_MM, World
+    from khsim.world import MM_PER_UNIT, RAY_BATCH_MAX, ROBOT_Z_MM, World, ray_threads
 
     rng = np.random.default_rng(0)
     start_mm, end_mm = IRSensors(len(poses), ROBOT_Z_MM, rng, rng).rays(poses)
@@ -97,15 +98,19 @@ def time_bare(scenario, seconds: float, poses: np.ndarray) -> tuple[float, int]:
         a = np.ascontiguousarray(start_mm / MM_PER_UNIT)
         b = np.ascontiguousarray(end_mm / MM_PER_UNIT)
         chunks = [
-            (a[s : s + RAY_BATCH_MAX], b[s : s + RAY_BATCH_MAX])
+            (
+                a[s : s + RAY_BATCH_MAX],
+                b[s : s + RAY_BATCH_MAX],
+                ray_threads(len(a[s : s + RAY_BATCH_MAX])),
+            )
             for s in range(0, len(a), RAY_BATCH_MAX)
         ]
         periods = max(1, round(seconds / 0.02))
         step, ray = pb.stepSimulation, pb.rayTestBatch
         t0 = time.perf_counter()
         for _ in range(periods):
-            for ca, cb in chunks:
-                ray(ca, cb, physicsClientId=cid)
+            for ca, cb, threads in chunks:
+                ray(ca, cb, numThreads=threads, physicsClientId=cid)
             step(physicsClientId=cid)
             step(physicsClientId=cid)
         wall = time.perf_counter() - t0

@@ -12,8 +12,8 @@ import contextlib
 import math
 
 import numpy as np
-import pybullet as p
 
+from khsim._pybullet import pb as p
 from khsim.body import BODY_HEIGHT_MM, BODY_RADIUS_MM
 from khsim.render.frame import Frame
 from khsim.render.palette import robot_color_rgb

@@ -47,20 +47,24 @@ class SensorSuite:
     def sense(self, poses: NDArray, ray_test: RayTest) -> tuple[NDArray, NDArray]:
         """Proximity ``(n, 8)`` and ambient ``(n, 8)`` readings for robot poses ``(n, 3)``."""
         n, k = len(poses), self._per_robot
-        start, end = self.ir.rays(poses)
-        ir_fractions = np.ones(n * k)
-        cast = np.ones(n * k, dtype=bool)
-        if self._nearby is not None:
-            cast = np.repeat(self._nearby.near(poses), k)
-            start, end = start[cast], end[cast]
+        near = None if self._nearby is None else self._nearby.near(poses)
+        if near is None or near.all():
+            near = None
+            start, end = self.ir.rays(poses)
+        else:
+            start, end = self.ir.rays(poses[near])
         m = len(start)
         if self.ambient.rays_per_robot:
             a_start, a_end = self.ambient.rays(poses)
             start = np.concatenate((start, a_start))
             end = np.concatenate((end, a_end))
         fractions = ray_test(start, end) if len(start) else np.ones(0)
-        ir_fractions[cast] = fractions[:m]
-        prox = self.ir.readings(ir_fractions)
+        if near is None:
+            ir_fractions = fractions[:m]
+        else:
+            ir_fractions = np.ones((n, k))
+            ir_fractions[near] = fractions[:m].reshape(-1, k)
+        prox = self.ir.readings(ir_fractions.reshape(-1))
         amb = self.ambient.readings(poses, fractions[m:])
         return prox, amb
 

@@ -54,13 +54,17 @@ class IRSensors:
         self._origin = np.repeat(points, f, axis=0) + RAY_START_MM * dirs.reshape(-1, 2)
         self._dir = dirs.reshape(-1, 2)
         self._length = REACH_MM - RAY_START_MM
+        # The same as complex numbers x + iy, for the whole-fleet transform in ``rays``.
+        self._start_c = self._origin @ (1.0, 1j)
+        self._end_c = self._start_c + self._length * (self._dir @ (1.0, 1j))
         self._z = z_mm
         self._weights = np.asarray(FAN_WEIGHTS) / np.sum(FAN_WEIGHTS)
         cal = self.cal
-        self._a = cal.amplitude[:, None]
-        self._c = cal.offset_mm[:, None]
-        self._p = cal.power[:, None]
-        self._tail = self._a * (REACH_MM + self._c) ** -self._p
+        self._a = cal.amplitude
+        self._c = cal.offset_mm
+        self._neg_p = -cal.power
+        self._tail = self._a * (REACH_MM + self._c) ** self._neg_p
+        self._ray_sensor = np.repeat(np.arange(IR_COUNT), f)  # ray index in a robot -> sensor
         # Per-robot, per-sensor gain: how far this robot's sensor drifts from the data
         # (the data's day-to-day spread, truncated at 2 sigma).
         z = np.clip(gain_rng.standard_normal((n, IR_COUNT)), -2.0, 2.0)
@@ -71,40 +75,38 @@ class IRSensors:
         return len(self._dir)
 
     def rays(self, poses: NDArray) -> tuple[NDArray, NDArray]:
-        """Ray origins and ends ``(n * 8 * F, 3)`` in mm for robot poses ``(n, 3)``."""
-        c = np.cos(poses[:, 2])[:, None]
-        s = np.sin(poses[:, 2])[:, None]
-        ox, oy = self._origin[:, 0], self._origin[:, 1]
-        dx, dy = self._dir[:, 0], self._dir[:, 1]
-        m = len(poses) * len(ox)
-        start = np.empty((m, 3))
-        end = np.empty((m, 3))
-        sx = poses[:, :1] + c * ox - s * oy
-        sy = poses[:, 1:2] + s * ox + c * oy
-        start[:, 0] = sx.ravel()
-        start[:, 1] = sy.ravel()
-        start[:, 2] = self._z
-        end[:, 0] = (sx + self._length * (c * dx - s * dy)).ravel()
-        end[:, 1] = (sy + self._length * (s * dx + c * dy)).ravel()
-        end[:, 2] = self._z
-        return start, end
+        """Ray origins and ends ``(n * 8 * F, 3)`` in mm for robot poses ``(n, 3)``.
+
+        Complex arithmetic: a robot-frame point ``p`` is at ``centre + e^(i heading) p``.
+        """
+        centre = (poses[:, 0] + 1j * poses[:, 1])[:, None]
+        turn = np.exp(1j * poses[:, 2])[:, None]
+        return self._points3(centre + turn * self._start_c), self._points3(
+            centre + turn * self._end_c
+        )
+
+    def _points3(self, xy: NDArray[np.complex128]) -> NDArray[np.float64]:
+        """``(m, 3)`` points at the sensors' height from complex x + iy."""
+        out = np.empty((xy.size, 3))
+        out[:, :2] = xy.reshape(-1, 1).view(np.float64)
+        out[:, 2] = self._z
+        return out
 
     def readings(self, fractions: NDArray) -> NDArray[np.int64]:
         """Readings ``(n, 8)`` from the rays' hit fractions (1.0 = nothing hit)."""
-        f = len(FAN_WEIGHTS)
-        frac = fractions.reshape(self.n, IR_COUNT, f)
-        x = np.where(frac < 1.0, RAY_START_MM + frac * self._length, np.inf)
-        h = self._response(x)
-        value = self.cal.floor + h @ self._weights
+        h = np.zeros(fractions.size)
+        hit = np.flatnonzero(fractions < 1.0)  # the response is 0 for rays that hit nothing
+        if hit.size:
+            sensor = self._ray_sensor[hit % self.rays_per_robot]
+            x = RAY_START_MM + fractions[hit] * self._length
+            h[hit] = np.maximum(
+                self._a[sensor] * (x + self._c[sensor]) ** self._neg_p[sensor] - self._tail[sensor],
+                0.0,
+            )
+        value = self.cal.floor + h.reshape(self.n, IR_COUNT, -1) @ self._weights
         return self.quantise(
             value * self.gain + self.cal.noise_std * self._rng.standard_normal(value.shape)
         )
-
-    def _response(self, x: NDArray) -> NDArray:
-        """``ray_response`` for ``(n, 8, F)`` distances with each sensor's parameters."""
-        with np.errstate(divide="ignore"):
-            h = self._a * (x + self._c) ** -self._p - self._tail
-        return np.maximum(h, 0.0)
 
     @staticmethod
     def quantise(value: NDArray) -> NDArray[np.int64]:
