@@ -12,7 +12,9 @@ walls, and contact events. With the virtual clock the whole run is deterministic
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -133,14 +135,19 @@ def run_planned(
     config: Any = None,
     on_step: Any = None,
     timeout: float = 2.0,
+    record: Any = None,
 ) -> PlannedRun:
     """Serve ``scenario`` in-process (virtual clock) and drive it with ``planner``.
 
     ``transport`` is ``"inproc"`` (fast, no device files) or ``"pty"`` (real ptys, opened
     by name like any serial port). ``config`` is an ``ExecutiveConfig`` (its clock and
-    baud are set to the server's).
+    baud are set to the server's). ``record(sim, server)``, if given, is a context
+    manager (e.g. ``khsim.recording.cli_options.recording_for``) yielding a
+    ``RunSession`` or None: the run's serial traffic, world state, planner steps and
+    final metrics then go into its recorder.
     """
     from firmware_emu.server import Server
+    from khsim.recording.planner_hooks import PlannerRecorder, chain
     from planner.executive import Executive, ExecutiveConfig, scenario_starts
     from planner.khepera import Khepera
 
@@ -153,26 +160,40 @@ def run_planned(
         scenario, seed=seed, transport=transport, baud=baud, clock="virtual", on_step=truth
     )
     robots: list[Any] = []
-    try:
+    with contextlib.ExitStack() as stack:
+        stack.callback(server.close)
+        session = stack.enter_context(record(server.sim, server)) if record else None
+        stack.callback(server.stop)  # the loop stops before the recording is finalised
+        hook = None
+        if session is not None:
+            hook = PlannerRecorder(session.recorder, server.sim_time, planner_name(planner))
         server.start()
         for i, port in enumerate(server.ports):
             link = server.client(i, timeout) if transport == "inproc" else port
-            robots.append(Khepera(link, baud=baud, timeout=timeout))
+            robots.append(stack.enter_context(Khepera(link, baud=baud, timeout=timeout)))
         executive = Executive(
             robots,
             scenario_starts(scenario),
             planner,
             config,
-            on_step=on_step,
+            on_step=chain(on_step, hook),
             goals=[r.goal for r in scenario.robots],
         )
         result = executive.run()
         true_poses, sim_time = server.call(lambda sim: (sim.poses(), sim.time))
-    finally:
-        for robot in robots:
-            robot.close()
-        server.close()
-    return PlannedRun(result, truth, true_poses, sim_time)
+        run = PlannedRun(result, truth, true_poses, sim_time)
+        if hook is not None:
+            hook.finish(run.summary())
+    return run
+
+
+def planner_name(planner: Any) -> str:
+    """The optimiser's name as recorded (``ipso-igsa``, ``ipso``, ``igsa``, ...)."""
+    for attr in ("algorithm", "name", "optimiser"):
+        value = getattr(planner, attr, None)
+        if isinstance(value, str):
+            return value
+    return type(planner).__name__
 
 
 def main(args: argparse.Namespace) -> int:
@@ -187,6 +208,16 @@ def main(args: argparse.Namespace) -> int:
     if args.max_steps is not None:
         config.max_steps = args.max_steps
     as_json = bool(getattr(args, "json", False))
+    sessions: list[Any] = []
+
+    @contextlib.contextmanager
+    def record(sim: Any, server: Any) -> Iterator[Any]:
+        from khsim.recording.cli_options import recording_for
+
+        with recording_for(args, sim, clock_mode="virtual", server=server, baud=args.baud) as s:
+            sessions.append(s)
+            yield s
+
     run = run_planned(
         scenario,
         planner,
@@ -195,6 +226,7 @@ def main(args: argparse.Namespace) -> int:
         seed=args.seed,
         config=config,
         on_step=StepPrinter(as_json),
+        record=record,
     )
     header = (
         f"{scenario.name}, {args.planner} ({args.variant}), seed {args.seed}, "
@@ -202,6 +234,8 @@ def main(args: argparse.Namespace) -> int:
         + f", {args.baud} baud virtual clock, {run.sim_time:.2f} s simulated"
     )
     print_summary(run.summary(), as_json, header=header)
+    if sessions and sessions[0] is not None and not as_json:
+        print(sessions[0].describe())
     if run.result.interrupted:
         return 130
     return 0 if run.result.success else 1

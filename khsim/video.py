@@ -3,10 +3,16 @@ encoded through PyAV from BGR frames.
 
 Colour conversion is OpenCV's BGR -> I420 (BT.601, limited range), tagged as such in the
 stream (``smpte170m``), which is what players assume for untagged video anyway.
+
+Encoding runs on a thread of its own fed through a small bounded queue: PyAV releases the
+GIL while x264 encodes and OpenCV while it converts, so rendering the next frame overlaps
+encoding this one (frame rate max(render, encode) instead of their sum).
 """
 
 from __future__ import annotations
 
+import queue
+import threading
 from collections.abc import Iterable
 from fractions import Fraction
 from pathlib import Path
@@ -18,6 +24,7 @@ import numpy as np
 from khsim.errors import KhsimError
 
 DEFAULT_PRESET = "ultrafast"  # meets 60 fps render+encode at 1080p on 2 busy cores
+QUEUE_FRAMES = 4  # frames converted and waiting for the encoder thread
 CODECS = {".mp4": "libx264", ".mov": "libx264", ".mkv": "libx264", ".webm": "libvpx-vp9"}
 
 
@@ -34,7 +41,10 @@ class VideoWriter:
     """Encodes BGR uint8 frames of a fixed size into ``path``.
 
     ``.mp4`` gives H.264 (libx264, ``preset`` and ``crf`` apply), ``.webm`` gives VP9.
-    Use as a context manager, or call :meth:`close` (which flushes the encoder).
+    ``threads``: the codec's threads (0: its own choice). ``background``: encode on a
+    thread of its own (a queue of ``QUEUE_FRAMES``), so :meth:`write` returns once the frame
+    is converted. Use as a context manager, or call :meth:`close` (which flushes the
+    encoder); an encoder failure is raised by the next :meth:`write` or by :meth:`close`.
     """
 
     def __init__(
@@ -47,6 +57,7 @@ class VideoWriter:
         preset: str = DEFAULT_PRESET,
         crf: int | None = None,
         threads: int = 0,
+        background: bool = True,
     ) -> None:
         self.path = Path(path)
         codec = CODECS.get(self.path.suffix.lower())
@@ -68,7 +79,15 @@ class VideoWriter:
         self._stream.options = self._options(codec, preset, crf)
         self.width, self.height, self.fps, self.codec = width, height, fps, codec
         self.frames = 0
+        self._pts = 0
         self._closed = False
+        self._error: BaseException | None = None
+        self._queue: queue.Queue[np.ndarray | None] | None = None
+        self._thread: threading.Thread | None = None
+        if background:
+            self._queue = queue.Queue(maxsize=QUEUE_FRAMES)
+            self._thread = threading.Thread(target=self._drain, name="video-encoder", daemon=True)
+            self._thread.start()
 
     @staticmethod
     def _options(codec: str, preset: str, crf: int | None) -> dict[str, str]:
@@ -88,25 +107,58 @@ class VideoWriter:
         }
 
     def write(self, bgr: np.ndarray) -> None:
-        """Encode one BGR uint8 frame of the writer's size."""
+        """Encode one BGR uint8 frame of the writer's size (the array may be reused after)."""
         if bgr.shape != (self.height, self.width, 3):
             raise VideoError(f"frame {bgr.shape} does not match video {self.width}x{self.height}")
-        yuv = cv2.cvtColor(bgr, cv2.COLOR_BGR2YUV_I420)
-        frame = av.VideoFrame.from_ndarray(yuv, format="yuv420p")
-        frame.pts = self.frames
-        frame.time_base = self._stream.codec_context.time_base or Fraction(1, 1)
-        for packet in self._stream.encode(frame):
-            self._container.mux(packet)
+        self._raise_pending()
+        yuv = cv2.cvtColor(bgr, cv2.COLOR_BGR2YUV_I420)  # a new array: safe to queue
+        if self._queue is None:
+            self._encode(yuv)
+        else:
+            self._queue.put(yuv)
         self.frames += 1
 
+    def _encode(self, yuv: np.ndarray | None) -> None:
+        """Encode one I420 frame (``None``: flush the encoder) and mux its packets."""
+        if yuv is None:
+            packets = self._stream.encode(None)
+        else:
+            frame = av.VideoFrame.from_ndarray(yuv, format="yuv420p")
+            frame.pts = self._pts
+            frame.time_base = self._stream.codec_context.time_base or Fraction(1, 1)
+            self._pts += 1
+            packets = self._stream.encode(frame)
+        for packet in packets:
+            self._container.mux(packet)
+
+    def _drain(self) -> None:
+        """The encoder thread: encode queued frames until the ``None`` sentinel."""
+        assert self._queue is not None
+        while (yuv := self._queue.get()) is not None:
+            if self._error is None:  # after a failure, keep draining so write() never blocks
+                try:
+                    self._encode(yuv)
+                except Exception as err:  # noqa: BLE001 - handed to the caller
+                    self._error = err
+
+    def _raise_pending(self) -> None:
+        if self._error is not None:
+            err, self._error = self._error, None
+            raise VideoError(f"{self.path}: encoding failed: {err}") from err
+
     def close(self) -> None:
-        """Flush the encoder and finish the file. Idempotent."""
+        """Finish the queued frames, flush the encoder and finish the file. Idempotent."""
         if self._closed:
             return
         self._closed = True
-        for packet in self._stream.encode(None):
-            self._container.mux(packet)
-        self._container.close()
+        try:
+            if self._thread is not None and self._queue is not None:
+                self._queue.put(None)
+                self._thread.join()
+            self._raise_pending()
+            self._encode(None)
+        finally:
+            self._container.close()
 
     def __enter__(self) -> VideoWriter:
         return self

@@ -405,6 +405,7 @@ class Executive:
         positions = self.positions()
         info: dict[str, Any] = {
             "arrived": positions,
+            "poses": self.poses(),
             "at_goal": np.asarray(self.planner.at_goal(positions), dtype=bool),
             "safety_stops": [r.safety_stops for r in self.reports],
         }

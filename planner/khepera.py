@@ -20,7 +20,7 @@ Units: raw methods speak the BIOS's units (encoder pulses, pulses per 10 ms); ``
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 from khsim.body import MM_PER_PULSE, SPEED_UNIT_MM_S
@@ -139,6 +139,9 @@ class Khepera:
         self.timeout = timeout
         self.retries = retries
         self.exchanges = 0  # successful exchanges
+        # Optional observer of the raw traffic: on_exchange("rx"|"tx", data, time.monotonic()),
+        # from the robot's side ("rx" = bytes the robot received), as the recorder expects.
+        self.on_exchange: Callable[[str, bytes, float], None] | None = None
         self.failures = 0  # attempts that timed out or came back garbled
         if isinstance(port, str):
             self.port_name = port
@@ -173,7 +176,11 @@ class Khepera:
         for _ in range(self.retries):
             self._ser.reset_input_buffer()
             self._ser.write(command + EOL)
+            if self.on_exchange is not None:
+                self.on_exchange("rx", command + EOL, time.monotonic())
             raw = self._ser.read_until(b"\n", MAX_REPLY_BYTES)
+            if self.on_exchange is not None and raw:
+                self.on_exchange("tx", raw, time.monotonic())
             if not raw.endswith(b"\n"):
                 self.failures += 1
                 last = KheperaTimeout(

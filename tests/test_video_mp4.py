@@ -71,3 +71,23 @@ def test_still_shows_robots_where_the_recording_says(tmp_path: Path) -> None:
         col, row = robot_pixel(renderer, x + 20 * math.cos(h + 2.0), y + 20 * math.sin(h + 2.0))
         hits += bool(np.all(np.abs(final[row, col].astype(int) - robot_color_bgr(i)) <= 16))
     assert hits >= 5  # allow one robot overlapped by another
+
+
+def test_encoder_thread_keeps_each_frame_and_matches_inline_encoding(tmp_path: Path) -> None:
+    """Frames are queued to the encoder thread: one reused buffer, changed after every
+    write, must still give each frame its own content, the same as encoding inline."""
+    levels = [20 * k + 10 for k in range(10)]
+    outs = []
+    for background in (True, False):
+        out = tmp_path / f"grey-{background}.mp4"
+        buffer = np.zeros((64, 96, 3), np.uint8)
+        with VideoWriter(out, 96, 64, 10, threads=1, background=background) as vw:
+            for level in levels:
+                buffer[:] = level
+                vw.write(buffer)
+        assert vw.frames == len(levels)
+        outs.append(out)
+    with av.open(str(outs[0])) as c:
+        means = [f.to_ndarray(format="gray").mean() for f in c.decode(video=0)]
+    assert np.allclose(means, levels, atol=3)
+    assert outs[0].read_bytes() == outs[1].read_bytes()

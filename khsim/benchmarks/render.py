@@ -6,10 +6,13 @@ Cases:
   of 300 samples, IR rays, goals); ``ratio`` against the baseline ``blit-<W>x<H>`` (only
   copying the precomputed background, the floor of any per-frame work).
 * ``render-encode-1920x1080-6robots-<preset>``: render + H.264 encode (yuv420p) fps for
-  x264 presets; ``ratio`` against render alone. The target is >= 60 fps with ``veryfast``
-  (the default) or, on slow or busy machines, ``superfast``/``ultrafast``.
+  x264 presets, encoding on the writer's thread; ``-no-overlap``: ``ultrafast`` rendering
+  and encoding in turn; ``ratio`` against render alone, ``cpu_ms_per_frame`` the process
+  CPU per frame (what the frame costs whatever the load). Target >= 60 fps (ultrafast,
+  the default).
 * ``record-overhead``: extra CPU time of the simulation step with a recorder attached
-  (default rates), as % of the plain step time; min of interleaved repeats. Target <= 10 %.
+  (default rates), as % of the plain step time: median over pairs of 1 s blocks of one
+  simulation, recorder off / on in random order (robust to other load). Target <= 10 %.
 * ``mcap-bytes-per-robot-second``: file size / (robots x simulated seconds).
 
 With ``--json`` each case is one line ``{"case", "value", "unit", ...}``.
@@ -37,10 +40,10 @@ PRESETS = ("ultrafast", "superfast", "veryfast")
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frames", type=int, default=120, help="frames per render case")
+    parser.add_argument("--encode-repeats", type=int, default=3, help="render+encode: best of")
     parser.add_argument(
-        "--sim-seconds", type=float, default=10.0, help="simulated s per overhead run"
+        "--pairs", type=int, default=30, help="recording overhead: pairs of 1 s blocks (off/on)"
     )
-    parser.add_argument("--repeats", type=int, default=5, help="interleaved repeats (min is kept)")
 
 
 class Report:
@@ -125,67 +128,95 @@ def bench_render(report: Report, count: int) -> None:
             )
 
 
-def bench_encode(report: Report, count: int) -> None:
+def bench_encode(report: Report, count: int, repeats: int = 3) -> None:
+    """Render + encode at 1080p: x264 presets with the encoder thread (the default), and
+    ``ultrafast`` without it (render and encode in turn) as the baseline of the overlap;
+    best of ``repeats`` round-robin runs. ``cpu_ms_per_frame`` (the least seen) is process
+    CPU time per frame: what a frame costs whatever the load."""
     from khsim.video import VideoWriter
 
     scenario = _scenario(6)
     frames = _frames(scenario, count)
     r = TopDownRenderer(scenario, 1920, 1080)
     render_only = _fps(r.render, frames)
+    cases = [(p, True) for p in PRESETS] + [("ultrafast", False)]
+    best: dict[tuple[str, bool], tuple[float, float, int]] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for preset in PRESETS:
-            path = Path(tmp) / f"{preset}.mp4"
-            with VideoWriter(path, 1920, 1080, 30, preset=preset) as vw:
-                fps = _fps(lambda f, vw=vw: vw.write(r.render(f)), frames)
-            size = os.path.getsize(path)
-            report.row(
-                f"render-encode-1920x1080-6robots-{preset}",
-                fps,
-                "fps",
-                ratio=fps / render_only,
-                kbytes_per_frame=size / 1024 / (len(frames) + 1),
-            )
+        for _ in range(repeats):  # round robin, best of: the load of other processes drifts
+            for preset, background in cases:
+                path = Path(tmp) / f"{preset}-{background}.mp4"
+                t0, c0 = time.perf_counter(), time.process_time()
+                with VideoWriter(path, 1920, 1080, 30, preset=preset, background=background) as vw:
+                    for f in frames:
+                        vw.write(r.render(f))
+                fps = len(frames) / (time.perf_counter() - t0)
+                cpu = (time.process_time() - c0) / len(frames) * 1e3
+                old = best.get((preset, background), (0.0, float("inf"), 0))
+                best[preset, background] = (max(fps, old[0]), min(cpu, old[1]), path.stat().st_size)
+    for (preset, background), (fps, cpu, size) in best.items():
+        name = f"render-encode-1920x1080-6robots-{preset}" + ("" if background else "-no-overlap")
+        report.row(
+            name,
+            fps,
+            "fps",
+            ratio=fps / render_only,
+            cpu_ms_per_frame=cpu,
+            kbytes_per_frame=size / 1024 / len(frames),
+        )
 
 
-def _run(scenario: Scenario, seconds: float, path: Path | None) -> float:
+def _block(sim, ticks: int) -> float:
+    """CPU seconds of ``ticks`` control ticks."""
+    t0 = time.process_time()  # CPU time: less sensitive to other processes than wall time
+    sim.step(ticks * 0.01)
+    return time.process_time() - t0
+
+
+def bench_recording(report: Report, pairs: int = 30) -> None:
+    """Recording overhead by paired blocks of one simulation: each pair runs 1 s of
+    simulated time with the probe and recorder off and 1 s with them on (in a seeded
+    random order), so the two sides see the same load; median of the per-pair ratios."""
     from khsim.recording import Recorder, SimProbe
+    from khsim.scenario import load_scenario
     from khsim.simulation import Simulation
     from khsim.wander import Wanderer
 
-    with Simulation(scenario, seed=1) as sim:
+    scenario = load_scenario("paper-table1")
+    rng = np.random.default_rng(0)
+    with tempfile.TemporaryDirectory() as tmp, Simulation(scenario, seed=1) as sim:
+        path = Path(tmp) / "bench.mcap"
         sim.add_tick_callback(Wanderer(sim))
         sim.step(0.1)
-        rec = Recorder(path, scenario, seed=1) if path else None
-        if rec:
-            SimProbe(sim, [rec.write]).attach()
-        t0 = time.process_time()  # CPU time: less sensitive to other processes than wall time
-        sim.step(seconds)
-        dt = time.process_time() - t0
-        if rec:
-            rec.close()
-    return dt
-
-
-def bench_recording(report: Report, seconds: float, repeats: int) -> None:
-    from khsim.scenario import load_scenario
-
-    scenario = load_scenario("paper-table1")
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "bench.mcap"
-        base, rec = [], []
-        for _ in range(repeats):
-            base.append(_run(scenario, seconds, None))
-            rec.append(_run(scenario, seconds, path))
-        b, r = min(base), min(rec)
-        ticks = round(seconds / 0.01)
-        report.row("sim-step-baseline-6robots", b / ticks * 1e6, "us/step")
-        report.row("record-overhead", (r - b) / b * 100.0, "%", ratio=r / b, target="<= 10")
-        report.row("mcap-bytes-per-robot-second", os.path.getsize(path) / (6 * seconds), "B")
+        rec = Recorder(path, scenario, seed=1)
+        probe = SimProbe(sim, [rec.write]).attach()
+        base, on = [], []
+        recorded_s = 0.0
+        for _ in range(pairs):
+            for active in rng.permutation([False, True]):
+                probe.active = bool(active)
+                dt = _block(sim, 100)  # 1 s: every stream's sampling pattern repeats
+                (on if active else base).append(dt)
+                recorded_s += 1.0 if active else 0.0
+        probe.detach()
+        rec.close()
+        size = os.path.getsize(path)
+    b, r = np.array(base), np.array(on)
+    overhead = float(np.median((r - b) / b)) * 100.0
+    report.row("sim-step-baseline-6robots", float(np.median(b)) / 100 * 1e6, "us/step")
+    report.row(
+        "record-overhead",
+        overhead,
+        "%",
+        ratio=float(np.median(r / b)),
+        pairs=float(pairs),
+        target="<= 10",
+    )
+    report.row("mcap-bytes-per-robot-second", size / (6 * recorded_s), "B")
 
 
 def main(args: argparse.Namespace) -> int:
     report = Report(args.json)
     bench_render(report, args.frames)
-    bench_encode(report, args.frames)
-    bench_recording(report, args.sim_seconds, args.repeats)
+    bench_encode(report, args.frames, args.encode_repeats)
+    bench_recording(report, args.pairs)
     return 0

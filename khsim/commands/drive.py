@@ -14,9 +14,11 @@ with ``D,0,0`` first).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
+from collections.abc import Iterator
 from typing import Any
 
 from khsim.errors import KhsimError
@@ -47,6 +49,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--timeout", type=float, default=1.0, help="reply timeout, s (default 1)")
     parser.add_argument("--json", action="store_true", help="one JSON object per line")
+    parser.add_argument(
+        "--record",
+        nargs="?",
+        const="default",
+        default=None,
+        metavar="PATH",
+        help="record every serial exchange, planner step, odometry pose and the metrics to "
+        "an MCAP file (default path: recordings/<scenario>-<UTC time>.mcap)",
+    )
 
 
 def add_planner_arguments(parser: Any, flag: str = "--algorithm") -> None:
@@ -97,7 +108,9 @@ def main(args: argparse.Namespace) -> int:
     if args.max_steps is not None:
         config.max_steps = args.max_steps
     robots = open_robots(args.port, args.baud, args.timeout)
-    try:
+    with contextlib.ExitStack() as stack:
+        for robot in robots:
+            stack.callback(robot.close)
         executive = Executive(
             robots,
             scenario_starts(scenario),
@@ -106,14 +119,69 @@ def main(args: argparse.Namespace) -> int:
             on_step=StepPrinter(args.json),
             goals=[r.goal for r in scenario.robots],
         )
+        hook = None
+        if args.record is not None:
+            hook = stack.enter_context(record_drive(args, scenario, executive, robots))
         result = executive.run()
-    finally:
-        for robot in robots:
-            robot.close()
+        if hook is not None:
+            hook.finish(result.summary())
     print_summary(result.summary(), args.json, header=f"{scenario.name}, {args.algorithm}")
     if result.interrupted:
         return 130
     return 0 if result.success else 1
+
+
+@contextlib.contextmanager
+def record_drive(
+    args: argparse.Namespace, scenario: Any, executive: Any, robots: list[Any]
+) -> Iterator[Any]:
+    """Record a drive: raw traffic of every link, planner steps, odometry poses, metrics.
+
+    Time is the executive's own clock (summed wire time with ``--clock virtual``, wall
+    time since the start with ``--clock realtime``): the driver cannot see a simulator.
+    """
+    from khsim.recording.planner_hooks import PlannerRecorder, chain
+    from khsim.recording.writer import Recorder, default_recording_path, interrupt_on_sigterm
+
+    path = default_recording_path(scenario.name) if args.record == "default" else args.record
+    clock = executive.pacer.now
+    with (
+        interrupt_on_sigterm(),
+        Recorder(
+            path,
+            scenario,
+            seed=args.seed,
+            clock_mode=f"drive-{args.clock}",
+            baud=args.baud,
+            command_line=sys.argv,
+            extra_metadata={"ports": ",".join(args.port), "algorithm": args.algorithm},
+        ) as recorder,
+    ):
+        for i, robot in enumerate(robots):
+            robot.on_exchange = _exchange_hook(recorder, i, clock)
+        hook = PlannerRecorder(recorder, clock, args.algorithm, record_poses=True)
+        executive.on_step = chain(executive.on_step, hook)
+        recorder.write("/tf", _tf(clock(), executive.poses()), clock())
+        try:
+            yield hook
+        finally:
+            for robot in robots:
+                robot.on_exchange = None
+    if not args.json:
+        print(f"recording: {path}")
+
+
+def _exchange_hook(recorder: Any, robot_id: int, clock: Any) -> Any:
+    def hook(direction: str, data: bytes, t_wall: float) -> None:
+        recorder.on_exchange(robot_id, direction, data, clock(), t_wall)
+
+    return hook
+
+
+def _tf(t: float, poses: list[tuple[float, float, float]]) -> Any:
+    from khsim.recording import foxglove
+
+    return foxglove.frame_transforms(t, list(range(len(poses))), poses)
 
 
 def open_robots(ports: list[str], baud: int, timeout: float) -> list[Any]:

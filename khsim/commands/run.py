@@ -41,7 +41,9 @@ def add_planned_arguments(parser: argparse.ArgumentParser) -> None:
 
     group = parser.add_argument_group("planned run (instead of wandering)")
     group.add_argument(
-        "--planner", choices=ALGORITHMS, default=None,
+        "--planner",
+        choices=ALGORITHMS,
+        default=None,
         help="plan with this optimiser and drive the robots over emulated serial links",
     )
     group.add_argument(

@@ -16,6 +16,7 @@ from typing import Any
 from firmware_emu.clock import CLOCK_MODES, DEFAULT_WINDOW_S, make_clock
 from firmware_emu.pacing import DEFAULT_BAUD, check_baud
 from khsim.errors import KhsimError
+from khsim.recording.cli_options import add_record_arguments, recording_for
 
 HELP = "serve emulated Khepera II robots on ptys (or TCP) in a simulated world"
 
@@ -61,6 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=int, default=0, help="world seed (sensor noise, spread)")
     parser.add_argument("--json", action="store_true", help="one JSON object per line")
+    add_record_arguments(parser)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -82,14 +84,20 @@ def main(args: argparse.Namespace) -> int:
         tcp_port=args.tcp or 0,
         window=args.window_ms / 1000.0,
     )
-    previous = _install_stop_handlers(server)
     try:
-        _announce(server, args)
-        server.serve_forever()
+        with recording_for(
+            args, server.sim, clock_mode=args.clock, server=server, baud=args.baud
+        ) as session:
+            previous = _install_stop_handlers(server)  # after the recorder's: a stop ends
+            try:  # the loop, the recording block then finalises the file
+                _announce(server, args, session)
+                server.serve_forever()
+            finally:
+                server.stop()
+                for sig, handler in previous.items():
+                    signal.signal(sig, handler)
     finally:
         server.close()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     if not args.json:
         _say("stopped", args)
     return 0
@@ -105,7 +113,7 @@ def _install_stop_handlers(server: Any) -> dict:
     return previous
 
 
-def _announce(server: Any, args: argparse.Namespace) -> None:
+def _announce(server: Any, args: argparse.Namespace, session: Any = None) -> None:
     for i, (port, link) in enumerate(zip(server.ports, server.link_paths, strict=True)):
         if args.json:
             rec = {"robot": i, "port": port}
@@ -114,6 +122,10 @@ def _announce(server: Any, args: argparse.Namespace) -> None:
             _say(json.dumps(rec), args)
         else:
             _say(f"robot {i}: {port}" + (f" -> {link}" if link else ""), args)
+    if session is not None:
+        files = {"recording": session.path, "video": session.video}
+        files = {k: str(v) for k, v in files.items() if v is not None}
+        _say(json.dumps(files) if args.json else session.describe(), args)
     clock = args.clock + (f" x{args.speedup:g}" if args.clock == "realtime" else "")
     if args.json:
         ready = {

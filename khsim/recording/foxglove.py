@@ -8,6 +8,7 @@ frames, so Foxglove's 3D panel shows them moving with no set-up.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -27,8 +28,8 @@ _ORIGIN = {"x": 0.0, "y": 0.0, "z": 0.0}
 
 def stamp(t: float) -> JSON:
     """``{sec, nsec}`` of a non-negative time in seconds."""
-    ns = time_ns(t)
-    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+    sec, nsec = divmod(max(0, round(t * 1e9)), 1_000_000_000)  # time_ns, inlined
+    return {"sec": sec, "nsec": nsec}
 
 
 def time_ns(t: float) -> int:
@@ -62,20 +63,29 @@ def pose(x_mm: float, y_mm: float, z_mm: float = 0.0, heading_rad: float = 0.0) 
 
 
 def frame_transforms(t: float, ids: list[int], poses: list[tuple[float, float, float]]) -> JSON:
-    """``foxglove.FrameTransforms``: ``world`` -> ``robot<i>`` for every robot."""
+    """``foxglove.FrameTransforms``: ``world`` -> ``robot<i>`` for every robot.
+
+    On the recorder's hot path (every pose sample): frame names are cached and the yaw
+    quaternion is inlined."""
     ts = stamp(t)
+    sin, cos = math.sin, math.cos
     return {
         "transforms": [
             {
                 "timestamp": ts,
                 "parent_frame_id": WORLD,
-                "child_frame_id": robot_frame(i),
+                "child_frame_id": _frame_name(i),
                 "translation": {"x": x * MM, "y": y * MM, "z": 0.0},
-                "rotation": yaw_quaternion(h),
+                "rotation": {"x": 0.0, "y": 0.0, "z": sin(0.5 * h), "w": cos(0.5 * h)},
             }
             for i, (x, y, h) in zip(ids, poses, strict=True)
         ]
     }
+
+
+@functools.cache
+def _frame_name(robot_id: int) -> str:
+    return robot_frame(robot_id)
 
 
 def log(t: float, level: int, message: str, name: str, file: str = "", line: int = 0) -> JSON:

@@ -76,13 +76,11 @@ class SimProbe:
         if not self.active:
             return
         tick = round(sim_time / CONTROL_DT)
-        sensed = tick > 0  # nothing is sensed before the first tick's sensing step
-        self.sample(
-            sim_time,
-            poses=bool(self._pose_every) and tick % self._pose_every == 0,
-            sensors=sensed and bool(self._sensor_every) and tick % self._sensor_every == 0,
-            ambient=sensed and bool(self._ambient_every) and tick % self._ambient_every == 0,
-        )
+        poses = bool(self._pose_every) and tick % self._pose_every == 0
+        sensors = bool(self._sensor_every) and tick % self._sensor_every == 0 and tick > 0
+        ambient = bool(self._ambient_every) and tick % self._ambient_every == 0 and tick > 0
+        if poses or sensors or ambient:  # (tick > 0: nothing is sensed before the first tick)
+            self.sample(sim_time, poses=poses, sensors=sensors, ambient=ambient)
 
     def sample(
         self, t: float, *, poses: bool = True, sensors: bool = True, ambient: bool = True
@@ -120,8 +118,8 @@ class SimProbe:
         """(left list, right list) from ``sim.<array_method>()`` or each robot's attribute."""
         method = getattr(self.sim, array_method, None)
         if method is not None:
-            a = method()
-            return a[:, 0].tolist(), a[:, 1].tolist()
+            left, right = method().T.tolist()
+            return left, right
         pairs = [getattr(r, robot_attr) for r in self.robots]
         return [kind(p[0]) for p in pairs], [kind(p[1]) for p in pairs]
 

@@ -34,11 +34,11 @@ from pathlib import Path
 from typing import Any
 
 import orjson
-from mcap.writer import CompressionType, IndexType, Writer
 
 from khsim import __version__
 from khsim.errors import KhsimError
 from khsim.recording import foxglove
+from khsim.recording.mcap_writer import ChunkedWriter
 from khsim.recording.schemas import TOPICS
 from khsim.scenario import Scenario
 
@@ -118,7 +118,7 @@ class Recorder:
         self.message_count = 0
         self.last_time = 0.0
         self.closed = False
-        self._writer: Writer | None = None
+        self._writer: ChunkedWriter | None = None
         self._log_handler: _RecorderLogHandler | None = None
         if self.path is not None:
             self._open(self.path, chunk_size)
@@ -138,12 +138,7 @@ class Recorder:
             self._file = open(path, "wb")  # noqa: SIM115 - closed in close()
         except OSError as err:
             raise RecordingError(f"{path}: cannot create recording: {err.strerror}") from err
-        self._writer = Writer(
-            self._file,
-            chunk_size=chunk_size,
-            compression=CompressionType.ZSTD,
-            index_types=IndexType.ALL,
-        )
+        self._writer = ChunkedWriter(self._file, chunk_size=chunk_size)
         self._writer.start(profile=PROFILE, library=f"khsim {__version__}")
 
     # ------------------------------------------------------------ setup records
@@ -202,9 +197,9 @@ class Recorder:
 
     def _add(self, topic: str, message: JSON, t: float) -> None:
         data = orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY)
-        ns = foxglove.time_ns(t)
+        ns = max(0, round(t * 1e9))  # foxglove.time_ns, inlined (hot path)
         channel = self._channels.get(topic) or self._register(topic)
-        self._writer.add_message(channel, log_time=ns, data=data, publish_time=ns)
+        self._writer.add_message(channel, ns, data, ns)
         self.message_count += 1
         now = time.monotonic()
         if now - self._last_flush >= self._flush_interval:

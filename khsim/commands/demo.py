@@ -1,0 +1,113 @@
+"""``khsim demo [--out DIR]``: the project in one command.
+
+Runs the built-in ``paper-table1`` map with IPSO–IGSA planning for six emulated Khepera
+IIs, driven over pseudo-terminals by the same executive that drives real robots
+(virtual clock, so the run is the same on any machine), and writes into ``DIR``:
+
+- ``paper-table1.mcap``: the recording (open it in Foxglove, or ``khsim replay`` it),
+- ``paper-table1.mp4``: an H.264 video of the run, rendered as it runs,
+- ``stills/``: initial, intermediate and final frames as PNG (like the paper's figures),
+
+then prints where they are and the run's metrics.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import datetime as dt
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+HELP = "plan paper-table1 with IPSO-IGSA over emulated serial links; write MCAP, MP4, stills"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="output folder (default recordings/demo-<UTC time>)",
+    )
+    parser.add_argument(
+        "--scenario", default="paper-table1", help="scenario (default paper-table1)"
+    )
+    parser.add_argument("--algorithm", choices=("ipso-igsa", "ipso", "igsa"), default="ipso-igsa")
+    parser.add_argument("--variant", choices=("geodesic", "paper"), default="geodesic")
+    parser.add_argument("--seed", type=int, default=1, help="seed of world and planner (default 1)")
+    parser.add_argument("--baud", type=int, default=9600, help="emulated line speed (default 9600)")
+    parser.add_argument("--fast", action="store_true", help="in-process links instead of ptys")
+    parser.add_argument("--video-size", default="1280x720", metavar="WxH")
+    parser.add_argument("--video-speed", type=float, default=2.0, help="speed-up (default 2)")
+    parser.add_argument("--stills", type=int, default=5, help="number of stills (default 5)")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+
+def main(args: argparse.Namespace) -> int:
+    from khsim.commands.drive import print_summary
+    from khsim.commands.replay import parse_size
+    from khsim.planned_run import run_planned
+    from khsim.recording.reader import open_recording
+    from khsim.recording.session import record_run
+    from khsim.replay import write_stills
+    from khsim.scenario import load_scenario
+    from planner.executive import build_planner
+
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out) if args.out else default_out_dir()
+    out.mkdir(parents=True, exist_ok=True)
+    mcap_path = out / f"{scenario.name}.mcap"
+    video_path = out / f"{scenario.name}.mp4"
+
+    @contextlib.contextmanager
+    def record(sim: Any, server: Any) -> Iterator[Any]:
+        with record_run(
+            sim,
+            mcap_path,
+            seed=args.seed,
+            clock_mode="virtual",
+            baud=args.baud,
+            server=server,
+            video=video_path,
+            video_size=parse_size(args.video_size, (1280, 720)),
+            speed=args.video_speed,
+            command_line=sys.argv,
+            extra_metadata={"algorithm": args.algorithm, "variant": args.variant},
+        ) as session:
+            yield session
+
+    planner = build_planner(scenario, args.algorithm, args.variant, args.seed)
+    links = "in-process links" if args.fast else "ptys"
+    if not args.json:
+        print(
+            f"demo: {scenario.name}, {args.algorithm} ({args.variant}), seed {args.seed}, "
+            f"{len(scenario.robots)} emulated robots over {links} at {args.baud} baud"
+        )
+    run = run_planned(
+        scenario,
+        planner,
+        transport="inproc" if args.fast else "pty",
+        baud=args.baud,
+        seed=args.seed,
+        record=record,
+    )
+    stills = write_stills(open_recording(mcap_path), out / "stills", count=args.stills)
+    summary = run.summary()
+    summary["outputs"] = {
+        "recording": str(mcap_path),
+        "video": str(video_path),
+        "stills": [str(p) for p in stills],
+    }
+    print_summary(summary, args.json, header=f"{scenario.name}: {run.sim_time:.1f} s simulated")
+    if not args.json:
+        print(f"recording: {mcap_path}\nvideo:     {video_path}\nstills:    {out / 'stills'}/")
+    if run.result.interrupted:
+        return 130
+    return 0 if run.result.success else 1
+
+
+def default_out_dir(now: dt.datetime | None = None) -> Path:
+    stamp = (now or dt.datetime.now(dt.UTC)).strftime("%Y%m%dT%H%M%SZ")
+    return Path("recordings") / f"demo-{stamp}"
