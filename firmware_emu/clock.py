@@ -156,8 +156,11 @@ class RealtimeClock(Clock):
 
     def take_ticks(self, wall: float) -> int:
         behind = self._ticks_due(wall) - self._ticks_done
-        self.max_lag_ticks = max(self.max_lag_ticks, behind)
-        n = max(0, min(behind, MAX_CATCHUP_TICKS))
+        if behind <= 0:
+            return 0  # most loop turns: no tick due yet
+        if behind > self.max_lag_ticks:
+            self.max_lag_ticks = behind
+        n = min(behind, MAX_CATCHUP_TICKS)
         self._ticks_done += n
         return n
 

@@ -14,8 +14,10 @@ import threading
 
 from firmware_emu import decisions, handlers, replies
 from firmware_emu.motor import MotorController
-from firmware_emu.protocol import LineAssembler, LineTooLong, is_blank, parse_line
+from firmware_emu.protocol import LINE_TOO_LONG, LineAssembler
 from firmware_emu.robot_io import RobotIO
+
+_TOO_LONG = replies.line_too_long()
 
 
 class Firmware:
@@ -30,6 +32,9 @@ class Firmware:
         self._lines = LineAssembler()
         self._lock = threading.RLock()
         self.last_tick_time: float | None = None
+        # Per reading command (N, O): the last readings and their reply, reused while the
+        # robot reports the same readings (see handlers._readings_reply).
+        self.reading_replies: dict[str, tuple[tuple[int, ...], bytes]] = {}
         # Counters read 0 at power-on, whatever the world's raw encoders say.
         self.motor.set_counters(robot.encoders, (0, 0))
 
@@ -51,10 +56,7 @@ class Firmware:
         with self._lock:
             out: list[bytes] = []
             for line in self._lines.feed(data):
-                if isinstance(line, LineTooLong):
-                    out.append(replies.line_too_long())
-                    continue
-                answer = self.handle_line(line)
+                answer = _TOO_LONG if line is LINE_TOO_LONG else self._answer(line)
                 if answer is not None:
                     out.append(answer)
             return out
@@ -71,13 +73,16 @@ class Firmware:
 
     def handle_line(self, line: bytes) -> bytes | None:
         """Answer one line given without its terminator; None for a blank line."""
-        if is_blank(line):
-            return None
         with self._lock:
-            parsed = parse_line(line)
-            if parsed.non_ascii:
-                return replies.non_ascii()
-            return handlers.dispatch(self, parsed.letter, parsed.args)
+            return self._answer(bytes(line))
+
+    def _answer(self, line: bytes) -> bytes | None:
+        """``handle_line`` with the lock held."""
+        action = handlers.prepare(line)
+        if action is None or action.__class__ is bytes:
+            return action  # blank, or an error reply
+        handler, args = action
+        return handler(self, args)
 
     def tick(self, sim_time: float) -> None:
         """The 10 ms motor-control update: read the encoders, command the wheels."""

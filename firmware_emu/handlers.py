@@ -11,12 +11,16 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from firmware_emu import decisions, replies
+from firmware_emu.protocol import is_blank, parse_line
 
 if TYPE_CHECKING:
     from firmware_emu.firmware import Firmware
 
 Range = tuple[int, int]
 Handler = Callable[["Firmware", tuple[int, ...]], bytes]
+# What a line asks for: None (blank: no reply), a fixed reply (an error), or a call.
+Action = tuple[Handler, tuple[int, ...]] | bytes | None
+PREPARED_LINES = 4096  # distinct lines whose parse is remembered (then forgotten at once)
 
 _GAINS = (decisions.GAIN_RANGE,) * 3
 _POSITION = (-decisions.POSITION_TARGET_LIMIT, decisions.POSITION_TARGET_LIMIT)
@@ -30,23 +34,51 @@ def _reading(value: int) -> int:
     return max(0, min(1023, int(value)))
 
 
+def _readings_reply(fw: Firmware, letter: str, fmt: bytes, values: list[int]) -> bytes:
+    """The reply of 8 readings, each clamped to 0..1023.
+
+    Readings change once per 20 ms sensing tick while a client may poll far more often,
+    so the last reply per letter is kept with its readings and reused while they hold.
+    """
+    values = tuple(values)
+    last = fw.reading_replies.get(letter)
+    if last is not None and last[0] == values:
+        return last[1]
+    if len(values) != 8:  # not a RobotIO; answer as well as possible
+        answer = replies.reply(letter, [_reading(v) for v in values])
+    elif min(values) < 0 or max(values) > 1023:
+        answer = fmt % tuple([_reading(v) for v in values])
+    else:
+        answer = fmt % values  # %d truncates towards zero like int()
+    fw.reading_replies[letter] = (values, answer)
+    return answer
+
+
+# Replies without values, and %-formats of the hot readings, built once.
+_ACK = {letter: replies.reply(letter) for letter in "acdfgjlpw"}
+_N_FORMAT = replies.readings_format("n", 8)
+_O_FORMAT = replies.readings_format("o", 8)
+_H_FORMAT = replies.readings_format("h", 2)
+_VERSION = replies.version()
+
+
 def _set_speed_gains(fw: Firmware, args: tuple[int, ...]) -> bytes:
     fw.motor.speed_gains = (args[0], args[1], args[2])
-    return replies.reply("a")
+    return _ACK["a"]
 
 
 def _version(fw: Firmware, args: tuple[int, ...]) -> bytes:
-    return replies.version()
+    return _VERSION
 
 
 def _move_to(fw: Firmware, args: tuple[int, ...]) -> bytes:
     fw.motor.move_to(fw.robot.encoders, args[0], args[1])
-    return replies.reply("c")
+    return _ACK["c"]
 
 
 def _set_speed(fw: Firmware, args: tuple[int, ...]) -> bytes:
     fw.motor.set_speed(args[0], args[1])
-    return replies.reply("d")
+    return _ACK["d"]
 
 
 def _read_speed(fw: Firmware, args: tuple[int, ...]) -> bytes:
@@ -55,16 +87,16 @@ def _read_speed(fw: Firmware, args: tuple[int, ...]) -> bytes:
 
 def _set_position_gains(fw: Firmware, args: tuple[int, ...]) -> bytes:
     fw.motor.position_gains = (args[0], args[1], args[2])
-    return replies.reply("f")
+    return _ACK["f"]
 
 
 def _set_counters(fw: Firmware, args: tuple[int, ...]) -> bytes:
     fw.motor.set_counters(fw.robot.encoders, (args[0], args[1]))
-    return replies.reply("g")
+    return _ACK["g"]
 
 
 def _read_counters(fw: Firmware, args: tuple[int, ...]) -> bytes:
-    return replies.reply("h", fw.motor.counters(fw.robot.encoders))
+    return _H_FORMAT % fw.motor.counters(fw.robot.encoders)
 
 
 def _read_adc(fw: Firmware, args: tuple[int, ...]) -> bytes:
@@ -75,7 +107,7 @@ def _set_profile(fw: Firmware, args: tuple[int, ...]) -> bytes:
     if len(args) == 2:
         args = args + args  # one profile for both wheels
     fw.motor.set_profile(args[0], args[1], args[2], args[3])
-    return replies.reply("j")
+    return _ACK["j"]
 
 
 def _status(fw: Firmware, args: tuple[int, ...]) -> bytes:
@@ -85,20 +117,20 @@ def _status(fw: Firmware, args: tuple[int, ...]) -> bytes:
 def _led(fw: Firmware, args: tuple[int, ...]) -> bytes:
     led, action = args
     fw.set_led(led, not fw.leds[led] if action == 2 else bool(action))
-    return replies.reply("l")
+    return _ACK["l"]
 
 
 def _proximity(fw: Firmware, args: tuple[int, ...]) -> bytes:
-    return replies.reply("n", [_reading(v) for v in fw.robot.proximity()])
+    return _readings_reply(fw, "n", _N_FORMAT, fw.robot.proximity())
 
 
 def _ambient(fw: Firmware, args: tuple[int, ...]) -> bytes:
-    return replies.reply("o", [_reading(v) for v in fw.robot.ambient()])
+    return _readings_reply(fw, "o", _O_FORMAT, fw.robot.ambient())
 
 
 def _set_pwm(fw: Firmware, args: tuple[int, ...]) -> bytes:
     fw.motor.set_pwm(args[0], args[1])
-    return replies.reply("p")
+    return _ACK["p"]
 
 
 def _read_bus(fw: Firmware, args: tuple[int, ...]) -> bytes:
@@ -108,7 +140,7 @@ def _read_bus(fw: Firmware, args: tuple[int, ...]) -> bytes:
 def _write_bus(fw: Firmware, args: tuple[int, ...]) -> bytes:
     data, address = args
     fw.memory[address] = data
-    return replies.reply("w")
+    return _ACK["w"]
 
 
 def _turret(fw: Firmware, args: tuple[int, ...]) -> bytes:
@@ -157,9 +189,55 @@ COMMANDS: dict[str, CommandSpec] = {
 
 def dispatch(fw: Firmware, letter: str | None, args: tuple[int, ...] | None) -> bytes:
     """Validate and run one command; return its reply line (or the error line)."""
+    action = _validate(letter, args)
+    if action.__class__ is bytes:
+        return action
+    handler, valid_args = action
+    return handler(fw, valid_args)
+
+
+def _validate(letter: str | None, args: tuple[int, ...] | None) -> Action:
+    """``(handler, args)`` for a valid command, else its error reply line."""
     spec = COMMANDS.get(letter) if letter is not None else None
     if spec is None:
         return replies.unknown_command()
     if not spec.accepts(args):
         return replies.protocol_error()
-    return spec.handler(fw, args if args is not None else ())
+    return spec.handler, args if args is not None else ()
+
+
+def prepare(line: bytes) -> Action:
+    """Parse and validate one line (no terminator) into what answering it takes.
+
+    Returns None for a blank line (no reply), the reply line itself for an error, or
+    ``(handler, args)``: ``handler(fw, args)`` gives the reply. Parsing depends on the
+    line alone, so results are remembered for the last ``PREPARED_LINES`` distinct lines
+    (a client repeats a handful of commands: ``N``, ``H``, ``D,10,10``...). The
+    decisions (error texts, lower-case letters) are read when a line is first seen: call
+    :func:`forget_prepared` after changing them at run time.
+    """
+    action = _prepared.get(line, _UNKNOWN)
+    if action is _UNKNOWN:
+        action = _prepare(line)
+        if len(_prepared) >= PREPARED_LINES:
+            _prepared.clear()
+        _prepared[line] = action
+    return action
+
+
+def forget_prepared() -> None:
+    """Drop every remembered parse (after a change to :mod:`firmware_emu.decisions`)."""
+    _prepared.clear()
+
+
+def _prepare(line: bytes) -> Action:
+    if is_blank(line):
+        return None
+    parsed = parse_line(line)
+    if parsed.non_ascii:
+        return replies.non_ascii()
+    return _validate(parsed.letter, parsed.args)
+
+
+_UNKNOWN = object()
+_prepared: dict[bytes, Action] = {}

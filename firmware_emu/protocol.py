@@ -26,8 +26,8 @@ class LineTooLong:
 LINE_TOO_LONG: Final = LineTooLong()
 
 _TERMINATORS = re.compile(rb"[\r\n]")
-_INTEGER = re.compile(rb"-?[0-9]+")
-_BLANK = re.compile(rb"[ \t]*")
+_ONE_TERMINATOR = (b"\r", b"\n")
+_SPACE = b" \t"
 
 
 class LineAssembler:
@@ -50,6 +50,16 @@ class LineAssembler:
 
     def feed(self, data: bytes) -> list[bytes | LineTooLong]:
         """Add ``data``; return the lines it completed, without terminators, in order."""
+        if (
+            data.__class__ is bytes
+            and not self._buffer
+            and not self._discarding
+            and data[-1:] in _ONE_TERMINATOR
+            and data.count(b"\r") + data.count(b"\n") == 1
+        ):
+            # The usual write: exactly one whole line, nothing held from before.
+            line = data[:-1]
+            return [line if len(line) <= self._max_line else LINE_TOO_LONG]
         pieces = _TERMINATORS.split(bytes(data))
         events: list[bytes | LineTooLong] = []
         for piece in pieces[:-1]:  # each of these was ended by a terminator
@@ -94,12 +104,12 @@ class ParsedLine:
 
 def is_blank(line: bytes) -> bool:
     """True for a line with nothing but spaces and tabs (it gets no reply)."""
-    return _BLANK.fullmatch(line) is not None
+    return not line.strip(_SPACE)
 
 
 def parse_line(line: bytes) -> ParsedLine:
     """Split a command line (no terminator) into its letter and integer arguments."""
-    if any(byte >= 0x80 for byte in line):
+    if not line.isascii():
         return ParsedLine(letter=None, args=None, raw=line, non_ascii=True)
     return ParsedLine(letter=_command_letter(line[:1]), args=parse_args(line[1:]), raw=line)
 
@@ -120,6 +130,7 @@ def parse_args(rest: bytes) -> tuple[int, ...] | None:
     if not rest.startswith(b","):
         return None
     fields = rest[1:].split(b",")
-    if not all(_INTEGER.fullmatch(field) for field in fields):
-        return None
-    return tuple(int(field) for field in fields)
+    for field in fields:  # each must be -?[0-9]+ (bytes.isdigit is ASCII digits only)
+        if not (field.isdigit() or (field[:1] == b"-" and field[1:].isdigit())):
+            return None
+    return tuple(map(int, fields))

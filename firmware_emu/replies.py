@@ -15,8 +15,16 @@ EOL = b"\r\n"
 
 def reply(letter: str, values: Iterable[int | str] = ()) -> bytes:
     """``reply("h", (10, -3))`` -> ``b"h,10,-3\\r\\n"``."""
-    fields = "".join(f",{value}" for value in values)
+    fields = "".join([f",{value}" for value in values])
     return f"{letter.lower()}{fields}".encode("ascii") + EOL
+
+
+def readings_format(letter: str, count: int) -> bytes:
+    """A ``%``-format for a reply of ``count`` integers: ``b"n,%d,...,%d\\r\\n"``.
+
+    ``readings_format("n", 8) % tuple(values)`` equals ``reply("n", values)`` for ints.
+    """
+    return letter.lower().encode("ascii") + b",%d" * count + EOL
 
 
 def protocol_error() -> bytes:

@@ -35,7 +35,7 @@ from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
 
-from firmware_emu.clock import DEFAULT_WINDOW_S, make_clock
+from firmware_emu.clock import DEFAULT_WINDOW_S, Clock, make_clock
 from firmware_emu.firmware import Firmware
 from firmware_emu.pacing import DEFAULT_BAUD
 from firmware_emu.transports import Received, Transport, TransportError, open_transport
@@ -45,6 +45,10 @@ ExchangeHook = Callable[[int, str, bytes, float, float], None]
 StepHook = Callable[[Any], None]
 TRANSPORT_KINDS = ("pty", "tcp", "inproc")
 _TERMINATOR = re.compile(rb"[\r\n]")
+_NO_WRITERS: dict[int, RobotLink] = {}
+_NO_LINKS: list[RobotLink] = []
+_NO_FDS: list[int] = []
+_monotonic = time.monotonic
 
 
 @dataclass
@@ -82,6 +86,8 @@ class Server:
         self.baud = baud
         n = len(sim.robots)
         self.clock = make_clock(clock, baud, speedup, window, links=n)
+        # Only the virtual clock needs to hear of input that completed no command.
+        self._note_input = type(self.clock).note_input is not Clock.note_input
         self.on_exchange = on_exchange
         self.on_step = on_step
         self._sim_t0 = float(sim.time)
@@ -97,6 +103,11 @@ class Server:
         os.set_blocking(self._wake_w, False)
         self.links: list[RobotLink] = []
         self._transports: list[Transport] = []
+        self._read_key: list[int] | None = None  # see _watched
+        self._rfds: list[int] = []  # what the loop selects on for reading, and whose fd each is
+        self._readers: dict[int, RobotLink] = {}
+        self._probing: list[RobotLink] = []  # links whose transport asked to be probed
+        self._queued = False  # a reply was queued by the clock in this loop turn
         try:
             self._transports = _build_transports(transport, n, link, tcp_host, tcp_port)
             for i, (robot, tr) in enumerate(zip(sim.robots, self._transports, strict=True)):
@@ -227,26 +238,43 @@ class Server:
 
     # -- the loop ------------------------------------------------------------------------
     def _timeout(self, wall: float) -> float | None:
+        """How long select() may wait; notes the transports that asked to be probed."""
         best = self.clock.timeout(wall)
-        for tr in self._transports:
-            wait = tr.probe_in(wall)
-            if wait is not None and (best is None or wait < best):
-                best = wait
+        probing = _NO_LINKS
+        for lk in self.links:
+            wait = lk.transport.probe_in(wall)
+            if wait is not None:
+                probing = [*probing, lk]
+                if best is None or wait < best:
+                    best = wait
+        self._probing = probing
         return best
 
-    def _iterate(self) -> None:
-        now = time.monotonic()
-        readers: dict[int, RobotLink] = {}
-        writers: dict[int, RobotLink] = {}
+    def _watched(self) -> tuple[list[int], dict[int, RobotLink], dict[int, RobotLink]]:
+        """(fds to read, fd -> link for reading, fd -> link for writing); the read list and
+        map are rebuilt only when some transport's fds changed (most turns reuse them)."""
+        key: list[int] = []  # every link's read fds, each list ended by -1 (not an fd)
+        wfds: list[int] = []
         for lk in self.links:
-            for fd in lk.transport.read_fds():
-                readers[fd] = lk
-            for fd in lk.transport.write_fds():
-                writers[fd] = lk
-        rlist, wlist, _ = select.select(
-            [self._wake_r, *readers], list(writers), [], self._timeout(now)
-        )
-        now = time.monotonic()
+            key += lk.transport.read_fds()
+            key.append(-1)
+            wfds += lk.transport.write_fds()
+        if key != self._read_key:
+            self._read_key = key
+            self._readers = {fd: lk for lk in self.links for fd in lk.transport.read_fds()}
+            self._rfds = [self._wake_r, *self._readers]
+        writers = _NO_WRITERS
+        if wfds:
+            writers = {fd: lk for lk in self.links for fd in lk.transport.write_fds()}
+        return self._rfds, self._readers, writers
+
+    def _iterate(self) -> None:
+        rfds, readers, writers = self._watched()
+        wall = _monotonic()
+        timeout = self._timeout(wall)
+        rlist, wlist, _ = select.select(rfds, writers, _NO_FDS, timeout)
+        now = _monotonic()
+        self._queued = False
         for fd in wlist:
             writers[fd].transport.on_writable(fd)
         got_input = False
@@ -254,29 +282,35 @@ class Server:
             if fd == self._wake_r:
                 self._drain_wake()
                 continue
-            got_input |= self._receive(readers[fd], readers[fd].transport.on_readable(fd), now)
-        for lk in self.links:
+            lk = readers[fd]
+            got_input |= self._receive(lk, lk.transport.on_readable(fd), now)
+        for lk in self._probing:  # (a transport that wants probing later says so next turn)
             wait = lk.transport.probe_in(now)
             if wait is not None and wait <= 0:
                 got_input |= self._receive(lk, lk.transport.probe(now), now)
-        if got_input:
+        if got_input and self._note_input:
             self.clock.note_input(now)
-        self._advance(now)
+        # The clock has nothing to do before the timeout it gave, unless a reply was queued.
+        if self._queued or (timeout is not None and now >= wall + timeout):
+            self._advance(now)
 
     def _advance(self, now: float) -> None:
         # Replies go out before the world steps on: the reply was computed when its command
         # arrived, and the client's next command is read only after this step anyway.
-        for rel in self.clock.pop_due(now):
+        clock = self.clock
+        for rel in clock.pop_due(now):
             self._send(self.links[rel.link], rel.data, rel.t)
-        for _ in range(self.clock.take_ticks(now)):
+        for _ in range(clock.take_ticks(now)):
             self.sim.step(CONTROL_DT)
             if self.on_step is not None:
                 self.on_step(self.sim)
 
-    def _send(self, lk: RobotLink, data: bytes, t: float) -> None:
+    def _send(self, lk: RobotLink, data: bytes, t: float | None) -> None:
+        """Send one reply; ``t`` is its clock time (None: now, asked only if observed)."""
         lk.exchanges += 1
         lk.transport.send(data)
         if self.on_exchange is not None:
+            t = self.clock.elapsed() if t is None else t
             self.on_exchange(lk.robot_id, "tx", data, self._sim_t0 + t, time.time())
 
     def _receive(self, lk: RobotLink, got: Received, now: float) -> bool:
@@ -306,7 +340,9 @@ class Server:
         lk.command_len += len(segment)
         for reply in lk.firmware.feed(segment):
             if self.clock.submit(lk.robot_id, lk.command_len, reply, now):
-                self._send(lk, reply, self.clock.elapsed())
+                self._send(lk, reply, None)
+            else:
+                self._queued = True
             lk.command_len = 0
 
     def _drain_wake(self) -> None:

@@ -103,6 +103,8 @@ class Transport(ABC):
 
     def write_fds(self) -> list[int]:
         """File descriptors with output waiting."""
+        if not self._out:
+            return []  # the usual case (every reply went out at once)
         fd = self._output_fd()
         return [fd] if self._out and fd is not None else []
 

@@ -95,9 +95,9 @@ class PtyTransport(Transport):
             os.close(slave)  # the client's open is the only one: its close is a hang-up
         os.set_blocking(master, False)
         self._master: int | None = master
-        self._connected = False
         self._next_probe = 0.0
         self._opens = watch_opens(self.port)
+        self._set_connected(False)
         self.link = None
         if link:
             try:
@@ -113,12 +113,17 @@ class PtyTransport(Transport):
         return self._connected
 
     def read_fds(self) -> list[int]:
+        return self._read_fds  # the server asks every loop turn: kept, not rebuilt
+
+    def _set_connected(self, connected: bool) -> None:
+        """Record whether a client has the slave open, and which fds to watch since."""
+        self._connected = connected
         # The inotify fd first: the server handles fds in this order, so an open is seen
         # before the new client's bytes.
         fds = [self._opens] if self._opens is not None else []
-        if self._connected and self._master is not None:
+        if connected and self._master is not None:
             fds.append(self._master)
-        return fds
+        self._read_fds = fds
 
     def _read(self) -> Received | None:
         """Read the master: Received, or None if the slave is closed (hang-up)."""
@@ -134,12 +139,12 @@ class PtyTransport(Transport):
         if fd == self._opens:
             if not count_opens(fd):
                 return NOTHING
-            self._connected = True
+            self._set_connected(True)
             self._discard_output()
             return Received(b"", client_changed=True)
         got = self._read()
         if got is None:
-            self._connected = False
+            self._set_connected(False)
             self._discard_output()
             return Received(b"", client_changed=True)
         return got
@@ -158,7 +163,7 @@ class PtyTransport(Transport):
         got = self._read()
         if got is None:
             return NOTHING
-        self._connected = True
+        self._set_connected(True)
         got.client_changed = True
         return got
 
@@ -172,7 +177,7 @@ class PtyTransport(Transport):
             return 0
         except OSError as err:
             if err.errno == errno.EIO:
-                self._connected = False
+                self._set_connected(False)
             raise
 
     def close(self) -> None:
@@ -185,7 +190,7 @@ class PtyTransport(Transport):
         if self._opens is not None:
             os.close(self._opens)
             self._opens = None
-        self._connected = False
+        self._set_connected(False)
 
 
 def make_link(path: str, target: str) -> None:
