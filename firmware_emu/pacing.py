@@ -18,6 +18,7 @@ BITS_PER_CHAR = 11  # 8N2: start + 8 data + 2 stop
 STANDARD_BAUDS = (9600, 19200, 38400, 57600, 115200)  # what the robot's switch offers
 DEFAULT_BAUD = 9600  # the real robot's usual setting; tests use 0 (unlimited) or 115200
 UNLIMITED = 0
+MIN_BAUD, MAX_BAUD = 300, 4_000_000  # the range of rates a serial port can be set to
 
 
 class BaudError(KhsimError):
@@ -25,9 +26,14 @@ class BaudError(KhsimError):
 
 
 def check_baud(baud: int) -> int:
-    """Return ``baud`` if it is usable (0 = unlimited, else a positive integer)."""
+    """Return ``baud`` if it is usable (0 = unlimited, else MIN_BAUD..MAX_BAUD)."""
     if isinstance(baud, bool) or not isinstance(baud, int) or baud < 0:
         raise BaudError(f"baud rate must be 0 (unlimited) or a positive integer, not {baud!r}")
+    if baud != UNLIMITED and not MIN_BAUD <= baud <= MAX_BAUD:
+        raise BaudError(
+            f"baud rate {baud} is outside {MIN_BAUD}..{MAX_BAUD} (the robot offers "
+            f"{', '.join(map(str, STANDARD_BAUDS))}; 0 = unlimited)"
+        )
     return baud
 
 

@@ -47,6 +47,18 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("khsim: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `khsim ... | head`: the reader left; say nothing more
+        _silence_stdout()
+        return 141
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so the interpreter's final flush cannot fail again."""
+    import os
+
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
 
 
 if __name__ == "__main__":

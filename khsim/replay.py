@@ -17,6 +17,7 @@ run (no recorded poses) the replies' numbers (e.g. encoder counts) give the sim-
 
 from __future__ import annotations
 
+import contextlib
 import math
 import re
 from collections.abc import Iterator
@@ -36,6 +37,9 @@ from khsim.scenario import Scenario
 JSON = dict[str, Any]
 FRAME_TOPICS = ("/tf", "/robots/proximity", "/planner/steps")
 _NUMBER = re.compile(rb"-?\d+")
+
+
+MAX_STILLS = 1000  # PNGs of up to 4K each: more is a typo, not a figure
 
 
 class ReplayError(KhsimError):
@@ -121,14 +125,19 @@ def write_stills(
 
     from khsim.render.movie import make_renderer
 
-    if count < 1:
-        raise ReplayError("--stills-count must be at least 1")
+    if not 1 <= count <= MAX_STILLS:
+        raise ReplayError(f"--stills-count must be 1..{MAX_STILLS}, not {count}")
     s, e = time_range(rec, start, end)
     times = [s] if count == 1 else list(np.linspace(s, e, count))
     scenario = _scenario(rec)
     renderer = make_renderer(scenario, width, height, view)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise ReplayError(f"{out}: exists and is not a folder (--stills wants a folder)") from None
+    except OSError as err:
+        raise ReplayError(f"{out}: cannot create folder: {err.strerror}") from None
     paths = []
     for k, frame in enumerate(frames_at(rec, times)):
         label = "initial" if k == 0 else "final" if k == len(times) - 1 else f"step{frame.step}"
@@ -174,9 +183,25 @@ def write_video(
         progress=progress,
         total_frames=total,
     )
-    for m in rec.messages(FRAME_TOPICS):
-        maker(m.topic, m.data, m.t)
+    from khsim.recording.writer import interrupt_on_sigterm
+
+    try:
+        with interrupt_on_sigterm():  # SIGTERM, too, ends the loop with KeyboardInterrupt
+            for m in rec.messages(FRAME_TOPICS):
+                maker(m.topic, m.data, m.t)
+    except KeyboardInterrupt:  # keep what was rendered: a shorter, playable video
+        maker.close(maker.sampler.builder.time)
+        raise
+    except BaseException:  # a failed render leaves no half-written, unplayable file
+        _discard(maker, Path(out))
+        raise
     return maker.close(e)
+
+
+def _discard(maker: Any, path: Path) -> None:
+    with contextlib.suppress(Exception):
+        maker.close(maker.sampler.builder.time)
+    path.unlink(missing_ok=True)
 
 
 # ---------------------------------------------------------------- resimulation

@@ -54,6 +54,8 @@ DEFAULT_OBSTACLE_HEIGHT_MM = 50.0
 DEFAULT_LIGHT_HEIGHT_MM = 50.0
 CLUTTER_NAME = re.compile(r"^clutter-(\d+)x(\d+)(?:-s(\d+))?$")
 CLUTTER_PATTERN = "clutter-<OBSTACLES>x<ROBOTS>[-s<SEED>]"
+MAX_CLUTTER_OBSTACLES = 2000  # by name; placement slows down steeply beyond this
+MAX_CLUTTER_ROBOTS = 20000
 
 
 @dataclass(frozen=True)
@@ -110,6 +112,13 @@ def load_scenario(source: str | os.PathLike | Mapping[str, Any]) -> Scenario:
         from khsim.clutter import random_clutter
 
         n_obs, n_rob, seed = int(match[1]), int(match[2]), int(match[3] or 0)
+        if n_obs > MAX_CLUTTER_OBSTACLES or n_rob > MAX_CLUTTER_ROBOTS:
+            raise ScenarioError(
+                name,
+                "name",
+                f"at most {MAX_CLUTTER_OBSTACLES} obstacles and {MAX_CLUTTER_ROBOTS} robots "
+                "in random clutter",
+            )
         return random_clutter(n_obs, n_rob, seed)
     builtin = _builtin_files().get(name)
     if builtin is not None:

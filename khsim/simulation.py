@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from khsim.body import CONTROL_DT, SENSE_DT
+from khsim.errors import KhsimError
 from khsim.robot import Drive, Robot, body_velocity
 from khsim.scenario import Scenario
 from khsim.sensors import SensorSuite
@@ -28,6 +29,10 @@ from khsim.world import ROBOT_Z_MM, World
 
 TickCallback = Callable[[float], None]
 _TICKS_PER_SENSE = round(SENSE_DT / CONTROL_DT)
+
+
+class SimulationError(KhsimError):
+    """The simulation cannot be built as asked (no robots, a bad seed)."""
 
 
 class Simulation:
@@ -42,6 +47,10 @@ class Simulation:
     def __init__(
         self, scenario: Scenario, seed: int = 0, sensing: bool = True, *, slip_std: float = 0.0
     ) -> None:
+        if not scenario.robots:
+            raise SimulationError(f"scenario {scenario.name!r} has no robots: nothing to simulate")
+        if int(seed) < 0:
+            raise SimulationError(f"seed must be >= 0, not {seed}")
         self.scenario = scenario
         self.seed = int(seed)
         self.sensing = bool(sensing)

@@ -41,12 +41,21 @@ def open_device(device: str, baud: int) -> serial.SerialBase:
         raise TapError(f"{device}: cannot open device: {err}") from err
 
 
+def check_link(link: str) -> None:
+    """Raise :class:`TapError` unless ``link`` can be made: its folder exists and the path
+    is free or a symlink (which is replaced)."""
+    path = Path(link)
+    if not path.is_symlink() and path.exists():
+        raise TapError(f"{link}: exists and is not a symlink; not replacing it")
+    if not path.parent.is_dir():
+        raise TapError(f"{link}: cannot create link: no folder {path.parent}")
+
+
 def _make_link(link: str, target: str) -> None:
     path = Path(link)
+    check_link(link)
     if path.is_symlink():
         path.unlink()
-    elif path.exists():
-        raise TapError(f"{link}: exists and is not a symlink; not replacing it")
     try:
         path.symlink_to(target)
     except OSError as err:

@@ -32,6 +32,16 @@ class VideoError(KhsimError):
     """The video cannot be written (bad path, size or codec)."""
 
 
+def check_video_path(path: str | Path) -> str:
+    """The codec for ``path``'s extension; :class:`VideoError` for an unknown type or a
+    folder. Lets a command refuse a bad ``--video`` before it creates any file."""
+    p = Path(path)
+    codec = CODECS.get(p.suffix.lower())
+    if codec is None or p.is_dir():
+        raise VideoError(f"{p}: unknown video type (use .mp4 or .webm)")
+    return codec
+
+
 def even_size(width: int, height: int) -> tuple[int, int]:
     """The largest even width and height not above the given ones (yuv420p needs even)."""
     return max(2, int(width) // 2 * 2), max(2, int(height) // 2 * 2)

@@ -51,6 +51,20 @@ def ask(port: serial.Serial, command: bytes) -> bytes:
     return port.read_until(b"\n")
 
 
+def received(served: Server, needle: bytes) -> threading.Event:
+    """An event set once the server has read ``needle`` (watched by its on_exchange hook)."""
+    got, seen = bytearray(), threading.Event()
+
+    def hook(robot: int, way: str, data: bytes, *_: float) -> None:  # in the server loop
+        if way == "rx":
+            got.extend(data)
+            if needle in got:
+                seen.set()
+
+    served.on_exchange = hook
+    return seen
+
+
 REPLIES = [
     (b"A,3800,800,100\r", rb"a\r\n"),
     (b"B\r", rb"b,5\.02,5\.01\r\n"),
@@ -154,11 +168,12 @@ def test_batched_commands_in_one_write(served: Server) -> None:
 
 def test_reopen_after_vanishing_mid_line(served: Server) -> None:
     path = served.ports[0]
+    half_read = received(served, b"D,12")
     with open_port(path) as port:
         assert ask(port, b"W,5,3\r") == b"w\r\n"
         port.write(b"D,12")  # the client dies half way through a command
         port.flush()
-        time.sleep(0.1)
+        assert half_read.wait(30)  # (bytes still unread at a reopen are a documented limit)
     for _ in range(3):  # close and reopen, again and again
         with open_port(path) as port:
             assert ask(port, b"R,3\r") == b"r,5\r\n"  # not "D,12R,3": the stale half line went
@@ -168,12 +183,44 @@ def test_reopen_after_vanishing_mid_line(served: Server) -> None:
 @pytest.mark.parametrize("served", [{"baud": 1200}], indirect=True)
 def test_reply_pending_for_a_client_that_left_is_not_given_to_the_next(served: Server) -> None:
     path = served.ports[0]
+    n_read = received(served, b"N\r")
     with open_port(path) as port:
         port.write(b"N\r")  # its reply takes about 0.4 s at 1200 baud
         port.flush()
-        time.sleep(0.05)
-    with open_port(path, timeout=3.0) as port:
+        assert n_read.wait(30)  # the server has the command: its reply is pending as we leave
+    with open_port(path, timeout=30.0) as port:
         assert ask(port, b"B\r") == b"b,5.02,5.01\r\n"
+        assert ask(port, b"B\r") == b"b,5.02,5.01\r\n"  # and no stale "n,..." line after it
+
+
+@pytest.mark.parametrize("served", [{"baud": 1200}], indirect=True)
+def test_a_new_clients_command_read_before_its_open_is_seen_is_answered(
+    served: Server,
+) -> None:
+    """The old client's close wakes the loop, which is held before it reads the master until a
+    new client has opened and written: the bytes it then reads are the new client's, so the
+    client change must come before them (not after, dropping their queued reply)."""
+    path = served.ports[0]
+    transport = served.links[0].transport
+    read_master = transport._read
+    armed, new_client_wrote = threading.Event(), threading.Event()
+
+    def held_read():  # runs in the server loop
+        if armed.is_set():
+            armed.clear()
+            new_client_wrote.wait(30)
+        return read_master()
+
+    transport._read = held_read
+    with open_port(path) as port:
+        assert ask(port, b"W,5,3\r") == b"w\r\n"
+        armed.set()
+    with open_port(path, timeout=30.0) as port:
+        port.write(b"B\r")
+        port.flush()
+        new_client_wrote.set()
+        assert port.read_until(b"\n") == b"b,5.02,5.01\r\n"
+        assert ask(port, b"R,3\r") == b"r,5\r\n"
 
 
 def test_pty_is_raw_and_owner_only(served: Server) -> None:

@@ -7,7 +7,11 @@
 Reconnects: the server does not keep the slave open itself, and watches the slave with
 inotify. Every open of the slave (IN_OPEN, queued by the kernel before the client can
 write a byte) is a *client change*: the server drops any half-received line and any reply
-still pending for the old client. While no client has the slave open, reading the master
+still pending for the old client. Open events are also looked for right after every read
+of the master (a peek, one ioctl): bytes read in the same turn as a new client's open, but
+before its event was handled, are that client's, so the change is applied before them, never
+after (which dropped their reply). Output is dropped, not written, while an open waits to be
+handled. While no client has the slave open, reading the master
 fails with EIO (Linux's hang-up), so the transport stops selecting on it until the next
 open. Without inotify (not Linux) the transport instead probes a hung-up master every
 ``PROBE_INTERVAL_S`` until a read answers EAGAIN or data; that cannot see a close and
@@ -15,15 +19,20 @@ reopen quicker than the probe. The slave's termios settings survive close and re
 (the master keeps the pty). Limit: bytes that an old client wrote just before it closed
 and that the server had not read yet when a new client opened arrive after the reset;
 the new client's first command then gets an error reply (the driver flushes the line
-with a bare CR when it opens the port, as the real robot needs too).
+with a bare CR when it opens the port, as the real robot needs too). This cannot be closed
+here: the pty keeps one byte queue and nothing tells which bytes came before the open;
+draining the master on the open event would drop the new client's first command instead.
 """
 
 from __future__ import annotations
 
+import array
 import ctypes
 import errno
+import fcntl
 import os
 import struct
+import termios
 import tty
 
 from firmware_emu.transports import (
@@ -40,6 +49,7 @@ _IN_OPEN = 0x20
 _IN_NONBLOCK = os.O_NONBLOCK
 _IN_CLOEXEC = os.O_CLOEXEC
 _EVENT = struct.Struct("iIII")  # wd, mask, cookie, len (then len bytes of name)
+_PENDING = array.array("i", [0])  # FIONREAD's answer
 
 
 def _libc() -> ctypes.CDLL | None:
@@ -65,6 +75,12 @@ def watch_opens(path: str) -> int | None:
         os.close(fd)
         return None
     return fd
+
+
+def events_pending(fd: int) -> bool:
+    """Whether inotify events wait on ``fd``; a peek (one ioctl), nothing is read."""
+    fcntl.ioctl(fd, termios.FIONREAD, _PENDING)
+    return _PENDING[0] > 0
 
 
 def count_opens(fd: int) -> int:
@@ -99,8 +115,10 @@ class PtyTransport(Transport):
         self._opens = watch_opens(self.port)
         self._set_connected(False)
         self.link = None
+        self._link_lock: int | None = None
         if link:
             try:
+                self._link_lock = lock_link(link)
                 make_link(link, self.port)
             except BaseException:
                 self.close()
@@ -135,14 +153,24 @@ class PtyTransport(Transport):
             raise
         return Received(data or b"")
 
+    def _take_opens(self) -> bool:
+        """Read pending open events; on any, a new client: connected, old output dropped."""
+        if not count_opens(self._opens):
+            return False
+        self._set_connected(True)
+        self._discard_output()
+        return True
+
     def on_readable(self, fd: int) -> Received:
         if fd == self._opens:
-            if not count_opens(fd):
-                return NOTHING
-            self._set_connected(True)
-            self._discard_output()
-            return Received(b"", client_changed=True)
+            return Received(b"", client_changed=True) if self._take_opens() else NOTHING
         got = self._read()
+        # Opens are looked for AFTER the read: a client's IN_OPEN is queued before its open()
+        # returns, so if any byte just read is a new client's, its open shows now and the
+        # client change comes before those bytes (not after them, dropping their replies).
+        # A hang-up read just before is the old client's: the new one stays connected.
+        if self._opens is not None and events_pending(self._opens) and self._take_opens():
+            return Received(got.data if got is not None else b"", client_changed=True)
         if got is None:
             self._set_connected(False)
             self._discard_output()
@@ -168,7 +196,10 @@ class PtyTransport(Transport):
         return got
 
     def _output_fd(self) -> int | None:
-        return self._master if self._connected else None
+        # While a new client's open waits to be handled, output is the old client's: dropped.
+        if not self._connected or (self._opens is not None and events_pending(self._opens)):
+            return None
+        return self._master
 
     def _write_some(self, data: bytes | bytearray) -> int:
         try:
@@ -184,6 +215,9 @@ class PtyTransport(Transport):
         if self.link:
             remove_link(self.link, self.port)
             self.link = None
+        if self._link_lock is not None:
+            unlock_link(self._link_lock)
+            self._link_lock = None
         if self._master is not None:
             os.close(self._master)
             self._master = None
@@ -191,6 +225,29 @@ class PtyTransport(Transport):
             os.close(self._opens)
             self._opens = None
         self._set_connected(False)
+
+
+def lock_link(path: str) -> int:
+    """Hold ``path.lock`` (an ``flock``, released by the kernel when the process dies) so
+    that a second server cannot take over a link a running one serves; returns the fd."""
+    lock_path = f"{path}.lock"
+    try:
+        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600)
+    except OSError as err:
+        raise TransportError(f"cannot link {path}: {lock_path}: {err.strerror}") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        raise TransportError(
+            f"cannot link {path}: another running server holds it ({lock_path} is locked)"
+        ) from None
+    return fd
+
+
+def unlock_link(fd: int) -> None:
+    """Release a :func:`lock_link` lock (the lock file stays: removing it would race)."""
+    os.close(fd)
 
 
 def make_link(path: str, target: str) -> None:

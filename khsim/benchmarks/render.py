@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from khsim import argtypes
 from khsim.render.frame import FrameBuilder
 from khsim.render.topdown import TopDownRenderer
 from khsim.scenario import Scenario
@@ -39,10 +40,17 @@ PRESETS = ("ultrafast", "superfast", "veryfast")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--frames", type=int, default=120, help="frames per render case")
-    parser.add_argument("--encode-repeats", type=int, default=3, help="render+encode: best of")
     parser.add_argument(
-        "--pairs", type=int, default=30, help="recording overhead: pairs of 1 s blocks (off/on)"
+        "--frames", type=argtypes.positive_int, default=120, help="frames per render case"
+    )
+    parser.add_argument(
+        "--encode-repeats", type=argtypes.positive_int, default=3, help="render+encode: best of"
+    )
+    parser.add_argument(
+        "--pairs",
+        type=argtypes.positive_int,
+        default=30,
+        help="recording overhead: pairs of 1 s blocks (off/on)",
     )
 
 

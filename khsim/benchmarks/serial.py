@@ -39,6 +39,7 @@ import numpy as np
 
 from firmware_emu.pacing import wire_time
 from firmware_emu.server import Server
+from khsim import argtypes
 
 HELP = "serial link latency, throughput and pacing, against a bare pty echo baseline"
 COMMAND = b"N\r"
@@ -46,7 +47,9 @@ ROUNDS = 5  # baseline and emulator measured in alternating rounds
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--exchanges", type=int, default=2000, help="round trips per latency case")
+    parser.add_argument(
+        "--exchanges", type=argtypes.positive_int, default=2000, help="round trips per latency case"
+    )
     parser.add_argument(
         "--no-pin",
         dest="pin",
@@ -54,10 +57,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="do not pin the benchmark to one CPU",
     )
     parser.add_argument(
-        "--pacing", type=int, default=30, help="exchanges at 9600 baud (6x that at 115200)"
+        "--pacing",
+        type=argtypes.positive_int,
+        default=30,
+        help="exchanges at 9600 baud (6x that at 115200)",
     )
     parser.add_argument(
-        "--seconds", type=float, default=2.0, help="duration of each throughput case"
+        "--seconds",
+        type=argtypes.positive_float,
+        default=2.0,
+        help="duration of each throughput case",
     )
 
 

@@ -25,6 +25,7 @@ import time
 
 import numpy as np
 
+from khsim import argtypes
 from khsim._pybullet import pb
 
 HELP = "simulator real-time factor (1, 6, 100, 1000 robots) against bare PyBullet"
@@ -38,18 +39,20 @@ SEED = 1
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--robots",
-        type=int,
+        type=argtypes.positive_int,
         nargs="+",
         default=list(DEFAULT_ROBOTS),
         help="robot counts (default 1 6 100 1000)",
     )
     parser.add_argument(
         "--seconds",
-        type=float,
+        type=argtypes.positive_float,
         default=None,
         help="simulated seconds per run (default 10, 10, 3, 0.6 s by size)",
     )
-    parser.add_argument("--repeat", type=int, default=2, help="timed runs per side (best counts)")
+    parser.add_argument(
+        "--repeat", type=argtypes.positive_int, default=2, help="timed runs per side (best counts)"
+    )
 
 
 def _seconds(n: int, override: float | None) -> float:

@@ -21,6 +21,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from khsim import argtypes
+
 HELP = "plan paper-table1 with IPSO-IGSA over emulated serial links; write MCAP, MP4, stills"
 
 
@@ -36,28 +38,45 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--algorithm", choices=("ipso-igsa", "ipso", "igsa"), default="ipso-igsa")
     parser.add_argument("--variant", choices=("geodesic", "paper"), default="geodesic")
-    parser.add_argument("--seed", type=int, default=1, help="seed of world and planner (default 1)")
+    parser.add_argument(
+        "--seed", type=argtypes.seed, default=1, help="seed of world and planner (default 1)"
+    )
     parser.add_argument("--baud", type=int, default=9600, help="emulated line speed (default 9600)")
     parser.add_argument("--fast", action="store_true", help="in-process links instead of ptys")
     parser.add_argument("--video-size", default="1280x720", metavar="WxH")
-    parser.add_argument("--video-speed", type=float, default=2.0, help="speed-up (default 2)")
-    parser.add_argument("--stills", type=int, default=5, help="number of stills (default 5)")
+    parser.add_argument(
+        "--video-speed", type=argtypes.positive_float, default=2.0, help="speed-up (default 2)"
+    )
+    parser.add_argument(
+        "--stills", type=argtypes.positive_int, default=5, help="number of stills (default 5)"
+    )
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
 def main(args: argparse.Namespace) -> int:
+    from firmware_emu.pacing import check_baud
     from khsim.commands.drive import print_summary
     from khsim.commands.replay import parse_size
+    from khsim.errors import KhsimError
     from khsim.planned_run import run_planned
     from khsim.recording.reader import open_recording
     from khsim.recording.session import record_run
-    from khsim.replay import write_stills
+    from khsim.replay import MAX_STILLS, write_stills
     from khsim.scenario import load_scenario
     from planner.executive import build_planner
 
+    check_baud(args.baud)  # every option is checked before the (long) run starts
+    video_size = parse_size(args.video_size, (1280, 720), flag="--video-size")
+    if args.stills > MAX_STILLS:
+        raise KhsimError(f"--stills must be 1..{MAX_STILLS}, not {args.stills}")
     scenario = load_scenario(args.scenario)
     out = Path(args.out) if args.out else default_out_dir()
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise KhsimError(f"{out}: exists and is not a folder (--out wants a folder)") from None
+    except OSError as err:
+        raise KhsimError(f"{out}: cannot create folder: {err.strerror}") from None
     mcap_path = out / f"{scenario.name}.mcap"
     video_path = out / f"{scenario.name}.mp4"
 
@@ -71,7 +90,7 @@ def main(args: argparse.Namespace) -> int:
             baud=args.baud,
             server=server,
             video=video_path,
-            video_size=parse_size(args.video_size, (1280, 720)),
+            video_size=video_size,
             speed=args.video_speed,
             command_line=sys.argv,
             extra_metadata={"algorithm": args.algorithm, "variant": args.variant},

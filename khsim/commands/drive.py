@@ -21,6 +21,7 @@ import sys
 from collections.abc import Iterator
 from typing import Any
 
+from khsim import argtypes
 from khsim.errors import KhsimError
 
 HELP = "plan with IPSO-IGSA and drive robots to their goals over serial links"
@@ -47,7 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the far end's clock: realtime (real robots; sleep while robots move) or "
         "virtual (khsim serve --clock virtual; time moves only with exchanges)",
     )
-    parser.add_argument("--timeout", type=float, default=1.0, help="reply timeout, s (default 1)")
+    parser.add_argument(
+        "--timeout", type=argtypes.positive_float, default=1.0, help="reply timeout, s (default 1)"
+    )
     parser.add_argument("--json", action="store_true", help="one JSON object per line")
     parser.add_argument(
         "--record",
@@ -70,7 +73,9 @@ def add_planner_arguments(parser: Any, flag: str = "--algorithm") -> None:
             help="optimiser of the step planner (default ipso-igsa); straight: head for "
             "the goal ignoring everything (link bring-up, bumper tests)",
         )
-        parser.add_argument("--seed", type=int, default=0, help="planner seed (default 0)")
+        parser.add_argument(
+            "--seed", type=argtypes.seed, default=0, help="planner seed (default 0)"
+        )
     parser.add_argument(
         "--variant",
         choices=VARIANTS,
@@ -78,7 +83,9 @@ def add_planner_arguments(parser: Any, flag: str = "--algorithm") -> None:
         help="fitness variant: geodesic (cost-to-go on the visibility graph) or paper "
         "(straight-line goal term, as published); default geodesic",
     )
-    parser.add_argument("--max-steps", type=int, default=None, help="planning step limit")
+    parser.add_argument(
+        "--max-steps", type=argtypes.positive_int, default=None, help="planning step limit"
+    )
     parser.add_argument(
         "--step-mm",
         type=float,
@@ -99,8 +106,9 @@ def main(args: argparse.Namespace) -> int:
             f"{len(args.port)} --port given but scenario {scenario.name!r} has "
             f"{len(scenario.robots)} robots: give one port per robot, in order"
         )
-    if args.baud < 0:
-        raise KhsimError(f"--baud must be >= 0, not {args.baud}")
+    from firmware_emu.pacing import check_baud
+
+    check_baud(args.baud)
     if args.clock == "virtual" and args.baud == 0:
         raise KhsimError("--clock virtual needs the line's baud rate (the server's --baud)")
     planner = build_planner(scenario, args.algorithm, args.variant, args.seed, step_mm=args.step_mm)

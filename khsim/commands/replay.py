@@ -5,6 +5,20 @@ from __future__ import annotations
 import argparse
 import json
 
+from khsim.argtypes import frame_rate, non_negative_float, positive_float, positive_int
+
+X264_PRESETS = (
+    "ultrafast",
+    "superfast",
+    "veryfast",
+    "faster",
+    "fast",
+    "medium",
+    "slow",
+    "slower",
+    "veryslow",
+)
+
 HELP = "summarise a recording; render it to video or stills; resimulate its serial commands"
 
 
@@ -15,24 +29,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stills", metavar="DIR", help="write PNG stills into DIR")
     parser.add_argument(
         "--stills-count",
-        type=int,
+        type=positive_int,
         default=3,
         help="stills at evenly spaced instants: initial, intermediate, final (default 3)",
     )
-    parser.add_argument("--start", type=float, default=None, help="start of the time range, s")
-    parser.add_argument("--end", type=float, default=None, help="end of the time range, s")
+    parser.add_argument(
+        "--start", type=non_negative_float, default=None, help="start of the time range, s"
+    )
+    parser.add_argument(
+        "--end", type=non_negative_float, default=None, help="end of the time range, s"
+    )
     parser.add_argument(
         "--size",
         default=None,
         metavar="WxH",
         help="image size (default 1280x720 for video, 1920x1080 for stills; max 3840x2160)",
     )
-    parser.add_argument("--fps", type=float, default=30.0, help="video frame rate (default 30)")
-    parser.add_argument("--speed", type=float, default=1.0, help="playback speed-up (default 1)")
+    parser.add_argument(
+        "--fps", type=frame_rate, default=30.0, help="video frame rate (default 30)"
+    )
+    parser.add_argument(
+        "--speed", type=positive_float, default=1.0, help="playback speed-up (default 1)"
+    )
     parser.add_argument("--view", choices=("2d", "3d"), default="2d", help="2d top-down or 3d view")
     parser.add_argument(
         "--preset",
         default="ultrafast",
+        choices=X264_PRESETS,
         help="x264 preset (default ultrafast: >= 60 fps at 1080p; veryfast: 4x smaller files)",
     )
     parser.add_argument(
@@ -46,8 +69,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def parse_size(text: str | None, default: tuple[int, int]) -> tuple[int, int]:
-    """``"1920x1080"`` -> (1920, 1080), checked against 16x16 .. 3840x2160."""
+def parse_size(text: str | None, default: tuple[int, int], flag: str = "--size") -> tuple[int, int]:
+    """``"1920x1080"`` -> (1920, 1080), checked against 16x16 .. 3840x2160; errors name
+    the option ``flag``."""
     from khsim.errors import KhsimError
 
     if text is None:
@@ -55,9 +79,9 @@ def parse_size(text: str | None, default: tuple[int, int]) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise KhsimError(f"--size {text!r}: expected WIDTHxHEIGHT, e.g. 1920x1080") from None
+        raise KhsimError(f"{flag} {text!r}: expected WIDTHxHEIGHT, e.g. 1920x1080") from None
     if not (16 <= w <= 3840 and 16 <= h <= 2160):
-        raise KhsimError(f"--size {text}: must be between 16x16 and 3840x2160")
+        raise KhsimError(f"{flag} {text}: must be between 16x16 and 3840x2160")
     return w, h
 
 

@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 
+from khsim import argtypes
 from khsim.errors import KhsimError
 
 HELP = "run a scenario headless with every robot wandering (Braitenberg obstacle avoidance)"
@@ -28,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--seconds", type=float, default=10.0, help="simulated seconds (default 10)"
     )
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--seed", type=argtypes.seed, default=0, help="random seed (default 0)")
     add_planned_arguments(parser)
     from khsim.recording.cli_options import add_record_arguments
 

@@ -15,6 +15,7 @@ from typing import Any
 
 from firmware_emu.clock import CLOCK_MODES, DEFAULT_WINDOW_S, make_clock
 from firmware_emu.pacing import DEFAULT_BAUD, check_baud
+from khsim import argtypes
 from khsim.errors import KhsimError
 from khsim.recording.cli_options import add_record_arguments, recording_for
 
@@ -56,11 +57,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--host", default="127.0.0.1", help="TCP address to listen on")
     parser.add_argument(
         "--window-ms",
-        type=float,
+        type=argtypes.non_negative_float,
         default=DEFAULT_WINDOW_S * 1000,
         help="virtual clock: commands arriving within this many ms count as overlapping",
     )
-    parser.add_argument("--seed", type=int, default=0, help="world seed (sensor noise, spread)")
+    parser.add_argument(
+        "--seed", type=argtypes.seed, default=0, help="world seed (sensor noise, spread)"
+    )
     parser.add_argument("--json", action="store_true", help="one JSON object per line")
     add_record_arguments(parser)
 

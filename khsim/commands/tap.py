@@ -6,6 +6,8 @@ import argparse
 import sys
 import time
 
+from khsim import argtypes
+
 HELP = "open a pty that forwards to a real robot's serial device and record every exchange"
 
 
@@ -26,19 +28,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="attach this scenario (lets `replay --resimulate` compare with the simulator)",
     )
-    parser.add_argument("--robot-id", type=int, default=0, help="robot id recorded for this link")
-    parser.add_argument("--seconds", type=float, default=None, help="stop after this many seconds")
+    parser.add_argument(
+        "--robot-id", type=argtypes.seed, default=0, help="robot id recorded for this link"
+    )
+    parser.add_argument(
+        "--seconds", type=argtypes.positive_float, default=None, help="stop after this many seconds"
+    )
 
 
 def main(args: argparse.Namespace) -> int:
+    from firmware_emu.pacing import check_baud
     from khsim.recording.writer import Recorder, default_recording_path, interrupt_on_sigterm
-    from khsim.tap import SerialTap, open_device
+    from khsim.tap import SerialTap, TapError, check_link, open_device
 
     scenario = None
     if args.scenario:
         from khsim.scenario import load_scenario
 
         scenario = load_scenario(args.scenario)
+    if check_baud(args.baud) == 0:
+        raise TapError("--baud 0 (unlimited) is for emulated lines: give the device's rate")
+    if args.link:
+        check_link(args.link)
     open_device(args.device, args.baud).close()  # fail early, before creating a file
     path = args.record or default_recording_path(f"{scenario.name}-tap" if scenario else "tap")
     with (

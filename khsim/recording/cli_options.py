@@ -13,8 +13,10 @@ import argparse
 import contextlib
 import sys
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
+from khsim.argtypes import frame_rate, positive_float
 from khsim.recording.session import RunSession, record_run
 from khsim.recording.writer import default_recording_path
 
@@ -44,9 +46,11 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
         help="video size (default 1280x720, up to 3840x2160)",
     )
     parser.add_argument(
-        "--video-fps", type=float, default=30.0, help="video frame rate (default 30)"
+        "--video-fps", type=frame_rate, default=30.0, help="video frame rate (default 30)"
     )
-    parser.add_argument("--video-speed", type=float, default=1.0, help="video speed-up (default 1)")
+    parser.add_argument(
+        "--video-speed", type=positive_float, default=1.0, help="video speed-up (default 1)"
+    )
 
 
 @contextlib.contextmanager
@@ -67,7 +71,13 @@ def recording_for(
         yield None
         return
     path = default_recording_path(sim.scenario.name) if record == DEFAULT else record
-    size = parse_size(getattr(args, "video_size", None), (1280, 720))
+    if video is not None:
+        from khsim.video import VideoError, check_video_path
+
+        check_video_path(video)  # before the recording file is created
+        if path is not None and Path(video).resolve() == Path(path).resolve():
+            raise VideoError(f"{video}: --video and --record name the same file")
+    size = parse_size(getattr(args, "video_size", None), (1280, 720), flag="--video-size")
     with record_run(
         sim,
         path,

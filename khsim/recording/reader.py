@@ -54,6 +54,8 @@ def is_finalised(path: str | Path) -> bool:
 
 
 def _check(path: Path) -> None:
+    if path.is_dir():
+        raise RecordingReadError(f"{path}: is a directory, not a recording")
     if not path.is_file():
         raise RecordingReadError(f"{path}: no such recording")
     with open(path, "rb") as f:
@@ -88,8 +90,13 @@ def read_messages(
     if is_finalised(path):
         with open(path, "rb") as f:
             reader = make_reader(f)
-            for schema, channel, message in reader.iter_messages(topics=wanted):
-                yield _decode(schema, channel, message)
+            try:
+                for schema, channel, message in reader.iter_messages(topics=wanted):
+                    yield _decode(schema, channel, message)
+            except RecordingReadError:
+                raise
+            except Exception as err:  # a damaged chunk, index or message in a footed file
+                raise _corrupt(path, err) from err
         return
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
@@ -99,9 +106,15 @@ def read_messages(
         elif isinstance(record, Channel):
             channels[record.id] = record
         elif isinstance(record, Message):
-            channel = channels[record.channel_id]
+            channel = channels.get(record.channel_id)
+            if channel is None:
+                raise _corrupt(path, f"message on unknown channel {record.channel_id}")
             if wanted is None or channel.topic in wanted:
                 yield _decode(schemas.get(channel.schema_id), channel, record)
+
+
+def _corrupt(path: Path, err: object) -> RecordingReadError:
+    return RecordingReadError(f"{path}: damaged MCAP data ({err}); `mcap recover` may help")
 
 
 def _decode(schema: Schema | None, channel: Channel, message: Message) -> RecordedMessage:
@@ -109,10 +122,14 @@ def _decode(schema: Schema | None, channel: Channel, message: Message) -> Record
         raise RecordingReadError(
             f"{channel.topic}: unsupported encoding {channel.message_encoding}"
         )
+    try:
+        data = json.loads(message.data)
+    except ValueError as err:
+        raise RecordingReadError(f"{channel.topic}: damaged message: {err}") from None
     return RecordedMessage(
         topic=channel.topic,
         t=message.log_time / 1e9,
-        data=json.loads(message.data),
+        data=data,
         schema_name=schema.name if schema else "",
         schema=schema.data if schema else b"",
         raw=bytes(message.data),
@@ -151,12 +168,15 @@ class Recording:
 
     def _read_side_records(self) -> None:
         if self.complete:
-            with open(self.path, "rb") as f:
-                reader = make_reader(f)
-                for m in reader.iter_metadata():
-                    self.metadata[m.name] = dict(m.metadata)
-                for a in reader.iter_attachments():
-                    self.attachments[a.name] = bytes(a.data)
+            try:
+                with open(self.path, "rb") as f:
+                    reader = make_reader(f)
+                    for m in reader.iter_metadata():
+                        self.metadata[m.name] = dict(m.metadata)
+                    for a in reader.iter_attachments():
+                        self.attachments[a.name] = bytes(a.data)
+            except Exception as err:  # a damaged summary or record in a footed file
+                raise _corrupt(self.path, err) from err
             return
         for record in iter_records_tolerant(self.path):
             if isinstance(record, Metadata):
