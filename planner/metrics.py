@@ -143,8 +143,8 @@ def shortest_paths(
     robots = [r for r in scenario.robots if r.goal is not None]
     s = np.array([r.start[:2] for r in robots]) if starts is None else np.asarray(starts)
     g = np.array([r.goal for r in robots]) if goals is None else np.asarray(goals)
-    outer = VisibilityGraph.for_scenario(scenario, radius, quad_segs, outer=True)
-    inner = VisibilityGraph.for_scenario(scenario, radius, quad_segs, outer=False)
+    outer = VisibilityGraph.for_scenario(scenario, radius, quad_segs, outer=True, reduced=True)
+    inner = VisibilityGraph.for_scenario(scenario, radius, quad_segs, outer=False, reduced=True)
     up, lo, paths = [], [], []
     for a, b in zip(s, g, strict=True):
         length, path = outer.shortest_path(a, b)

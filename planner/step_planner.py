@@ -21,6 +21,9 @@ its current target has dropped by less than ``stuck_progress`` steps over the la
   on its goal in the way), the one with lower priority *yields*: it gets a temporary goal,
   the nearest free point (by exact shortest path) off the other robot's shortest path,
   and holds it until the other has passed (or a timeout);
+* if it is within one step of its goal and no teammate is in the way, it is held back by
+  the repulsion of an obstacle next to the goal: it takes the step onto the goal as soon
+  as that move is feasible (``final``);
 * otherwise it is trapped by obstacles (the ``paper`` variant's greedy goal term in a
   concave pocket): it follows *sub-goals*, the successive waypoints of its exact
   shortest path, until the goal is in plain sight.
@@ -41,6 +44,7 @@ from planner.optimizers import Params, minimise_batch, params_for
 from planner.visibility import CostToGo, LocalCostToGo, VisibilityGraph
 
 VARIANTS = ("paper", "geodesic")
+REDUCE_ABOVE = 1000  # estimated graph nodes above which the bitangent graph is used
 
 
 @dataclass(frozen=True)
@@ -76,7 +80,7 @@ class Event:
 @dataclass
 class _Robot:
     goal: NDArray
-    mode: str = "normal"  # "normal", "subgoal", "yield"
+    mode: str = "normal"  # "normal", "subgoal", "yield", "final"
     target: NDArray | None = None  # yield point
     yield_to: int = -1
     yield_steps: int = 0
@@ -100,8 +104,11 @@ class PlanningWorld:
         # space, so D is defined wherever the robot can be; its shortest paths may cut a
         # rounded corner by at most r·(1 − cos(π/4q)) (1.7 mm for a Khepera at q = 3),
         # which the exact feasibility test of every move then keeps the robot out of.
+        # Big maps (many polygons) use the reduced, bitangent-only graph: the same exact D
+        # at every query point, at a fraction of the O(M² E) build cost.
+        reduced = sum(len(p) for p in self.polygons) * (4 * quad_segs + 1) > REDUCE_ABOVE
         self.graph = VisibilityGraph.build(
-            self.width, self.height, self.polygons, radius, quad_segs, outer=False
+            self.width, self.height, self.polygons, radius, quad_segs, False, reduced
         )
         self._ctg: dict[tuple[float, float], CostToGo] = {}
 
@@ -305,6 +312,11 @@ class StepPlanner:
         seeds = pb.centres[:, None, :]  # "wait" is always a candidate
         res = minimise_batch(fit, lo, hi, self.rng, self.opt, x0=seeds)
         best = res.best_x[:, None, :]
+        final = np.array([self.robots[i].mode == "final" for i in idx])
+        if final.any():  # try the step onto the goal itself
+            onto = np.where(final[:, None, None], self.goals[idx][:, None, :], best)
+            _, viol = fit.evaluate(onto)
+            best = np.where((final & (viol[:, 0] <= 0))[:, None, None], onto, best)
         moves = fit.moves(best)[:, 0]
         _, viol = fit.evaluate(best)
         self.last_violation[idx] = viol[:, 0]
@@ -400,6 +412,12 @@ class StepPlanner:
 
     def _resolve(self, i: int) -> None:
         rb = self.robots[i]
+        if rb.mode == "normal" and norm2(self.pos[i] - rb.goal) <= self.cfg.step:
+            # Stalled within a step of the goal (F2 holds back a robot whose goal is a few
+            # mm from an obstacle): from now on it takes the step onto the goal when feasible.
+            rb.mode = "final"
+            self.events.append(Event(self.step_index, i, "final"))
+            return
         j = self._blocker(i)
         if j < 0:
             if rb.mode == "normal":

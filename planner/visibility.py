@@ -35,6 +35,7 @@ from shapely.geometry import box
 
 from planner.geometry import (
     FAR,
+    cross2,
     in_triangle,
     norm2,
     point_segment_distance,
@@ -81,20 +82,27 @@ class VisibilityGraph:
         radius: float,
         quad_segs: int = 8,
         outer: bool = True,
+        reduced: bool = False,
     ) -> VisibilityGraph:
-        """Free space of a disc of ``radius`` on a ``width`` × ``height`` table."""
+        """Free space of a disc of ``radius`` on a ``width`` × ``height`` table.
+
+        ``reduced`` keeps only *bitangent* node pairs (the line through both nodes supports
+        the obstacle at each end), the only ones a shortest path can use: same shortest
+        paths, far fewer visibility tests on big maps."""
         tol = 1e-9 * max(width, height, 1.0)
         free = box(radius, radius, width - radius, height - radius)
         if polygons:
             free = free.difference(inflate_polygons(polygons, radius, quad_segs, outer))
         rings = _rings(free)
-        nodes, edges = [], []
+        nodes, edges, nb_prev, nb_next = [], [], [], []
         for ring in rings:
             prev, nxt = np.roll(ring, 1, axis=0), np.roll(ring, -1, axis=0)
             turn = (ring[:, 0] - prev[:, 0]) * (nxt[:, 1] - ring[:, 1]) - (
                 ring[:, 1] - prev[:, 1]
             ) * (nxt[:, 0] - ring[:, 0])
             nodes.append(ring[turn < 0])  # free space on the left: right turns are reflex
+            nb_prev.append(prev[turn < 0])
+            nb_next.append(nxt[turn < 0])
             edges.append(np.stack([ring, nxt], axis=1))
         g = cls(
             free=free,
@@ -108,13 +116,23 @@ class VisibilityGraph:
         )
         g._free_tol = free.buffer(100 * tol)
         shapely.prepare(g._free_tol)
-        vis = g.visible(g.nodes, g.nodes, check_interior=True)
+        if reduced and len(g.nodes):
+            vis = g._bitangent_visibility(np.concatenate(nb_prev), np.concatenate(nb_next))
+        else:
+            vis = g.visible(g.nodes, g.nodes, check_interior=True)
         dist = norm2(g.nodes[:, None, :] - g.nodes[None, :, :])
         g.weights = np.where(vis, dist, np.inf)
         return g
 
     @classmethod
-    def for_scenario(cls, scenario, radius: float, quad_segs: int = 8, outer: bool = True):
+    def for_scenario(
+        cls,
+        scenario,
+        radius: float,
+        quad_segs: int = 8,
+        outer: bool = True,
+        reduced: bool = False,
+    ) -> VisibilityGraph:
         """The graph of a :class:`khsim.scenario.Scenario` for robots of ``radius``."""
         return cls.build(
             scenario.width,
@@ -123,7 +141,55 @@ class VisibilityGraph:
             radius,
             quad_segs,
             outer,
+            reduced,
         )
+
+    def _bitangent_visibility(self, prev: NDArray, nxt: NDArray) -> NDArray[np.bool_]:
+        """(M, M) visibility restricted to pairs whose line supports both end vertices."""
+        u = self.nodes
+        d = u[None, :, :] - u[:, None, :]  # d[i, j] = u_j − u_i
+
+        def supports(at: int) -> NDArray:
+            # Line along d through node i (at=0) or node j (at=1): both ring neighbours of
+            # that node on one side (or on the line).
+            if at == 0:
+                a = cross2(d, prev[:, None, :] - u[:, None, :])
+                b = cross2(d, nxt[:, None, :] - u[:, None, :])
+            else:
+                a = cross2(d, prev[None, :, :] - u[None, :, :])
+                b = cross2(d, nxt[None, :, :] - u[None, :, :])
+            return a * b >= -self.tol
+
+        cand = supports(0) & supports(1)
+        np.fill_diagonal(cand, False)
+        i, j = np.nonzero(np.triu(cand, k=1))
+        ok = self.visible_segments(u[i], u[j], check_interior=True)
+        out = np.zeros((len(u), len(u)), dtype=bool)
+        out[i[ok], j[ok]] = True
+        return out | out.T
+
+    def visible_segments(
+        self, a: NDArray, b: NDArray, check_interior: bool = False
+    ) -> NDArray[np.bool_]:
+        """``(K,)``: does each segment a_k → b_k stay in free space? (see :meth:`visible`)"""
+        out = np.zeros(len(a), dtype=bool)
+        if len(a) == 0:
+            return out
+        e0, e1 = self.edges[:, 0], self.edges[:, 1]
+        eps = self.tol * self.tol
+        rows = max(1, _CHUNK // max(1, len(e0)))
+        for s in range(0, len(a), rows):
+            hit = segments_cross(
+                a[s : s + rows, None, :], b[s : s + rows, None, :], e0, e1, eps
+            ).any(axis=1)
+            out[s : s + rows] = ~hit
+        out &= self.in_free(a) & self.in_free(b)
+        if check_interior:
+            k = np.flatnonzero(out)
+            for f in (0.25, 0.5, 0.75):
+                bad = ~self.in_free(a[k] + f * (b[k] - a[k]))
+                out[k[bad]] = False
+        return out
 
     def in_free(self, points: ArrayLike) -> NDArray[np.bool_]:
         """Is each point in free space (boundary included, within a tiny tolerance)?"""

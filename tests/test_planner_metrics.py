@@ -182,3 +182,21 @@ def test_geometry_primitives() -> None:
         == 2.0
     )
     assert circumscribed_radius(1.0, 8) == pytest.approx(1 / math.cos(math.pi / 32))
+
+
+def test_reduced_bitangent_graph_gives_the_same_shortest_paths() -> None:
+    from khsim.scenario import load_scenario
+
+    sc = load_scenario("paper-table1")
+    full = VisibilityGraph.for_scenario(sc, 35.0, quad_segs=4)
+    red = VisibilityGraph.for_scenario(sc, 35.0, quad_segs=4, reduced=True)
+    assert np.isfinite(red.weights).sum() < np.isfinite(full.weights).sum() / 5
+    for r in sc.robots:
+        assert red.shortest_path(r.start[:2], r.goal)[0] == pytest.approx(
+            full.shortest_path(r.start[:2], r.goal)[0], rel=1e-12
+        )
+    # And the same cost-to-go at arbitrary free points (the min is over bends, all taut).
+    pts = np.random.default_rng(1).uniform([0, 0], [sc.width, sc.height], (300, 2))
+    a = full.cost_to_go(sc.robots[0].goal).query(pts)
+    b = red.cost_to_go(sc.robots[0].goal).query(pts)
+    np.testing.assert_allclose(a[np.isfinite(a)], b[np.isfinite(a)], rtol=1e-12)
