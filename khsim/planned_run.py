@@ -136,6 +136,7 @@ def run_planned(
     on_step: Any = None,
     timeout: float = 2.0,
     record: Any = None,
+    known_map: Any = None,
 ) -> PlannedRun:
     """Serve ``scenario`` in-process (virtual clock) and drive it with ``planner``.
 
@@ -144,12 +145,15 @@ def run_planned(
     baud are set to the server's). ``record(sim, server)``, if given, is a context
     manager (e.g. ``khsim.recording.cli_options.recording_for``) yielding a
     ``RunSession`` or None: the run's serial traffic, world state, planner steps and
-    final metrics then go into its recorder.
+    final metrics then go into its recorder. ``known_map`` (a
+    ``planner.known_map.KnownMap``; default: the scenario's walls and obstacles) is what
+    the executive's IR bumper treats as known.
     """
     from firmware_emu.server import Server
     from khsim.recording.planner_hooks import PlannerRecorder, chain
     from planner.executive import Executive, ExecutiveConfig, scenario_starts
     from planner.khepera import Khepera
+    from planner.known_map import KnownMap
 
     if transport not in ("inproc", "pty"):
         raise KhsimError(f"transport must be inproc or pty, not {transport!r}")
@@ -178,6 +182,7 @@ def run_planned(
             config,
             on_step=chain(on_step, hook),
             goals=[r.goal for r in scenario.robots],
+            known_map=known_map or KnownMap.from_scenario(scenario),
         )
         result = executive.run()
         true_poses, sim_time = server.call(lambda sim: (sim.poses(), sim.time))

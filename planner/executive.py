@@ -54,6 +54,7 @@ from khsim.body import (
 )
 from khsim.errors import KhsimError
 from planner.geometry import swept_distance
+from planner.known_map import bumper_sees
 from planner.odometry import Odometry, wrap_angle
 
 BITS_PER_CHAR = 11  # 8N2 serial line: start + 8 data + 2 stop bits
@@ -297,6 +298,7 @@ class Executive:
         config: ExecutiveConfig | None = None,
         on_step: StepCallback | None = None,
         goals: Sequence[tuple[float, float] | None] | None = None,
+        known_map: Any = None,
     ) -> None:
         if len(robots) != len(starts):
             raise ExecutiveError(f"{len(robots)} robots but {len(starts)} start poses")
@@ -304,6 +306,7 @@ class Executive:
         self.planner = planner
         self.config = config or ExecutiveConfig()
         self.on_step = on_step
+        self.known_map = known_map  # planner.known_map.KnownMap: walls the bumper ignores
         self.odometry = [Odometry(float(x), float(y), float(h)) for x, y, h in starts]
         self.goals = list(goals) if goals is not None else [None] * len(robots)
         self.reports = [
@@ -457,7 +460,11 @@ class Executive:
     def _blocked(self, i: int) -> bool:
         readings = self.robots[i].read_proximity()
         self._count(i, "N", "n," + ",".join(str(v) for v in readings))
-        return any(0 < t <= r for t, r in zip(self.config.safety_thresholds, readings, strict=True))
+        explained = None
+        if self.known_map is not None:
+            others = np.array([[o.x, o.y] for j, o in enumerate(self.odometry) if j != i])
+            explained = self.known_map.explained(self.odometry[i].pose, others.reshape(-1, 2))
+        return bumper_sees(readings, self.config.safety_thresholds, explained)
 
     def _stop(self, i: int) -> None:
         self.robots[i].set_speed(0, 0)

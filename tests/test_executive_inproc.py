@@ -7,6 +7,7 @@ hook) to judge the run by the robots' true poses.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -27,6 +28,7 @@ from planner.executive import (
     synchronised_profiles,
 )
 from planner.khepera import Khepera
+from planner.known_map import KnownMap
 
 # Two robots swapping ends of a small open table: their straight paths meet head on
 # (20 mm apart), so the planner must steer them round each other.
@@ -112,7 +114,9 @@ def test_the_link_traffic_is_lean() -> None:
 def test_the_ir_safety_stop_halts_a_robot_at_an_unexpected_obstacle() -> None:
     scenario = load_scenario(BUMP)
     planner = StraightLinePlanner([(800.0, 300.0)], step_mm=100)
-    run = run_planned(scenario, planner, config=ExecutiveConfig(max_steps=8))
+    # the executive knows the table but not the block: the block is unexpected
+    walls_only = KnownMap.from_scenario(dataclasses.replace(scenario, obstacles=()))
+    run = run_planned(scenario, planner, config=ExecutiveConfig(max_steps=8), known_map=walls_only)
     result = run.result
     assert result.safety_stops >= 1 and not result.success
     # it got close (it was driven at the block) but never touched it

@@ -97,6 +97,7 @@ def add_planner_arguments(parser: Any, flag: str = "--algorithm") -> None:
 def main(args: argparse.Namespace) -> int:
     from khsim.scenario import load_scenario
     from planner.executive import Executive, ExecutiveConfig, build_planner, scenario_starts
+    from planner.known_map import KnownMap
 
     scenario = load_scenario(args.scenario)
     if not args.port:
@@ -126,6 +127,7 @@ def main(args: argparse.Namespace) -> int:
             config,
             on_step=StepPrinter(args.json),
             goals=[r.goal for r in scenario.robots],
+            known_map=KnownMap.from_scenario(scenario),
         )
         hook = None
         if args.record is not None:

@@ -54,7 +54,7 @@ class PlannerRecorder:
                 i,
                 step,
                 (float(x), float(y)),
-                fit if math.isfinite(fit) else 0.0,
+                fit if math.isfinite(fit) else None,
                 str(info.get("optimiser", self.optimiser)),
                 path=self.paths[i],
             )

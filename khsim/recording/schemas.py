@@ -256,7 +256,10 @@ PLANNER_STEP: JSON = _obj(
         "robot": {"type": "integer", "minimum": 0},
         "step": {"type": "integer", "minimum": 0, "description": "planner step index"},
         "waypoint": {**POINT2, "description": "chosen next waypoint, mm"},
-        "best_fitness": {"type": "number", "description": "fitness of the chosen waypoint"},
+        "best_fitness": {
+            "type": ["number", "null"],
+            "description": "fitness of the chosen waypoint (null: the planner did not say)",
+        },
         "optimiser": {"type": "string", "description": "ipso-igsa, ipso or igsa"},
         "iterations": {"type": "integer", "minimum": 0},
         "evaluations": {"type": "integer", "minimum": 0},

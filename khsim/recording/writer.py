@@ -239,7 +239,7 @@ class Recorder:
         robot: int,
         step: int,
         waypoint: tuple[float, float],
-        best_fitness: float,
+        best_fitness: float | None,
         optimiser: str,
         path: list[tuple[float, float]] | None = None,
         **extra: int,
@@ -250,7 +250,7 @@ class Recorder:
             "robot": int(robot),
             "step": int(step),
             "waypoint": {"x": float(waypoint[0]), "y": float(waypoint[1])},
-            "best_fitness": float(best_fitness),
+            "best_fitness": None if best_fitness is None else float(best_fitness),
             "optimiser": str(optimiser),
         }
         message.update({k: int(v) for k, v in extra.items() if k in ("iterations", "evaluations")})

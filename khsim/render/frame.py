@@ -149,7 +149,8 @@ class FrameBuilder:
         self._waypoints[i].append((float(wp["x"]), float(wp["y"])))
         self._waypoint_arrays[i] = np.asarray(self._waypoints[i], dtype=float)
         self.planner_step = max(self.planner_step or 0, int(message["step"]))
-        self.best_fitness = float(message["best_fitness"])
+        best = message.get("best_fitness")
+        self.best_fitness = None if best is None else float(best)
         self.optimiser = str(message["optimiser"])
 
     def frame(self, t: float | None = None) -> Frame:

@@ -338,8 +338,10 @@ class TopDownRenderer:
         text = f"step {frame.step:6d}   t = {frame.time:7.2f} s"
         if frame.planner_step is not None:
             text += f"   planner step {frame.planner_step}"
-            if frame.optimiser:
+            if frame.optimiser and frame.best_fitness is not None:
                 text += f" ({frame.optimiser}, best {frame.best_fitness:.4g})"
+            elif frame.optimiser:
+                text += f" ({frame.optimiser})"
         self._text(img, text, self._hud_org, 0.9)
 
 
