@@ -49,7 +49,6 @@ from planner.geometry import (
     norm2,
     pad_rows,
     point_segment_distance,
-    segments_cross,
     swept_distance,
 )
 from planner.visibility import LocalCostToGo
@@ -118,6 +117,15 @@ class StepFitness:
         e = pb.edges
         self._e0, self._e1 = e[:, None, :, 0], e[:, None, :, 1]
         self._dc = point_segment_distance(self._c[:, :, None, :], self._e0, self._e1)
+        # Step invariants of the per-candidate edge tests (the same expressions
+        # point_segment_distance / segments_cross evaluate, so results are identical).
+        c4 = self._c[:, :, None, :]
+        self._ab = self._e1 - self._e0
+        len2 = dot2(self._ab, self._ab)
+        self._ab_len2 = np.where(len2 > 0, len2, 1.0)
+        self._e0c, self._e1c = self._e0 - c4, self._e1 - c4
+        d1 = cross2(self._ab, c4 - self._e0)
+        self._side = np.where(d1 > 0, -1.0, np.where(d1 < 0, 1.0, 0.0))
         self._ta, self._tb = pb.teammates[:, None, :, 0], pb.teammates[:, None, :, 1]
         self._aim_c = pb.centres - pb.aims
         self._aim_c_len = norm2(self._aim_c)
@@ -153,17 +161,23 @@ class StepFitness:
         clear = wall
         violation = np.maximum(contact - wall, 0.0)
         if pb.edges.shape[1]:
-            c4 = self._c[:, :, None, :]
             n4 = n[:, :, None, :]
-            dn = point_segment_distance(n4, self._e0, self._e1)
+            ne0 = n4 - self._e0
+            dn = _distance_along(ne0, self._ab, self._ab_len2)
+            cn = n4 - self._c[:, :, None, :]
+            cn_len2 = dot2(cn, cn)
+            cn_len2 = np.where(cn_len2 > 0, cn_len2, 1.0)
             seg = np.minimum(
                 np.minimum(dn, self._dc),
                 np.minimum(
-                    point_segment_distance(self._e0, c4, n4),
-                    point_segment_distance(self._e1, c4, n4),
+                    _distance_along(self._e0c, cn, cn_len2),
+                    _distance_along(self._e1c, cn, cn_len2),
                 ),
             )
-            seg = np.where(segments_cross(c4, n4, self._e0, self._e1), 0.0, seg).min(axis=2)
+            cross = cross2(self._ab, ne0) * self._side > 0
+            d3, d4 = cross2(cn, self._e0c), cross2(cn, self._e1c)
+            cross &= ((d3 > 0) & (d4 < 0)) | ((d3 < 0) & (d4 > 0))
+            seg = np.where(cross, 0.0, seg).min(axis=2)
             clear = np.minimum(clear, dn.min(axis=2))
             violation = np.maximum(violation, contact - seg)
         gap = np.maximum((clear - r) / v, 1e-6)
@@ -193,6 +207,13 @@ class StepFitness:
         bad = violation > 0
         fit = np.where(bad, fit + p.penalty * (1.0 + violation / v), fit)
         return fit, np.maximum(violation, 0.0)
+
+
+def _distance_along(ap: NDArray, ab: NDArray, len2: NDArray) -> NDArray:
+    """:func:`planner.geometry.point_segment_distance` given ``p − a``, ``b − a`` and the
+    safe ``|b − a|²`` (1 where zero)."""
+    t = np.clip(dot2(ap, ab) / len2, 0.0, 1.0)
+    return norm2(ap - t[..., None] * ab)
 
 
 def heading_change(prev: NDArray, new: NDArray) -> NDArray:

@@ -152,6 +152,7 @@ class StepPlanner:
         self.step_index = 0
         self.events: list[Event] = []
         self.last_violation = np.zeros(self.n)
+        self._subgoal_memo: dict[tuple[bytes, bytes], NDArray] = {}
 
     # ----------------------------------------------------------------- public API
     def arrived(self, positions: ArrayLike | None = None) -> NDArray[np.bool_]:
@@ -228,7 +229,17 @@ class StepPlanner:
         return d0, wp
 
     def _subgoal(self, i: int) -> NDArray:
-        """Pure pursuit along the exact shortest path: its farthest vertex in plain sight."""
+        """Pure pursuit along the exact shortest path: its farthest vertex in plain sight.
+
+        Memoised on the exact position and goal (mode update and step problem ask twice)."""
+        key = (self.pos[i].tobytes(), self.robots[i].goal.tobytes())
+        if key not in self._subgoal_memo:
+            if len(self._subgoal_memo) > 64:
+                self._subgoal_memo.clear()
+            self._subgoal_memo[key] = self._compute_subgoal(i)
+        return self._subgoal_memo[key]
+
+    def _compute_subgoal(self, i: int) -> NDArray:
         graph = self.world.graph
         _, path = graph.shortest_path(self.pos[i], self.robots[i].goal)
         if len(path) < 2:

@@ -411,16 +411,40 @@ class LocalCostToGo:
         pts = np.take_along_axis(self.points, arg.reshape(len(arg), -1)[..., None], axis=1)
         return d, pts.reshape(*arg.shape, 2)
 
+    def __post_init__(self) -> None:
+        # Per-step invariants of the crossing test of x→u against each pair's edge, split
+        # into contiguous x / y components; every expression below is the one
+        # :func:`segments_cross` evaluates, element for element, so results are identical.
+        e = self.pair_edges
+        self._px, self._py = (
+            self.pair_points[:, None, :, 0].copy(),
+            self.pair_points[:, None, :, 1].copy(),
+        )
+        self._q0x, self._q0y = e[:, None, :, 0, 0].copy(), e[:, None, :, 0, 1].copy()
+        self._q1x, self._q1y = e[:, None, :, 1, 0].copy(), e[:, None, :, 1, 1].copy()
+        self._dqx, self._dqy = self._q1x - self._q0x, self._q1y - self._q0y
+        # The side of u (segment end) w.r.t. each edge does not depend on x: fold that half
+        # of the test into a sign, so the x side is one product and one comparison.
+        d2 = self._dqx * (self._py - self._q0y) - self._dqy * (self._px - self._q0x)
+        eps = self.eps
+        self._side = np.where(d2 < -eps, 1.0, np.where(d2 > eps, -1.0, 0.0))
+        self._ux, self._uy = self.points[:, None, :, 0].copy(), self.points[:, None, :, 1].copy()
+
     def _totals(self, x: NDArray) -> NDArray:
-        total = norm2(x[:, :, None, :] - self.points[:, None, :, :]) + self.dist[:, None, :]
+        xx, xy = x[:, :, None, 0], x[:, :, None, 1]
+        total = np.sqrt((xx - self._ux) ** 2 + (xy - self._uy) ** 2) + self.dist[:, None, :]
         if self.pair_edges.shape[1]:
-            hit = segments_cross(
-                x[:, :, None, :],
-                self.pair_points[:, None, :, :],
-                self.pair_edges[:, None, :, 0],
-                self.pair_edges[:, None, :, 1],
-                self.eps,
-            )
+            eps = self.eps
+            rx, ry = xx - self._q0x, xy - self._q0y  # p0 - q0
+            d1 = self._dqx * ry - self._dqy * rx
+            d1 *= self._side
+            hit = d1 > eps
+            dpx, dpy = self._px - xx, self._py - xy
+            np.negative(rx, out=rx)  # q0 - p0 (negation is exact)
+            np.negative(ry, out=ry)
+            d3 = dpx * ry - dpy * rx
+            d4 = dpx * (self._q1y - xy) - dpy * (self._q1x - xx)
+            hit &= ((d3 > eps) & (d4 < -eps)) | ((d3 < -eps) & (d4 > eps))
             blocked = np.matmul(hit.astype(float), self.onehot) > 0
             total = np.where(blocked, np.inf, total)
         return total
