@@ -171,7 +171,7 @@ def record_drive(
             robot.on_exchange = _exchange_hook(recorder, i, clock)
         hook = PlannerRecorder(recorder, clock, args.algorithm, record_poses=True)
         executive.on_step = chain(executive.on_step, hook)
-        recorder.write("/tf", _tf(clock(), executive.poses()), clock())
+        hook.write_poses(executive.poses())  # the start poses
         try:
             yield hook
         finally:
@@ -186,12 +186,6 @@ def _exchange_hook(recorder: Any, robot_id: int, clock: Any) -> Any:
         recorder.on_exchange(robot_id, direction, data, clock(), t_wall)
 
     return hook
-
-
-def _tf(t: float, poses: list[tuple[float, float, float]]) -> Any:
-    from khsim.recording import foxglove
-
-    return foxglove.frame_transforms(t, list(range(len(poses))), poses)
 
 
 def open_robots(ports: list[str], baud: int, timeout: float) -> list[Any]:

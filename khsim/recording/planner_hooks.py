@@ -59,10 +59,13 @@ class PlannerRecorder:
                 path=self.paths[i],
             )
         if self.record_poses and "poses" in info:
-            poses = [tuple(map(float, p)) for p in info["poses"]]
-            self.recorder.write(
-                "/tf", foxglove.frame_transforms(t, list(range(len(poses))), poses), t
-            )
+            self.write_poses(info["poses"], t)
+
+    def write_poses(self, poses: Sequence[Sequence[float]], t: float | None = None) -> None:
+        """Write ``/tf`` for every robot's (x_mm, y_mm, heading_rad), at ``t`` or now."""
+        t = float(self.clock()) if t is None else t
+        clean = [tuple(map(float, p)) for p in poses]
+        self.recorder.write("/tf", foxglove.frame_transforms(t, list(range(len(clean))), clean), t)
 
     def finish(self, summary: dict[str, Any]) -> None:
         """Write ``/metrics``: scalars into ``summary``, per-robot lists into ``per_robot``."""
