@@ -51,6 +51,7 @@ from planner.geometry import (
     point_segment_distance,
     swept_distance,
 )
+from planner.kernels import step_fitness
 from planner.visibility import LocalCostToGo
 
 
@@ -107,10 +108,14 @@ class StepProblem:
 class StepFitness:
     """Callable ``(B, N, 2) -> (B, N)`` for :func:`planner.optimizers.minimise_batch`."""
 
-    def __init__(self, problem: StepProblem, params: FitnessParams | None = None) -> None:
+    def __init__(
+        self, problem: StepProblem, params: FitnessParams | None = None, jit: bool = True
+    ) -> None:
         self.pb = problem
         self.p = params or FitnessParams()
+        self.jit = jit
         pb = problem
+        self._kernel_args = _kernel_args(pb, self.p) if jit else None
         self._c = pb.centres[:, None, :]
         self._v = pb.step[:, None]
         # Distance from each centre to each local edge (fixed during the step).
@@ -142,6 +147,13 @@ class StepFitness:
 
     def evaluate(self, x: NDArray) -> tuple[NDArray, NDArray]:
         """Fitness ``(B, N)`` and the violation depth ``(B, N)`` (0 where feasible)."""
+        if self._kernel_args is None:
+            return self.reference(x)
+        return step_fitness(np.ascontiguousarray(x, dtype=float), *self._kernel_args)
+
+    def reference(self, x: NDArray) -> tuple[NDArray, NDArray]:
+        """:meth:`evaluate` in plain numpy: the equations as stated above (the compiled
+        :func:`planner.kernels.step_fitness` is checked against it)."""
         pb, p = self.pb, self.p
         n = self.moves(x)
         v = self._v
@@ -207,6 +219,52 @@ class StepFitness:
         bad = violation > 0
         fit = np.where(bad, fit + p.penalty * (1.0 + violation / v), fit)
         return fit, np.maximum(violation, 0.0)
+
+
+def _kernel_args(pb: StepProblem, p: FitnessParams) -> tuple:
+    """The arguments of :func:`planner.kernels.step_fitness` after ``x``."""
+    b = len(pb.centres)
+    real = np.any(pb.edges[..., 0, :] != FAR, axis=-1)  # padding rows sit at FAR
+    n_edges = real.sum(axis=1).astype(np.int64)
+    if pb.edges.shape[1] and not np.all(real == (np.arange(real.shape[1]) < n_edges[:, None])):
+        raise ValueError("local edges must be packed: padding rows last")
+    heading = pb.heading_rows if pb.heading_rows is not None else np.zeros(b, dtype=bool)
+    prev = pb.prev_moves if pb.prev_moves is not None else np.zeros((b, 2))
+    use_geo = pb.use_geodesic if pb.use_geodesic is not None else np.zeros(b, dtype=bool)
+    if pb.geodesic is not None:
+        geo = pb.geodesic.kernel_args()
+    else:
+        use_geo = np.zeros(b, dtype=bool)
+        geo = (
+            np.full((b, 1, 2), FAR),
+            np.full((b, 1), np.inf),
+            np.zeros(b, dtype=np.int64),
+            np.zeros((b, 1), dtype=np.int64),
+            np.full((b, 1, 2, 2), FAR),
+            np.zeros((b, 1)),
+            np.zeros(b, dtype=np.int64),
+            1e-18,
+        )
+    consts = np.array(
+        [pb.radius, pb.width, pb.height, p.eta0, p.k_static, p.gamma, p.sigma, p.k_team]
+        + [p.penalty, p.contact_margin, *p.weights],
+        dtype=float,
+    )
+    c = np.ascontiguousarray
+    return (
+        c(pb.centres, dtype=float),
+        c(pb.step, dtype=float),
+        c(pb.goals, dtype=float),
+        c(pb.aims, dtype=float),
+        c(use_geo, dtype=np.bool_),
+        c(heading, dtype=np.bool_),
+        c(prev, dtype=float),
+        c(pb.edges, dtype=float),
+        n_edges,
+        c(pb.teammates, dtype=float),
+        *geo,
+        consts,
+    )
 
 
 def _distance_along(ap: NDArray, ab: NDArray, len2: NDArray) -> NDArray:

@@ -39,6 +39,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from planner.kernels import hybrid_move, update_bests
+
 BatchFitness = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 Fitness = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 
@@ -160,12 +162,15 @@ def minimise_batch(
     rng: np.random.Generator,
     params: Params | None = None,
     x0: ArrayLike | None = None,
+    jit: bool = True,
 ) -> BatchResult:
     """Minimise ``B`` problems at once. ``lo``/``hi`` are ``(B, D)`` (or broadcastable).
 
     ``fitness`` maps positions ``(B, N, D)`` to values ``(B, N)``. ``x0`` optionally seeds
     the first particles, shape ``(B, K, D)`` with ``K <= N`` (clipped to the box); the
-    rest start uniformly at random. Every random draw comes from ``rng``.
+    rest start uniformly at random. Every random draw comes from ``rng``, in the same
+    order with or without ``jit`` (the compiled update of the hybrid family,
+    :func:`planner.kernels.hybrid_move`; the numpy code below is its reference).
     """
     p = params or Params()
     lo_a, hi_a = _bounds(lo, hi)
@@ -185,6 +190,8 @@ def minimise_batch(
     pbest_x, pbest_f = x.copy(), np.full((b, n), np.inf)
     gbest_x, gbest_f = x[:, 0].copy(), np.full(b, np.inf)
     history = np.empty((iters, b))
+    if jit and p.kind == "hybrid":
+        return _minimise_compiled(fitness, p, x, lo3, hi3, vmax, frame, rng)
     rows = np.arange(b)
     for t in range(iters):
         fit = np.asarray(fitness(x), dtype=float).reshape(b, n)
@@ -207,6 +214,51 @@ def minimise_batch(
         np.clip(x, lo3, hi3, out=x)
         v[out] = 0.0
     return BatchResult(best_x=gbest_x, best_f=gbest_f, history=history)
+
+
+def _minimise_compiled(
+    fitness: BatchFitness,
+    p: Params,
+    x: NDArray,
+    lo3: NDArray,
+    hi3: NDArray,
+    vmax: NDArray,
+    frame: NDArray | float,
+    rng: np.random.Generator,
+) -> BatchResult:
+    """The loop of :func:`minimise_batch` for the hybrid family with the update compiled
+    (:func:`planner.kernels.hybrid_move`); the same random draws in the same order."""
+    b, n, d = x.shape
+    iters = int(p.iterations)
+    x = np.ascontiguousarray(x)
+    v = np.zeros_like(x)
+    lo, hi = np.ascontiguousarray(lo3[:, 0]), np.ascontiguousarray(hi3[:, 0])
+    vmax2 = np.ascontiguousarray(np.broadcast_to(vmax, (b, 1, d))[:, 0])
+    frame2 = np.ascontiguousarray(np.broadcast_to(frame, (b, 1, d))[:, 0], dtype=float)
+    pbest_x, pbest_f = x.copy(), np.full((b, n), np.inf)
+    gbest_x, gbest_f = x[:, 0].copy(), np.full(b, np.inf)
+    history = np.empty((iters, b))
+    use_gsa = p.c4 != 0.0
+    for t in range(iters):
+        fit = np.array(fitness(x), dtype=float).reshape(b, n)
+        update_bests(x, fit, pbest_x, pbest_f, gbest_x, gbest_f)
+        history[t] = gbest_f
+        if t == iters - 1:
+            break
+        frac = t / iters
+        r = rng.random((4, b, n, d))
+        alpha = p.alpha_max - (p.alpha_max - p.alpha_min) * frac
+        k = _k_best(p, n, t, iters)
+        rand = rng.random((b, n, k), dtype=np.float32) if use_gsa else _NO_RAND
+        c1 = p.c1_i - (p.c1_i - p.c1_f) * frac
+        c2 = p.c2_i + (p.c2_f - p.c2_i) * frac
+        g = p.g0 * np.exp(-alpha * t / iters)
+        coef = np.array([p.w_min, p.w_max, c1, c2, p.c3, p.c4, g, p.eps])
+        hybrid_move(x, v, fit, pbest_x, gbest_x, r, rand, frame2, lo, hi, vmax2, coef, k)
+    return BatchResult(best_x=gbest_x, best_f=gbest_f, history=history)
+
+
+_NO_RAND = np.zeros((1, 1, 1), dtype=np.float32)
 
 
 def _velocity(
@@ -277,6 +329,7 @@ def minimise(
     rng: np.random.Generator,
     params: Params | None = None,
     x0: ArrayLike | None = None,
+    jit: bool = True,
 ) -> Result:
     """Minimise one problem. ``bounds`` is ``(D, 2)`` rows of (low, high); ``fitness``
     maps ``(N, D) -> (N,)``. See :func:`minimise_batch`."""
@@ -289,5 +342,6 @@ def minimise(
         rng,
         params,
         seeds,
+        jit,
     )
     return Result(best_x=res.best_x[0], best_f=float(res.best_f[0]), history=res.history[:, 0])

@@ -63,6 +63,7 @@ class PlannerConfig:
     stuck_window: int = 4
     stuck_progress: float = 0.5  # steps of progress expected per window
     resolve_deadlocks: bool = True
+    jit: bool = True  # compiled fitness and update (planner.kernels); False: numpy reference
 
     @property
     def eps(self) -> float:
@@ -317,11 +318,11 @@ class StepPlanner:
         pos = self.pos
         others = np.stack([pos, planned], axis=1)  # (R, 2, 2)
         pb = self._problem(idx, others)
-        fit = StepFitness(pb, self.cfg.fitness)
+        fit = StepFitness(pb, self.cfg.fitness, jit=self.cfg.jit)
         v = pb.step[:, None]
         lo, hi = pb.centres - v, pb.centres + v
         seeds = pb.centres[:, None, :]  # "wait" is always a candidate
-        res = minimise_batch(fit, lo, hi, self.rng, self.opt, x0=seeds)
+        res = minimise_batch(fit, lo, hi, self.rng, self.opt, x0=seeds, jit=self.cfg.jit)
         best = res.best_x[:, None, :]
         final = np.array([self.robots[i].mode == "final" for i in idx])
         if final.any():  # try the step onto the goal itself

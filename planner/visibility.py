@@ -36,15 +36,10 @@ from shapely.geometry import box
 from planner.geometry import (
     FAR,
     cross2,
-    in_triangle,
     norm2,
-    point_segment_distance,
-    segments_cross,
-    segments_touch,
 )
 from planner.geometry import inflate as inflate_polygons
-
-_CHUNK = 1_500_000  # max elements of one (points × targets × edges) block
+from planner.kernels import blocked_grid, blocked_pairs, capsule_pairs, geodesic_query
 
 
 def _rings(geom: shapely.Geometry) -> list[NDArray]:
@@ -72,6 +67,7 @@ class VisibilityGraph:
     outer: bool
     tol: float = 1e-7
     _free_tol: shapely.Geometry = field(default=None, repr=False)  # type: ignore[assignment]
+    _edges_c: NDArray = field(default=None, repr=False)  # type: ignore[assignment]
 
     @classmethod
     def build(
@@ -114,6 +110,7 @@ class VisibilityGraph:
             outer=outer,
             tol=tol,
         )
+        g._edges_c = np.ascontiguousarray(g.edges, dtype=float)
         g._free_tol = free.buffer(100 * tol)
         shapely.prepare(g._free_tol)
         if reduced and len(g.nodes):
@@ -175,15 +172,9 @@ class VisibilityGraph:
         out = np.zeros(len(a), dtype=bool)
         if len(a) == 0:
             return out
-        e0, e1 = self.edges[:, 0], self.edges[:, 1]
-        eps = self.tol * self.tol
-        rows = max(1, _CHUNK // max(1, len(e0)))
-        for s in range(0, len(a), rows):
-            hit = segments_cross(
-                a[s : s + rows, None, :], b[s : s + rows, None, :], e0, e1, eps
-            ).any(axis=1)
-            out[s : s + rows] = ~hit
-        out &= self.in_free(a) & self.in_free(b)
+        c = np.ascontiguousarray
+        hit = blocked_pairs(c(a, dtype=float), c(b, dtype=float), self._edges_c, self.tol**2)
+        out = ~hit & self.in_free(a) & self.in_free(b)
         if check_interior:
             k = np.flatnonzero(out)
             for f in (0.25, 0.5, 0.75):
@@ -212,13 +203,8 @@ class VisibilityGraph:
         if len(p) == 0 or len(q) == 0:
             return out
         ok_p, ok_q = self.in_free(p), self.in_free(q)
-        e0, e1 = self.edges[:, 0], self.edges[:, 1]
-        eps = self.tol * self.tol
-        rows = max(1, _CHUNK // max(1, len(q) * max(1, len(e0))))
-        for s in range(0, len(p), rows):
-            ps = p[s : s + rows, None, None, :]
-            hit = segments_cross(ps, q[None, :, None, :], e0, e1, eps).any(axis=2)
-            out[s : s + rows] = ~hit
+        c = np.ascontiguousarray
+        out = ~blocked_grid(c(p), c(q), self._edges_c, self.tol**2)
         out &= ok_p[:, None] & ok_q[None, :]
         if check_interior:
             i, j = np.nonzero(out)
@@ -309,60 +295,32 @@ class CostToGo:
         return self.points[np.where(parent >= 0, parent, len(self.points) - 1)]
 
 
-def _cone_pairs(c: NDArray, v: float, pts: NDArray, edges: NDArray) -> tuple[NDArray, NDArray]:
-    """(point, edge) index pairs where the edge meets the hull of the disc B(c, v) and the
-    point u: only those edges can cut a segment from a point of the disc to u. Edges with
-    an end at u are left out (a segment ending at u cannot properly cross them)."""
-    e0, e1 = edges[None, :, 0], edges[None, :, 1]
-    u = pts[:, None, :]
-    meets = point_segment_distance(c, e0, e1) <= v * (1.0 + 1e-9)  # (1, E): the disc
-    d = c - pts
-    length = norm2(d)
-    far = length > v * (1.0 + 1e-9)
-    if far.any():
-        safe = np.where(far, length, 1.0)
-        sin_a = np.where(far, v / safe, 0.0)
-        cos_a = np.sqrt(1.0 - sin_a**2)
-        tl = np.sqrt(np.maximum(safe**2 - v**2, 0.0))
-        dx, dy = d[:, 0] / safe, d[:, 1] / safe
-        t1 = pts + tl[:, None] * np.stack([dx * cos_a - dy * sin_a, dx * sin_a + dy * cos_a], 1)
-        t2 = pts + tl[:, None] * np.stack([dx * cos_a + dy * sin_a, -dx * sin_a + dy * cos_a], 1)
-        t1, t2 = t1[:, None, :], t2[:, None, :]
-        tri = (
-            segments_touch(e0, e1, u, t1)
-            | segments_touch(e0, e1, t1, t2)
-            | segments_touch(e0, e1, t2, u)
-            | in_triangle(e0, u, t1, t2)
-        )
-        meets = meets | (tri & far[:, None])
-    else:
-        meets = np.broadcast_to(meets, (len(pts), len(edges)))
-    touch = np.all(e0 == u, axis=2) | np.all(e1 == u, axis=2)
-    return np.nonzero(meets & ~touch)
-
-
 @dataclass
 class LocalCostToGo:
     """Exact D for candidates within ``reach`` of known centres, for a batch of robots.
 
     For a feasible candidate n with |n − c| ≤ v: D(n) ≤ D(c) + v, and its first waypoint u
     satisfies |c − u| + D(u) ≤ D(c) + 2v; only those points are kept. Only boundary edges
-    within v of the segment c→u can cut a segment n→u; those (point, edge) pairs are the
-    only crossing tests done per candidate. The result is exact, not an estimate.
+    within v of the segment c→u can cut a segment n→u (n ⊂ the disc B(c, v), so n→u lies
+    in that capsule); those (point, edge) pairs are the only crossing tests done per
+    candidate. The result is exact, not an estimate. Queries run in
+    :func:`planner.kernels.geodesic_query`; :meth:`reference_totals` is the same test in
+    numpy, kept for the tests.
     """
 
     points: NDArray[np.float64]  # (B, U, 2), padded far away
     dist: NDArray[np.float64]  # (B, U), inf padding
-    pair_points: NDArray[np.float64]  # (B, P, 2): the point of each (point, edge) pair
-    pair_edges: NDArray[np.float64]  # (B, P, 2, 2)
-    onehot: NDArray[np.float64]  # (B, P, U): pair -> point
+    n_points: NDArray[np.int64]  # (B,)
+    pair_u: NDArray[np.int64]  # (B, P): the point of each (point, edge) pair, 0 padding
+    pair_edges: NDArray[np.float64]  # (B, P, 2, 2), FAR padding
+    n_pairs: NDArray[np.int64]  # (B,)
     eps: float
 
     @classmethod
     def build(
         cls, ctg: list[CostToGo], centres: NDArray, d_centres: NDArray, reach: NDArray
     ) -> LocalCostToGo:
-        sel_pts, sel_d, pair_p, pair_e, pair_u = [], [], [], [], []
+        sel_pts, sel_d, pair_u, pair_e = [], [], [], []
         for k, c in enumerate(ctg):
             cen, v = centres[k], float(reach[k])
             bound = d_centres[k] + 2.0 * v + 1e-9 * (1.0 + abs(d_centres[k]))
@@ -370,81 +328,91 @@ class LocalCostToGo:
                 bound = np.inf
             score = norm2(c.points - cen) + c.dist
             keep = np.flatnonzero(np.isfinite(c.dist) & (score <= bound))
-            pts = c.points[keep]
+            pts = np.ascontiguousarray(c.points[keep])
             edges = c.graph.edges
             if len(pts) and len(edges):
-                iu, ie = _cone_pairs(cen, v, pts, edges)
+                iu, ie = capsule_pairs(float(cen[0]), float(cen[1]), v, pts, edges)
             else:
-                iu = ie = np.zeros(0, dtype=int)
+                iu = ie = np.zeros(0, dtype=np.int64)
             sel_pts.append(pts)
             sel_d.append(c.dist[keep])
-            pair_p.append(pts[iu])
-            pair_e.append(edges[ie])
             pair_u.append(iu)
+            pair_e.append(edges[ie])
         b = len(ctg)
-        umax = max(1, max(len(p) for p in sel_pts))
-        pmax = max(len(p) for p in pair_p)
+        umax = max(1, max((len(p) for p in sel_pts), default=0))
+        pmax = max(1, max((len(p) for p in pair_u), default=0))
         points = np.full((b, umax, 2), FAR)
         dist = np.full((b, umax), np.inf)
-        pp = np.full((b, pmax, 2), FAR)
+        pu = np.zeros((b, pmax), dtype=np.int64)
         pe = np.full((b, pmax, 2, 2), FAR)
-        onehot = np.zeros((b, pmax, umax))
         for k in range(b):
             points[k, : len(sel_pts[k])] = sel_pts[k]
             dist[k, : len(sel_d[k])] = sel_d[k]
-            n = len(pair_p[k])
-            pp[k, :n] = pair_p[k]
-            pe[k, :n] = pair_e[k]
-            onehot[k, np.arange(n), pair_u[k]] = 1.0
+            pu[k, : len(pair_u[k])] = pair_u[k]
+            pe[k, : len(pair_u[k])] = pair_e[k]
         tol = ctg[0].graph.tol if ctg else 1e-9
-        return cls(points, dist, pp, pe, onehot, tol * tol)
+        n_pts = np.array([len(p) for p in sel_pts], dtype=np.int64)
+        n_pairs = np.array([len(p) for p in pair_u], dtype=np.int64)
+        return cls(points, dist, n_pts, pu, pe, n_pairs, tol * tol)
+
+    def __post_init__(self) -> None:
+        # The side of u (segment end) w.r.t. each pair's edge does not depend on the query
+        # point: folded into a sign, so the per-candidate test is one product.
+        e = self.pair_edges
+        u = np.take_along_axis(self.points, self.pair_u[..., None], axis=1)
+        dq = e[:, :, 1] - e[:, :, 0]
+        d2 = dq[..., 0] * (u[..., 1] - e[:, :, 0, 1]) - dq[..., 1] * (u[..., 0] - e[:, :, 0, 0])
+        eps = self.eps
+        self.side = np.where(d2 < -eps, 1.0, np.where(d2 > eps, -1.0, 0.0))
 
     def query(self, x: NDArray) -> NDArray[np.float64]:
         """D at candidates ``(B, N, 2)`` -> ``(B, N)`` (inf where no kept point is visible)."""
-        return self._totals(x).min(axis=2)
+        return self._query(x)[0]
 
     def query_waypoint(self, x: NDArray) -> tuple[NDArray, NDArray]:
         """D ``(B, N)`` and the first waypoint ``(B, N, 2)`` of the path from each ``x``."""
-        total = self._totals(x)
-        arg = np.argmin(total, axis=2)
-        d = np.take_along_axis(total, arg[..., None], axis=2)[..., 0]
-        pts = np.take_along_axis(self.points, arg.reshape(len(arg), -1)[..., None], axis=1)
+        d, arg = self._query(x)
+        pts = np.take_along_axis(
+            self.points, np.maximum(arg, 0).reshape(len(arg), -1)[..., None], axis=1
+        )
         return d, pts.reshape(*arg.shape, 2)
 
-    def __post_init__(self) -> None:
-        # Per-step invariants of the crossing test of x→u against each pair's edge, split
-        # into contiguous x / y components; every expression below is the one
-        # :func:`segments_cross` evaluates, element for element, so results are identical.
-        e = self.pair_edges
-        self._px, self._py = (
-            self.pair_points[:, None, :, 0].copy(),
-            self.pair_points[:, None, :, 1].copy(),
+    def kernel_args(self) -> tuple:
+        """The arrays :func:`planner.kernels.geodesic_query` takes after ``x``."""
+        return (
+            self.points,
+            self.dist,
+            self.n_points,
+            self.pair_u,
+            self.pair_edges,
+            self.side,
+            self.n_pairs,
+            self.eps,
         )
-        self._q0x, self._q0y = e[:, None, :, 0, 0].copy(), e[:, None, :, 0, 1].copy()
-        self._q1x, self._q1y = e[:, None, :, 1, 0].copy(), e[:, None, :, 1, 1].copy()
-        self._dqx, self._dqy = self._q1x - self._q0x, self._q1y - self._q0y
-        # The side of u (segment end) w.r.t. each edge does not depend on x: fold that half
-        # of the test into a sign, so the x side is one product and one comparison.
-        d2 = self._dqx * (self._py - self._q0y) - self._dqy * (self._px - self._q0x)
-        eps = self.eps
-        self._side = np.where(d2 < -eps, 1.0, np.where(d2 > eps, -1.0, 0.0))
-        self._ux, self._uy = self.points[:, None, :, 0].copy(), self.points[:, None, :, 1].copy()
 
-    def _totals(self, x: NDArray) -> NDArray:
+    def _query(self, x: NDArray) -> tuple[NDArray, NDArray]:
+        return geodesic_query(np.ascontiguousarray(x, dtype=float), *self.kernel_args())
+
+    def reference_totals(self, x: NDArray) -> NDArray:
+        """|x − u| + D(u) per kept point ``(B, N, U)``, inf where a pair's edge cuts x→u:
+        the numpy statement of what the kernel computes (the test of :func:`segments_cross`
+        with the per-step half folded into ``side``)."""
         xx, xy = x[:, :, None, 0], x[:, :, None, 1]
-        total = np.sqrt((xx - self._ux) ** 2 + (xy - self._uy) ** 2) + self.dist[:, None, :]
-        if self.pair_edges.shape[1]:
-            eps = self.eps
-            rx, ry = xx - self._q0x, xy - self._q0y  # p0 - q0
-            d1 = self._dqx * ry - self._dqy * rx
-            d1 *= self._side
-            hit = d1 > eps
-            dpx, dpy = self._px - xx, self._py - xy
-            np.negative(rx, out=rx)  # q0 - p0 (negation is exact)
-            np.negative(ry, out=ry)
-            d3 = dpx * ry - dpy * rx
-            d4 = dpx * (self._q1y - xy) - dpy * (self._q1x - xx)
-            hit &= ((d3 > eps) & (d4 < -eps)) | ((d3 < -eps) & (d4 > eps))
-            blocked = np.matmul(hit.astype(float), self.onehot) > 0
-            total = np.where(blocked, np.inf, total)
-        return total
+        ux, uy = self.points[:, None, :, 0], self.points[:, None, :, 1]
+        total = np.sqrt((xx - ux) ** 2 + (xy - uy) ** 2) + self.dist[:, None, :]
+        e = self.pair_edges[:, None]
+        q0x, q0y, q1x, q1y = e[..., 0, 0], e[..., 0, 1], e[..., 1, 0], e[..., 1, 1]
+        u = np.take_along_axis(self.points, self.pair_u[..., None], axis=1)[:, None]
+        eps = self.eps
+        rx, ry = xx - q0x, xy - q0y
+        d1 = ((q1x - q0x) * ry - (q1y - q0y) * rx) * self.side[:, None]
+        dpx, dpy = u[..., 0] - xx, u[..., 1] - xy
+        d3 = dpx * -ry - dpy * -rx
+        d4 = dpx * (q1y - xy) - dpy * (q1x - xx)
+        hit = (d1 > eps) & (((d3 > eps) & (d4 < -eps)) | ((d3 < -eps) & (d4 > eps)))
+        real = np.arange(self.pair_u.shape[1]) < self.n_pairs[:, None]
+        hit &= real[:, None, :]
+        onehot = np.zeros((*self.pair_u.shape, self.points.shape[1]))
+        np.put_along_axis(onehot, self.pair_u[..., None], 1.0, axis=2)
+        blocked = np.matmul(hit.astype(float), onehot) > 0
+        return np.where(blocked, np.inf, total)

@@ -1,15 +1,20 @@
-"""``khsim bench planner``: the vectorised planner against a plain-Python per-particle loop.
+"""``khsim bench planner``: the compiled planner against its numpy reference and a
+plain-Python per-particle loop.
 
 Cases (``paper-table1``, 6 robots, N = 50 particles, T = 30 iterations, IPSO–IGSA):
 
-* ``step-<variant>``: mean wall time of one planning step for all robots (batched swarms);
-* ``run-<variant>``: one whole planning-only run to the goals (map preprocessing excluded,
-  reported separately as ``world``);
+* ``world``: map preprocessing (visibility graph), excluded from the runs;
+* ``jit-load``: the first planning run of the process minus a warm run: loading the
+  compiled kernels from numba's cache (or compiling them after an install);
+* ``step-<variant>``: mean wall time of one planning step for all robots (batched swarms,
+  compiled kernels), over a whole run; ``run-<variant>``: that whole planning-only run;
+* ``step-<variant>-numpy``: the same with the numpy reference code (``jit=False``);
+  ``ratio`` = numpy / compiled step;
 * ``baseline-step``: the same hybrid update written as plain Python loops over robots,
-  particles and dimensions, calling the same fitness one candidate at a time; measured on
-  the first planning step of the same run. ``ratio`` = baseline / vectorised step.
+  particles and dimensions, calling the numpy fitness one candidate at a time; measured on
+  the first planning step of the same run. ``ratio`` = baseline / compiled step.
 
-Timings come from one process on a shared machine; the ratio is what to compare.
+Timings come from one process on a shared machine; the ratios are what to compare.
 """
 
 from __future__ import annotations
@@ -39,16 +44,25 @@ def main(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     world = PlanningWorld(sc, BODY_RADIUS_MM)
     rows = [("world", time.perf_counter() - t0, None)]
-    step_time = {}
-    for variant in ("geodesic", "paper"):
-        cfg = PlannerConfig(variant=variant, radius=BODY_RADIUS_MM, step=STEP_MM)
+
+    def timed_run(variant: str, jit: bool) -> tuple[float, float]:
+        cfg = PlannerConfig(variant=variant, radius=BODY_RADIUS_MM, step=STEP_MM, jit=jit)
         pl = StepPlanner(sc, cfg, rng=args.seed, world=world)
         t0 = time.perf_counter()
         res = pl.run()
         run_s = time.perf_counter() - t0
-        step_time[variant] = run_s / max(res.steps, 1)
+        return run_s / max(res.steps, 1), run_s
+
+    first = timed_run("geodesic", True)[1]
+    warm = timed_run("geodesic", True)[1]
+    rows.append(("jit-load", max(first - warm, 0.0), None))
+    step_time = {}
+    for variant in ("geodesic", "paper"):
+        step_time[variant], run_s = timed_run(variant, True)
         rows.append((f"step-{variant}", step_time[variant], None))
         rows.append((f"run-{variant}", run_s, None))
+        numpy_step = timed_run(variant, False)[0]
+        rows.append((f"step-{variant}-numpy", numpy_step, numpy_step / step_time[variant]))
     cfg = PlannerConfig(variant="geodesic", radius=BODY_RADIUS_MM, step=STEP_MM)
     pl = StepPlanner(sc, cfg, rng=args.seed, world=world)
     base = 0.0
@@ -60,8 +74,8 @@ def main(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps({"case": case, "seconds": seconds, "ratio": ratio}))
         else:
-            extra = f"  ratio {ratio:.1f}x (baseline / vectorised)" if ratio else ""
-            print(f"{case:16s} {seconds * 1e3:10.2f} ms{extra}")
+            extra = f"  ratio {ratio:.1f}x (vs the compiled step)" if ratio else ""
+            print(f"{case:20s} {seconds * 1e3:10.2f} ms{extra}")
     return 0
 
 
@@ -75,7 +89,7 @@ def _baseline_step(planner) -> float:
     others = np.stack([pos, planned], axis=1)
     t0 = time.perf_counter()
     pb = planner._problem(idx, others)
-    fit = StepFitness(pb, planner.cfg.fitness)
+    fit = StepFitness(pb, planner.cfg.fitness, jit=False)
     p = planner.opt
     rng = planner.rng
     moves = []
@@ -124,15 +138,17 @@ def _hybrid_loop(f, lo, hi, p, rng) -> list[float]:
         dmax = max(dist) or 1.0
         c1 = p.c1_i - (p.c1_i - p.c1_f) * frac
         c2 = p.c2_i + (p.c2_f - p.c2_i) * frac
+        before = [xi[:] for xi in x]  # every particle is attracted to the old positions
         for i in range(n):
             acc = [0.0] * dim
             for j in heavy:
                 if j == i:
                     continue
-                r = math.sqrt(sum(((x[j][d] - x[i][d]) * frame[d]) ** 2 for d in range(dim)))
+                xj, xi = before[j], before[i]
+                r = math.sqrt(sum(((xj[d] - xi[d]) * frame[d]) ** 2 for d in range(dim)))
                 w = rng.random() * g * mass[j] / (r + p.eps)
                 for d in range(dim):
-                    acc[d] += w * (x[j][d] - x[i][d])
+                    acc[d] += w * (xj[d] - xi[d])
             wi = p.w_min + (p.w_max - p.w_min) * dist[i] / dmax
             for d in range(dim):
                 r1, r2, r3, r4 = rng.random(), rng.random(), rng.random(), rng.random()

@@ -1,0 +1,479 @@
+"""Compiled (numba) kernels of the planner's hot loop: one call per swarm iteration.
+
+The numpy code in :mod:`planner.fitness`, :mod:`planner.visibility` and
+:mod:`planner.optimizers` states the equations and stays the reference; these kernels
+compute the same quantities in one pass per candidate, without the ~60 temporary arrays
+an iteration costs in numpy (``khsim bench planner`` shows both). The tests compare each
+kernel with its reference on real planner states (agreement to ~1e-12, not bit for bit:
+BLAS and the order of a few sums differ).
+
+Compiled on first use and cached beside this file (``cache=True``), so only the first
+process after an install pays the compile (a few seconds).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+INF = math.inf
+
+
+@njit(cache=True, inline="always")
+def _seg_dist(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
+    """Distance from p to segment a-b."""
+    abx, aby = bx - ax, by - ay
+    apx, apy = px - ax, py - ay
+    len2 = abx * abx + aby * aby
+    if len2 <= 0.0:
+        len2 = 1.0
+    t = (apx * abx + apy * aby) / len2
+    t = min(max(t, 0.0), 1.0)
+    dx, dy = apx - t * abx, apy - t * aby
+    return math.sqrt(dx * dx + dy * dy)
+
+
+@njit(cache=True, inline="always")
+def _geodesic(
+    nx: float,
+    ny: float,
+    pts: NDArray,
+    dist: NDArray,
+    n_pts: int,
+    pair_u: NDArray,
+    pair_e: NDArray,
+    side: NDArray,
+    n_pairs: int,
+    eps: float,
+    tot: NDArray,
+) -> tuple[float, int]:
+    """D at n and the index of its first waypoint (-1 if none is visible), using the
+    kept points and the (point, edge) crossing pairs of one robot; ``tot`` is scratch."""
+    for u in range(n_pts):
+        dx, dy = nx - pts[u, 0], ny - pts[u, 1]
+        tot[u] = math.sqrt(dx * dx + dy * dy) + dist[u]
+    for k in range(n_pairs):
+        u = pair_u[k]
+        if tot[u] == INF:
+            continue
+        q0x, q0y = pair_e[k, 0, 0], pair_e[k, 0, 1]
+        q1x, q1y = pair_e[k, 1, 0], pair_e[k, 1, 1]
+        dqx, dqy = q1x - q0x, q1y - q0y
+        rx, ry = nx - q0x, ny - q0y
+        d1 = (dqx * ry - dqy * rx) * side[k]
+        if not d1 > eps:
+            continue
+        dpx, dpy = pts[u, 0] - nx, pts[u, 1] - ny
+        d3 = dpx * (-ry) - dpy * (-rx)
+        d4 = dpx * (q1y - ny) - dpy * (q1x - nx)
+        if (d3 > eps and d4 < -eps) or (d3 < -eps and d4 > eps):
+            tot[u] = INF
+    best, arg = INF, -1
+    for u in range(n_pts):
+        if tot[u] < best:
+            best, arg = tot[u], u
+    return best, arg
+
+
+@njit(cache=True)
+def geodesic_query(
+    x: NDArray,
+    pts: NDArray,
+    dist: NDArray,
+    n_pts: NDArray,
+    pair_u: NDArray,
+    pair_e: NDArray,
+    side: NDArray,
+    n_pairs: NDArray,
+    eps: float,
+) -> tuple[NDArray, NDArray]:
+    """:meth:`planner.visibility.LocalCostToGo.query_waypoint` for ``x`` (B, N, 2):
+    D (B, N) and the waypoint index (B, N), -1 where none is visible."""
+    b, n = x.shape[0], x.shape[1]
+    d = np.empty((b, n))
+    arg = np.empty((b, n), dtype=np.int64)
+    tot = np.empty(max(pts.shape[1], 1))
+    for i in range(b):
+        for j in range(n):
+            d[i, j], arg[i, j] = _geodesic(
+                x[i, j, 0],
+                x[i, j, 1],
+                pts[i],
+                dist[i],
+                n_pts[i],
+                pair_u[i],
+                pair_e[i],
+                side[i],
+                n_pairs[i],
+                eps,
+                tot,
+            )
+    return d, arg
+
+
+@njit(cache=True)
+def capsule_pairs(
+    cx: float, cy: float, reach: float, pts: NDArray, edges: NDArray
+) -> tuple[NDArray, NDArray]:
+    """(point, edge) pairs where the edge passes within ``reach`` of the segment c→u
+    (u = each point): a superset of the edges that can cut a segment from a point of the
+    disc B(c, reach) to u, so the crossing tests against them are exact. Edges with an
+    end at u are left out (a segment ending at u cannot properly cross them)."""
+    m, e = pts.shape[0], edges.shape[0]
+    iu = np.empty(m * e, dtype=np.int64)
+    ie = np.empty(m * e, dtype=np.int64)
+    lim = reach * (1.0 + 1e-9)
+    k = 0
+    for u in range(m):
+        ux, uy = pts[u, 0], pts[u, 1]
+        for j in range(e):
+            ax, ay = edges[j, 0, 0], edges[j, 0, 1]
+            bx, by = edges[j, 1, 0], edges[j, 1, 1]
+            if (ax == ux and ay == uy) or (bx == ux and by == uy):
+                continue
+            d = min(
+                min(_seg_dist(cx, cy, ax, ay, bx, by), _seg_dist(ux, uy, ax, ay, bx, by)),
+                min(_seg_dist(ax, ay, cx, cy, ux, uy), _seg_dist(bx, by, cx, cy, ux, uy)),
+            )
+            if d > lim and not _cross(cx, cy, ux, uy, ax, ay, bx, by):
+                continue
+            iu[k], ie[k] = u, j
+            k += 1
+    return iu[:k], ie[:k]
+
+
+@njit(cache=True, inline="always")
+def _cross(
+    p0x: float, p0y: float, p1x: float, p1y: float, q0x: float, q0y: float, q1x: float, q1y: float
+) -> bool:
+    dpx, dpy = p1x - p0x, p1y - p0y
+    dqx, dqy = q1x - q0x, q1y - q0y
+    d1 = dqx * (p0y - q0y) - dqy * (p0x - q0x)
+    d2 = dqx * (p1y - q0y) - dqy * (p1x - q0x)
+    d3 = dpx * (q0y - p0y) - dpy * (q0x - p0x)
+    d4 = dpx * (q1y - p0y) - dpy * (q1x - p0x)
+    return ((d1 > 0 and d2 < 0) or (d1 < 0 and d2 > 0)) and (
+        (d3 > 0 and d4 < 0) or (d3 < 0 and d4 > 0)
+    )
+
+
+@njit(cache=True)
+def step_fitness(
+    x: NDArray,
+    centres: NDArray,
+    step: NDArray,
+    goals: NDArray,
+    aims: NDArray,
+    use_geo: NDArray,
+    heading: NDArray,
+    prev_moves: NDArray,
+    edges: NDArray,
+    n_edges: NDArray,
+    team: NDArray,
+    geo_pts: NDArray,
+    geo_dist: NDArray,
+    geo_n_pts: NDArray,
+    geo_pair_u: NDArray,
+    geo_pair_e: NDArray,
+    geo_side: NDArray,
+    geo_n_pairs: NDArray,
+    geo_eps: float,
+    consts: NDArray,
+) -> tuple[NDArray, NDArray]:
+    """:meth:`planner.fitness.StepFitness.evaluate` for candidates ``x`` (B, N, 2).
+
+    ``consts`` = (radius, width, height, eta0, k_static, gamma, sigma, k_team, penalty,
+    contact_margin, w1, w2, w3, w4). Returns fitness and violation depth, both (B, N)."""
+    r, width, height = consts[0], consts[1], consts[2]
+    eta0, k_static, gamma, sigma, k_team = consts[3], consts[4], consts[5], consts[6], consts[7]
+    penalty, margin = consts[8], consts[9]
+    w1, w2, w3, w4 = consts[10], consts[11], consts[12], consts[13]
+    contact = r * (1.0 + margin)
+    b, n = x.shape[0], x.shape[1]
+    fit = np.empty((b, n))
+    viol = np.empty((b, n))
+    tot = np.empty(max(geo_pts.shape[1], 1))
+    for i in range(b):
+        cx, cy, v = centres[i, 0], centres[i, 1], step[i]
+        acx, acy = cx - aims[i, 0], cy - aims[i, 1]
+        ac_len = math.sqrt(acx * acx + acy * acy)
+        for j in range(n):
+            # The move: at most one step towards the candidate.
+            dx, dy = x[i, j, 0] - cx, x[i, j, 1] - cy
+            length = math.sqrt(dx * dx + dy * dy)
+            scale = min(1.0, v / (length if length > 0 else 1.0))
+            nx, ny = cx + dx * scale, cy + dy * scale
+            # F1.
+            gx, gy = nx - goals[i, 0], ny - goals[i, 1]
+            dist = math.sqrt(gx * gx + gy * gy)
+            if use_geo[i]:
+                geo, _ = _geodesic(
+                    nx,
+                    ny,
+                    geo_pts[i],
+                    geo_dist[i],
+                    geo_n_pts[i],
+                    geo_pair_u[i],
+                    geo_pair_e[i],
+                    geo_side[i],
+                    geo_n_pairs[i],
+                    geo_eps,
+                    tot,
+                )
+                dist = min(geo, 1e9)
+            f1 = 1.0 + dist / v
+            # Walls and obstacle edges: clearance of n, contact of the swept segment c→n.
+            wall = min(min(nx, width - nx), min(ny, height - ny))
+            clear = wall
+            violation = max(contact - wall, 0.0)
+            if n_edges[i] > 0:
+                seg_min = INF
+                for k in range(n_edges[i]):
+                    ax, ay = edges[i, k, 0, 0], edges[i, k, 0, 1]
+                    bx, by = edges[i, k, 1, 0], edges[i, k, 1, 1]
+                    dn = _seg_dist(nx, ny, ax, ay, bx, by)
+                    clear = min(clear, dn)
+                    if _cross(cx, cy, nx, ny, ax, ay, bx, by):
+                        seg = 0.0
+                    else:
+                        seg = min(
+                            min(dn, _seg_dist(cx, cy, ax, ay, bx, by)),
+                            min(
+                                _seg_dist(ax, ay, cx, cy, nx, ny),
+                                _seg_dist(bx, by, cx, cy, nx, ny),
+                            ),
+                        )
+                    seg_min = min(seg_min, seg)
+                violation = max(violation, contact - seg_min)
+            gap = max((clear - r) / v, 1e-6)
+            f2 = k_static * (1.0 / gap - 1.0 / eta0) ** gamma if gap < eta0 else 0.0
+            # F3: teammates' swept discs.
+            f3 = 0.0
+            for k in range(team.shape[1]):
+                d0x, d0y = cx - team[i, k, 0, 0], cy - team[i, k, 0, 1]
+                dvx = (nx - cx) - (team[i, k, 1, 0] - team[i, k, 0, 0])
+                dvy = (ny - cy) - (team[i, k, 1, 1] - team[i, k, 0, 1])
+                vv = dvx * dvx + dvy * dvy
+                t = -(d0x * dvx + d0y * dvy) / (vv if vv > 0 else 1.0)
+                t = min(max(t, 0.0), 1.0)
+                sx, sy = d0x + t * dvx, d0y + t * dvy
+                sd = math.sqrt(sx * sx + sy * sy)
+                s = (sd - 2.0 * r) / v
+                if s < sigma:
+                    f3 += k_team * (1.0 / max(s, 1e-6) - 1.0 / sigma) ** 2
+                violation = max(violation, 2.0 * contact - sd)
+            # F4: angle at the aim point, faded within a step of it; or the heading change.
+            if heading[i]:
+                px, py = prev_moves[i, 0], prev_moves[i, 1]
+                mx, my = nx - cx, ny - cy
+                denom = math.sqrt(px * px + py * py) * math.sqrt(mx * mx + my * my)
+                f4 = math.atan2(abs(px * my - py * mx), px * mx + py * my) if denom > 0 else 0.0
+            else:
+                anx, any_ = nx - aims[i, 0], ny - aims[i, 1]
+                an_len = math.sqrt(anx * anx + any_ * any_)
+                denom = ac_len * an_len
+                f4 = 0.0
+                if denom > 0:
+                    cosang = (anx * acx + any_ * acy) / denom
+                    f4 = math.acos(min(max(cosang, -1.0), 1.0))
+                f4 = f4 * min(1.0, an_len / v)
+            total = w1 * f1 + w2 * f2 + w3 * f3 + w4 * f4
+            if violation > 0:
+                total = total + penalty * (1.0 + violation / v)
+            fit[i, j] = total
+            viol[i, j] = max(violation, 0.0)
+    return fit, viol
+
+
+@njit(cache=True)
+def update_bests(
+    x: NDArray,
+    fit: NDArray,
+    pbest_x: NDArray,
+    pbest_f: NDArray,
+    gbest_x: NDArray,
+    gbest_f: NDArray,
+) -> None:
+    """Personal and global bests after an evaluation, in place (NaN counts as +inf)."""
+    b, n, d = x.shape
+    for i in range(b):
+        arg, best = 0, INF
+        for j in range(n):
+            f = fit[i, j]
+            if f != f:
+                f = INF
+                fit[i, j] = f
+            if f < pbest_f[i, j]:
+                pbest_f[i, j] = f
+                for k in range(d):
+                    pbest_x[i, j, k] = x[i, j, k]
+            if pbest_f[i, j] < best:
+                best, arg = pbest_f[i, j], j
+        if best < gbest_f[i]:
+            gbest_f[i] = best
+            for k in range(d):
+                gbest_x[i, k] = pbest_x[i, arg, k]
+
+
+@njit(cache=True)
+def hybrid_move(
+    x: NDArray,
+    v: NDArray,
+    fit: NDArray,
+    pbest_x: NDArray,
+    gbest_x: NDArray,
+    r: NDArray,
+    rand: NDArray,
+    frame: NDArray,
+    lo: NDArray,
+    hi: NDArray,
+    vmax: NDArray,
+    coef: NDArray,
+    k: int,
+) -> None:
+    """One hybrid IPSO–IGSA move (Eq. 24–27 with Eq. 5–9 and 13–23), in place on x, v.
+
+    ``r`` (4, B, N, D) holds φ1, φ2, φ3, β; ``rand`` (B, N, ≥K) the GSA weights; ``frame``
+    (B, D) the GSA frame scale; ``coef`` = (w_min, w_max, c1, c2, c3, c4, G, ε). Then v is clamped
+    to ±vmax, x moves, and a coordinate leaving [lo, hi] is clipped with its v zeroed.
+    Non-finite fitness weighs like the worst finite agent (all equal if none is finite)."""
+    b, n, d = x.shape
+    w_min, w_max, c1, c2, c3, c4, g, eps = (
+        coef[0],
+        coef[1],
+        coef[2],
+        coef[3],
+        coef[4],
+        coef[5],
+        coef[6],
+        coef[7],
+    )
+    use_pso, use_gsa = c3 != 0.0, c4 != 0.0
+    k = max(1, min(k, n))
+    xi = np.empty(d)
+    acc = np.empty(d)
+    f = np.empty(n)
+    new_v = np.empty((n, d))  # every particle's velocity before any of them moves
+    for i in range(b):
+        # Masses (Eq. 14-16) over the finite fitness values.
+        worst_f = -INF
+        for j in range(n):
+            if math.isfinite(fit[i, j]) and fit[i, j] > worst_f:
+                worst_f = fit[i, j]
+        for j in range(n):
+            fj = fit[i, j]
+            f[j] = fj if math.isfinite(fj) else (worst_f if worst_f > -INF else 0.0)
+        order = np.argsort(f, kind="mergesort")[:k]
+        best, worst = f[order[0]], f.max()
+        span = best - worst
+        total_m = 0.0
+        for j in range(n):
+            total_m += 1.0 if span == 0 else (f[j] - worst) / span
+        if not total_m > 0:
+            total_m = 1.0
+        dmax = 0.0
+        if use_pso:
+            for j in range(n):
+                s = 0.0
+                for q in range(d):
+                    s += (gbest_x[i, q] - x[i, j, q]) ** 2
+                dmax = max(dmax, math.sqrt(s))
+        for j in range(n):
+            new = new_v[j]
+            new[:] = 0.0
+            if use_pso:
+                s = 0.0
+                for q in range(d):
+                    s += (gbest_x[i, q] - x[i, j, q]) ** 2
+                w = w_min + (w_max - w_min) * math.sqrt(s) / (dmax if dmax > 0 else 1.0)
+                for q in range(d):
+                    vp = (
+                        w * v[i, j, q]
+                        + c1 * r[0, i, j, q] * (pbest_x[i, j, q] - x[i, j, q])
+                        + c2 * r[1, i, j, q] * (gbest_x[i, q] - x[i, j, q])
+                    )
+                    new[q] += c3 * r[2, i, j, q] * vp
+            if use_gsa:
+                for q in range(d):
+                    xi[q] = x[i, j, q] * frame[i, q]
+                    acc[q] = 0.0
+                for a in range(k):
+                    o = order[a]
+                    m = (1.0 if span == 0 else (f[o] - worst) / span) / total_m
+                    s = 0.0
+                    for q in range(d):
+                        s += (x[i, o, q] * frame[i, q] - xi[q]) ** 2
+                    dist = math.sqrt(s)
+                    if dist < 1e-6:
+                        continue
+                    wgt = rand[i, j, a] * (g * m) / (dist + eps)
+                    for q in range(d):
+                        acc[q] += wgt * (x[i, o, q] * frame[i, q] - xi[q])
+                for q in range(d):
+                    a_q = acc[q] / frame[i, q]
+                    new[q] += c4 * (1.0 - r[2, i, j, q]) * (r[3, i, j, q] * v[i, j, q] + a_q)
+        for j in range(n):
+            for q in range(d):
+                vq = min(max(new_v[j, q], -vmax[i, q]), vmax[i, q])
+                xq = x[i, j, q] + vq
+                if xq < lo[i, q] or xq > hi[i, q]:
+                    xq = min(max(xq, lo[i, q]), hi[i, q])
+                    vq = 0.0
+                x[i, j, q] = xq
+                v[i, j, q] = vq
+
+
+@njit(cache=True, inline="always")
+def _crosses(
+    p0x: float,
+    p0y: float,
+    p1x: float,
+    p1y: float,
+    q0x: float,
+    q0y: float,
+    q1x: float,
+    q1y: float,
+    eps: float,
+) -> bool:
+    """:func:`planner.geometry.segments_cross` for one pair (the same arithmetic)."""
+    dpx, dpy = p1x - p0x, p1y - p0y
+    dqx, dqy = q1x - q0x, q1y - q0y
+    d1 = dqx * (p0y - q0y) - dqy * (p0x - q0x)
+    d2 = dqx * (p1y - q0y) - dqy * (p1x - q0x)
+    if not ((d1 > eps and d2 < -eps) or (d1 < -eps and d2 > eps)):
+        return False
+    d3 = dpx * (q0y - p0y) - dpy * (q0x - p0x)
+    d4 = dpx * (q1y - p0y) - dpy * (q1x - p0x)
+    return (d3 > eps and d4 < -eps) or (d3 < -eps and d4 > eps)
+
+
+@njit(cache=True)
+def blocked_grid(p: NDArray, q: NDArray, edges: NDArray, eps: float) -> NDArray:
+    """``(P, Q)``: does the segment p_i → q_j properly cross any edge ``(E, 2, 2)``?"""
+    out = np.zeros((p.shape[0], q.shape[0]), dtype=np.bool_)
+    for i in range(p.shape[0]):
+        for j in range(q.shape[0]):
+            out[i, j] = _blocked(p[i, 0], p[i, 1], q[j, 0], q[j, 1], edges, eps)
+    return out
+
+
+@njit(cache=True)
+def blocked_pairs(a: NDArray, b: NDArray, edges: NDArray, eps: float) -> NDArray:
+    """``(K,)``: does the segment a_k → b_k properly cross any edge ``(E, 2, 2)``?"""
+    out = np.zeros(a.shape[0], dtype=np.bool_)
+    for k in range(a.shape[0]):
+        out[k] = _blocked(a[k, 0], a[k, 1], b[k, 0], b[k, 1], edges, eps)
+    return out
+
+
+@njit(cache=True, inline="always")
+def _blocked(ax: float, ay: float, bx: float, by: float, edges: NDArray, eps: float) -> bool:
+    for e in range(edges.shape[0]):
+        if _crosses(
+            ax, ay, bx, by, edges[e, 0, 0], edges[e, 0, 1], edges[e, 1, 0], edges[e, 1, 1], eps
+        ):
+            return True
+    return False

@@ -1,0 +1,181 @@
+"""The compiled kernels (planner.kernels) against their numpy references, on real
+planner states: the fitness of every candidate, the exact cost-to-go, the swarm update."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from khsim.scenario import load_scenario
+from planner import kernels
+from planner.fitness import StepFitness
+from planner.optimizers import _velocity, minimise, minimise_batch, params_for
+from planner.step_planner import PlannerConfig, PlanningWorld, StepPlanner
+
+
+@pytest.fixture(scope="module")
+def world():
+    sc = load_scenario("paper-table1")
+    return sc, PlanningWorld(sc, 35.0)
+
+
+def _problems(world, variant: str, steps: int):
+    """The step problems a real run poses, one per step (both variants, all modes)."""
+    sc, w = world
+    pl = StepPlanner(sc, PlannerConfig(variant=variant), rng=1, world=w)
+    out = []
+    for _ in range(steps):
+        idx = np.flatnonzero(pl._active())
+        if not len(idx):
+            break
+        planned = pl.pos + np.array([rb.last_move for rb in pl.robots])
+        out.append(pl._problem(idx, np.stack([pl.pos, planned], axis=1)))
+        pl.pos = pl.plan_step()
+    return out
+
+
+def _candidates(pb, rng, n=120):
+    """Candidates over the box and beyond it (moves are capped at one step), plus the
+    centre itself (the wait) and points on the obstacle edges."""
+    c, v = pb.centres[:, None, :], pb.step[:, None, None]
+    x = c + rng.uniform(-1.6, 1.6, (len(pb.centres), n, 2)) * v
+    x[:, 0] = pb.centres
+    return x
+
+
+@pytest.mark.parametrize("variant", ["geodesic", "paper"])
+def test_step_fitness_kernel_equals_the_numpy_reference(world, variant: str) -> None:
+    rng = np.random.default_rng(0)
+    problems = _problems(world, variant, 30)
+    assert len(problems) >= 20
+    infeasible = 0
+    for pb in problems:
+        x = _candidates(pb, rng)
+        fit, viol = StepFitness(pb).evaluate(x)
+        ref_fit, ref_viol = StepFitness(pb, jit=False).evaluate(x)
+        np.testing.assert_allclose(fit, ref_fit, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(viol, ref_viol, rtol=1e-12, atol=1e-12)
+        assert np.array_equal(viol > 0, ref_viol > 0)
+        infeasible += int((viol > 0).sum())
+    assert infeasible > 0  # the comparison covered infeasible moves too
+
+
+def test_step_fitness_kernel_heading_rows_and_no_obstacles(world) -> None:
+    rng = np.random.default_rng(2)
+    pb = _problems(world, "geodesic", 3)[-1]
+    b = len(pb.centres)
+    pb.heading_rows = np.arange(b) % 2 == 0
+    pb.prev_moves = rng.normal(size=(b, 2)) * 50
+    pb.prev_moves[0] = 0.0  # a robot that did not move: no heading change
+    x = _candidates(pb, rng)
+    np.testing.assert_allclose(
+        StepFitness(pb).evaluate(x)[0], StepFitness(pb, jit=False).evaluate(x)[0], rtol=1e-12
+    )
+    pb.edges = pb.edges[:, :0]
+    pb.geodesic = None
+    np.testing.assert_allclose(
+        StepFitness(pb).evaluate(x)[0], StepFitness(pb, jit=False).evaluate(x)[0], rtol=1e-12
+    )
+
+
+def test_geodesic_kernel_equals_the_numpy_reference(world) -> None:
+    rng = np.random.default_rng(3)
+    checked = 0
+    for pb in _problems(world, "geodesic", 20):
+        x = _candidates(pb, rng, 200)
+        d, wp = pb.geodesic.query_waypoint(x)
+        tot = pb.geodesic.reference_totals(x)
+        want = tot.min(axis=2)
+        np.testing.assert_allclose(d, want, rtol=1e-13)
+        ok = np.isfinite(want)
+        # The waypoint is the argmin of the reference totals (ties are measure zero).
+        arg = np.argmin(tot, axis=2)
+        pts = np.take_along_axis(pb.geodesic.points, arg.reshape(len(arg), -1)[..., None], 1)
+        np.testing.assert_array_equal(wp[ok], pts.reshape(wp.shape)[ok])
+        checked += int(ok.sum())
+    assert checked > 1000
+
+
+def test_capsule_pairs_keep_only_edges_near_the_segment() -> None:
+    pts = np.array([[10.0, 0.0]])
+    edges = np.array(
+        [
+            [[5.0, 0.5], [5.0, 3.0]],  # 0.5 from the segment c→u: kept
+            [[5.0, 2.0], [5.0, 3.0]],  # 2 away: dropped
+            [[5.0, -3.0], [5.0, 3.0]],  # crosses it: kept
+            [[10.0, 0.0], [12.0, 1.0]],  # ends at u: dropped
+        ]
+    )
+    iu, ie = kernels.capsule_pairs(0.0, 0.0, 1.0, pts, edges)
+    assert ie.tolist() == [0, 2] and iu.tolist() == [0, 0]
+
+
+@pytest.mark.parametrize("alg", ["ipso-igsa", "ipso", "igsa"])
+def test_hybrid_kernel_update_equals_the_numpy_update(alg: str) -> None:
+    """One compiled move against _velocity + clamp + clip, from the same state and the
+    same random draws."""
+    p = params_for(alg)
+    rng = np.random.default_rng(7)
+    b, n, d = 3, 50, 2
+    lo, hi = rng.uniform(-5, 0, (b, 1, d)), rng.uniform(1, 5, (b, 1, d))
+    x = lo + rng.random((b, n, d)) * (hi - lo)
+    v = rng.normal(size=(b, n, d))
+    fit = rng.normal(size=(b, n))
+    fit[0, :5] = np.inf  # infinite fitness weighs like the worst finite one
+    fit[2] = 1.5  # all equal: equal masses
+    pbest_x, gbest_x = x + rng.normal(size=x.shape) * 0.1, x[:, 3].copy()
+    width = hi - lo
+    frame = p.gsa_frame / width
+    vmax = p.vmax_frac * width
+    for t in (0, 7, 28):
+        want_rng, got_rng = np.random.default_rng(t), np.random.default_rng(t)
+        nv = _velocity(p, x, v, fit, pbest_x, gbest_x, t, p.iterations, frame, want_rng)
+        nv = np.clip(nv, -vmax, vmax)
+        nx = x + nv
+        out = (nx < lo) | (nx > hi)
+        nx = np.clip(nx, lo, hi)
+        nv[out] = 0.0
+        gx, gv = x.copy(), v.copy()
+        r = got_rng.random((4, b, n, d))
+        frac = t / p.iterations
+        k = max(1, int(round(n - (n - p.k_final) * t / (p.iterations - 1))))
+        rand = got_rng.random((b, n, k), dtype=np.float32) if p.c4 else np.zeros((1, 1, 1), "f4")
+        alpha = p.alpha_max - (p.alpha_max - p.alpha_min) * frac
+        coef = np.array(
+            [
+                p.w_min,
+                p.w_max,
+                p.c1_i - (p.c1_i - p.c1_f) * frac,
+                p.c2_i + (p.c2_f - p.c2_i) * frac,
+                p.c3,
+                p.c4,
+                p.g0 * np.exp(-alpha * t / p.iterations),
+                p.eps,
+            ]
+        )
+        kernels.hybrid_move(
+            gx, gv, fit, pbest_x, gbest_x, r, rand, frame[:, 0], lo[:, 0], hi[:, 0],
+            vmax[:, 0], coef, k,
+        )  # fmt: skip
+        np.testing.assert_allclose(gx, nx, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(gv, nv, rtol=1e-10, atol=1e-12)
+        assert got_rng.random() == want_rng.random()  # the same number of draws
+
+
+@pytest.mark.parametrize("alg", ["ipso-igsa", "ipso", "igsa"])
+def test_compiled_and_numpy_optimisers_agree_on_benchmarks(alg: str) -> None:
+    """Whole runs: IPSO is bit-identical (no reordered sums); with GSA forces the two
+    paths may part after rounding differences, but both reach the Sphere optimum."""
+
+    def sphere(x):
+        return np.sum(x**2, axis=-1)
+
+    bounds = [(-5.0, 5.0)] * 2
+    a = minimise(sphere, bounds, np.random.default_rng(4), params_for(alg))
+    c = minimise(sphere, bounds, np.random.default_rng(4), params_for(alg), jit=False)
+    if alg == "ipso":
+        assert np.array_equal(a.history, c.history)
+    assert a.best_f < 1e-3 and c.best_f < 1e-3
+    res = minimise_batch(lambda x: np.sum(x**2, -1), [[-1, -1]] * 4, [[2, 2]] * 4,
+                         np.random.default_rng(0), params_for(alg))  # fmt: skip
+    assert np.all(np.diff(res.history, axis=0) <= 0)
