@@ -2,15 +2,25 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 
 import numpy as np
 import pytest
 
 from khsim.body import BODY_RADIUS_MM, IR_DIRECTION_DEG, IR_POLAR_DEG
-from khsim.calibration import load_calibration_data
+from khsim.calibration import (
+    calibrate,
+    fit_key,
+    fit_live,
+    load_calibration_data,
+    read_stored_fit,
+    shipped_data_bytes,
+    shipped_fit_path,
+)
 from khsim.scenario import Obstacle, RobotSpec, Scenario
-from khsim.sensors.ir import calibration
+from khsim.sensors.ir import FAN_ANGLES_DEG, FAN_WEIGHTS, REACH_MM, calibration
 from khsim.simulation import Simulation
 from khsim.world import RAY_BATCH_MAX, ROBOT_Z_MM
 
@@ -74,6 +84,67 @@ def test_fit_error_is_below_the_day_to_day_spread_for_every_sensor():
     model = cal.wall_reading(np.arange(10) * 10.0)
     assert np.all(model <= 1020.0) and np.all(np.diff(model, axis=1) <= 0)  # falls with distance
     assert np.all(model[:, -1] > 20.0)  # a floor, as the data shows
+
+
+FAN = (FAN_ANGLES_DEG, FAN_WEIGHTS, REACH_MM)
+REGENERATE = "stale khsim/data/ir_fit.json: run `python -m khsim.calibration --write-fit`"
+
+
+def assert_same_fit(a, b) -> None:
+    """Every field bit-identical (same dtype and bytes, so -0.0 != 0.0 and NaN == NaN)."""
+    for f in dataclasses.fields(a):
+        x, y = np.asarray(getattr(a, f.name)), np.asarray(getattr(b, f.name))
+        assert x.dtype == y.dtype and x.tobytes() == y.tobytes(), f.name
+
+
+def test_shipped_fit_key_matches_the_data_fan_and_model():
+    stored = json.loads(shipped_fit_path().read_text())
+    assert stored["key"] == fit_key(*FAN, shipped_data_bytes()), REGENERATE
+    assert calibrate(*FAN, shipped_data_bytes())[1], REGENERATE  # the stored fit is used
+
+
+def test_shipped_fit_is_bit_identical_to_a_live_fit():
+    cal, stored = calibrate(*FAN, shipped_data_bytes())
+    assert stored
+    live = fit_live(*FAN, shipped_data_bytes())
+    assert_same_fit(cal, live)  # else: bump FIT_MODEL_VERSION and regenerate (see REGENERATE)
+    assert_same_fit(calibration(), live)  # what every Simulation uses
+
+
+def test_a_changed_fan_is_stale_and_fits_live():
+    data = shipped_data_bytes()
+    fan = ((-20.0, 0.0, 20.0), FAN_WEIGHTS, REACH_MM)
+    assert fit_key(*fan, data) != fit_key(*FAN, data)
+    assert fit_key(FAN_ANGLES_DEG, (0.4, 1.0, 0.4), REACH_MM, data) != fit_key(*FAN, data)
+    assert fit_key(FAN_ANGLES_DEG, FAN_WEIGHTS, 110.0, data) != fit_key(*FAN, data)
+    cal, stored = calibrate(*fan, data)
+    assert not stored and cal.fan_angles_deg == fan[0]
+    assert not np.array_equal(cal.amplitude, calibration().amplitude)  # really refitted
+
+
+def test_changed_data_is_stale_and_fits_live():
+    days = [json.loads(line) for line in shipped_data_bytes().decode().splitlines()]
+    days[0]["sensor7"] = [v + 40 if v < 1000 else v for v in days[0]["sensor7"]]
+    data = "".join(json.dumps(d) + "\n" for d in days).encode()
+    assert fit_key(*FAN, data) != fit_key(*FAN, shipped_data_bytes())
+    cal, stored = calibrate(*FAN, data)
+    assert not stored
+    assert cal.floor[7] > calibration().floor[7] + 5  # the raised readings were fitted
+    assert np.array_equal(cal.floor[:7], calibration().floor[:7])  # other sensors: same data
+
+
+def test_a_broken_or_foreign_fit_file_is_not_used(tmp_path):
+    key = fit_key(*FAN, shipped_data_bytes())
+    broken = tmp_path / "broken.json"
+    broken.write_text('{"format": 1, "key": "' + key + '", "fit": {"floor": [1')
+    assert read_stored_fit(key, *FAN[:2], broken) is None
+    assert read_stored_fit(key, *FAN[:2], tmp_path / "missing.json") is None
+    short = json.loads(shipped_fit_path().read_text())
+    short["fit"]["floor"] = short["fit"]["floor"][:7]
+    broken.write_text(json.dumps(short))
+    assert read_stored_fit(key, *FAN[:2], broken) is None
+    assert read_stored_fit("0" * 64, *FAN[:2]) is None  # the shipped file, another key
+    assert read_stored_fit(key, *FAN[:2]) is not None
 
 
 def test_sensors_differ_and_robots_differ():
