@@ -153,6 +153,9 @@ class StepPlanner:
         self.step_index = 0
         self.events: list[Event] = []
         self.last_violation = np.zeros(self.n)
+        # Fitness of each robot's chosen candidate in the last plan_step (NaN: not planned,
+        # i.e. arrived); penalised (>= FitnessParams.penalty) where the best was infeasible.
+        self.last_best_fitness = np.full(self.n, np.nan)
         self._subgoal_memo: dict[tuple[bytes, bytes], NDArray] = {}
 
     # ----------------------------------------------------------------- public API
@@ -170,6 +173,7 @@ class StepPlanner:
                     rb.last_move = moved[i] if norm2(moved[i]) > 0 else rb.last_move
             self.pos = pos.copy()
         pos = self.pos
+        self.last_best_fitness = np.full(self.n, np.nan)
         self._update_modes()
         active = self._active()
         moves = pos.copy()
@@ -330,8 +334,9 @@ class StepPlanner:
             _, viol = fit.evaluate(onto)
             best = np.where((final & (viol[:, 0] <= 0))[:, None, None], onto, best)
         moves = fit.moves(best)[:, 0]
-        _, viol = fit.evaluate(best)
+        best_f, viol = fit.evaluate(best)
         self.last_violation[idx] = viol[:, 0]
+        self.last_best_fitness[idx] = best_f[:, 0]
         # A move that is still infeasible (boxed in) becomes a wait.
         moves[viol[:, 0] > 0] = pb.centres[viol[:, 0] > 0]
         if pb.geodesic is not None:

@@ -97,6 +97,10 @@ def test_plan_step_api_answers_next_waypoints() -> None:
     step = np.linalg.norm(nxt - pos, axis=1)
     assert np.all(step <= 70.0 + 1e-9) and step[3] == 0.0
     assert np.all(step[[0, 1, 2, 4, 5]] > 35.0)  # everyone else makes real progress
+    # The fitness of each chosen move is reported (NaN for the robot that was not planned).
+    best = pl.last_best_fitness
+    assert np.isnan(best[3]) and np.all(np.isfinite(best[[0, 1, 2, 4, 5]]))
+    assert np.all(best[[0, 1, 2, 4, 5]] < 1000.0)  # feasible: below the penalty
     # Positions as measured (not as planned) are accepted on the next call.
     nxt2 = pl.plan_step(nxt + 1.0)
     assert np.all(np.linalg.norm(nxt2 - (nxt + 1.0), axis=1) <= 70.0 + 1e-9)

@@ -17,7 +17,9 @@ from planner.khepera import Khepera
 
 
 def _serve(*args: str) -> tuple[subprocess.Popen, list[dict]]:
-    cmd = [sys.executable, "-m", "khsim.cli", "serve", "paper-table1", "--json", *args]
+    # -X faulthandler: a server that hangs on SIGTERM prints its threads' stacks on SIGABRT.
+    cmd = [sys.executable, "-X", "faulthandler", "-m", "khsim.cli", "serve", "paper-table1"]
+    cmd += ["--json", *args]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines: list[dict] = []
     while not lines or not lines[-1].get("ready"):
@@ -43,6 +45,10 @@ def test_serve_records_the_exchanges_and_finalises_on_sigterm(tmp_path: Path) ->
         proc.send_signal(signal.SIGTERM)
         try:
             rc = proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGABRT)  # dump the stacks, then fail with them
+            proc.wait(timeout=30)
+            pytest.fail(f"khsim serve ignored SIGTERM for 30 s:\n{proc.stderr.read()}")
         finally:
             if proc.poll() is None:
                 proc.kill()

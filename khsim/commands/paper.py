@@ -30,13 +30,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--robots-runs",
         type=int,
         default=None,
-        help="seeds per robot count of the 1-10 robots sweep (default min(--runs, 10))",
+        help="seeds per robot count of the 1-10 robots sweep (default --runs)",
     )
     parser.add_argument(
         "--clutter-runs",
         type=int,
         default=None,
-        help="seeds per Table 8 cell (default min(--runs, 3))",
+        help="seeds per Table 8 cell (default --runs)",
     )
     parser.add_argument(
         "--quick",
@@ -57,11 +57,13 @@ def main(args: argparse.Namespace) -> int:
     if unknown:
         raise KhsimError(f"unknown experiment(s): {', '.join(unknown)}")
     runs = 1 if args.quick else args.runs
-    # The sweeps have 10 and 15 configurations each (the clutter ones up to 25 robots), so
-    # by default they use fewer seeds than Tables 3-5 to keep the whole command to about
-    # half an hour on 2 cores; --robots-runs / --clutter-runs raise them.
-    robots_runs = args.robots_runs or min(runs, 10)
-    clutter_runs = args.clutter_runs or min(runs, 3)
+    # Every experiment uses --runs seeds unless told otherwise (--robots-runs and
+    # --clutter-runs lower the sweeps' share of the time: 10 and 15 configurations).
+    for name in ("robots_runs", "clutter_runs"):
+        if getattr(args, name) is not None and getattr(args, name) < 1:
+            raise KhsimError(f"--{name.replace('_', '-')} must be at least 1")
+    robots_runs = 1 if args.quick else (args.robots_runs or runs)
+    clutter_runs = 1 if args.quick else (args.clutter_runs or runs)
     jobs = []
     if "table1" in chosen:
         jobs += ex.table1_jobs(runs)
