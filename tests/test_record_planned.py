@@ -91,6 +91,8 @@ def test_drive_record_holds_both_directions_of_every_link(
     assert first["text"].endswith("\\r\\n")  # a reply line, as the robot sent it
     steps = [r.data for r in rec.messages(["/planner/steps"])]
     assert {m["optimiser"] for m in steps} == {"ipso-igsa"}
+    # Each planned robot's step carries the fitness of its chosen move.
+    assert any(isinstance(m["best_fitness"], float) for m in steps)
     assert rec.metadata["khsim.run"]["clock_mode"] == "drive-virtual"
 
 

@@ -8,7 +8,8 @@ IIs, driven over pseudo-terminals by the same executive that drives real robots
 - ``paper-table1.mp4``: an H.264 video of the run, rendered as it runs,
 - ``stills/``: initial, intermediate and final frames as PNG (like the paper's figures),
 
-then prints where they are and the run's metrics.
+then prints where they are and the run's metrics. An earlier demo's files in ``DIR`` are
+not replaced unless ``--overwrite`` is given (which also removes its old stills).
 """
 
 from __future__ import annotations
@@ -51,6 +52,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--stills", type=argtypes.positive_int, default=5, help="number of stills (default 5)"
     )
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an earlier demo's recording, video and stills in --out",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -59,6 +65,7 @@ def main(args: argparse.Namespace) -> int:
     from khsim.commands.replay import parse_size
     from khsim.errors import KhsimError
     from khsim.planned_run import run_planned
+    from khsim.recording.cli_options import free_path
     from khsim.recording.reader import open_recording
     from khsim.recording.session import record_run
     from khsim.replay import MAX_STILLS, write_stills
@@ -70,15 +77,16 @@ def main(args: argparse.Namespace) -> int:
     if args.stills > MAX_STILLS:
         raise KhsimError(f"--stills must be 1..{MAX_STILLS}, not {args.stills}")
     scenario = load_scenario(args.scenario)
-    out = Path(args.out) if args.out else default_out_dir()
+    out = Path(args.out) if args.out else free_path(default_out_dir())
+    mcap_path = out / f"{scenario.name}.mcap"
+    video_path = out / f"{scenario.name}.mp4"
+    old_stills = check_demo_outputs(out, scenario.name, args.overwrite)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except (FileExistsError, NotADirectoryError):
         raise KhsimError(f"{out}: exists and is not a folder (--out wants a folder)") from None
     except OSError as err:
         raise KhsimError(f"{out}: cannot create folder: {err.strerror}") from None
-    mcap_path = out / f"{scenario.name}.mcap"
-    video_path = out / f"{scenario.name}.mp4"
 
     @contextlib.contextmanager
     def record(sim: Any, server: Any) -> Iterator[Any]:
@@ -112,6 +120,8 @@ def main(args: argparse.Namespace) -> int:
         seed=args.seed,
         record=record,
     )
+    for old in old_stills:  # an earlier demo's (--overwrite): its step labels may differ
+        old.unlink(missing_ok=True)
     stills = write_stills(open_recording(mcap_path), out / "stills", count=args.stills)
     summary = run.summary()
     summary["outputs"] = {
@@ -125,6 +135,21 @@ def main(args: argparse.Namespace) -> int:
     if run.result.interrupted:
         return 130
     return 0 if run.result.success else 1
+
+
+def check_demo_outputs(out: Path, scenario_name: str, overwrite: bool) -> list[Path]:
+    """Refuse (without ``overwrite``) an ``out`` holding an earlier demo's recording, video
+    or stills; returns those stills (to remove before the new ones are written)."""
+    from khsim.recording.cli_options import refuse_existing
+
+    if not out.is_dir():
+        return []  # a file there is refused when the folder is made
+    refuse_existing(out / f"{scenario_name}.mcap", "--out", overwrite)
+    refuse_existing(out / f"{scenario_name}.mp4", "--out", overwrite)
+    stills = sorted((out / "stills").glob(f"{scenario_name}-[0-9][0-9]-*.png"))
+    if stills and not overwrite:
+        refuse_existing(stills[0], "--out", overwrite)
+    return stills
 
 
 def default_out_dir(now: dt.datetime | None = None) -> Path:

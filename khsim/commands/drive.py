@@ -61,6 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="record every serial exchange, planner step, odometry pose and the metrics to "
         "an MCAP file (default path: recordings/<scenario>-<UTC time>.mcap)",
     )
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace an existing --record file"
+    )
 
 
 def add_planner_arguments(parser: Any, flag: str = "--algorithm") -> None:
@@ -112,6 +115,10 @@ def main(args: argparse.Namespace) -> int:
     check_baud(args.baud)
     if args.clock == "virtual" and args.baud == 0:
         raise KhsimError("--clock virtual needs the line's baud rate (the server's --baud)")
+    from khsim.recording.cli_options import record_path
+
+    # an existing --record file is refused before any port is opened or file made
+    path = record_path(args.record, scenario.name, args.overwrite)
     planner = build_planner(scenario, args.algorithm, args.variant, args.seed, step_mm=args.step_mm)
     config = ExecutiveConfig(clock=args.clock, baud=args.baud)
     if args.max_steps is not None:
@@ -130,8 +137,8 @@ def main(args: argparse.Namespace) -> int:
             known_map=KnownMap.from_scenario(scenario),
         )
         hook = None
-        if args.record is not None:
-            hook = stack.enter_context(record_drive(args, scenario, executive, robots))
+        if path is not None:
+            hook = stack.enter_context(record_drive(args, path, scenario, executive, robots))
         result = executive.run()
         if hook is not None:
             hook.finish(result.summary())
@@ -143,17 +150,17 @@ def main(args: argparse.Namespace) -> int:
 
 @contextlib.contextmanager
 def record_drive(
-    args: argparse.Namespace, scenario: Any, executive: Any, robots: list[Any]
+    args: argparse.Namespace, path: Any, scenario: Any, executive: Any, robots: list[Any]
 ) -> Iterator[Any]:
-    """Record a drive: raw traffic of every link, planner steps, odometry poses, metrics.
+    """Record a drive into ``path``: raw traffic of every link, planner steps, odometry
+    poses, metrics.
 
     Time is the executive's own clock (summed wire time with ``--clock virtual``, wall
     time since the start with ``--clock realtime``): the driver cannot see a simulator.
     """
     from khsim.recording.planner_hooks import PlannerRecorder, chain
-    from khsim.recording.writer import Recorder, default_recording_path, interrupt_on_sigterm
+    from khsim.recording.writer import Recorder, interrupt_on_sigterm
 
-    path = default_recording_path(scenario.name) if args.record == "default" else args.record
     clock = executive.pacer.now
     with (
         interrupt_on_sigterm(),

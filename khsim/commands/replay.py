@@ -67,6 +67,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--scenario", default=None, help="scenario for recordings without one attached (e.g. taps)"
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --video file")
 
 
 def parse_size(text: str | None, default: tuple[int, int], flag: str = "--size") -> tuple[int, int]:
@@ -93,6 +94,10 @@ def main(args: argparse.Namespace) -> int:
     summary = rec.summary()
     out: dict = {"summary": summary}
     if args.video:
+        from khsim.recording.cli_options import refuse_existing
+        from khsim.video import VideoError
+
+        refuse_existing(args.video, "--video", args.overwrite, VideoError)
         w, h = parse_size(args.size, (1280, 720))
         out["video"] = {
             "path": args.video,

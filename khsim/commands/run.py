@@ -105,6 +105,9 @@ def print_summary(sim, stats: dict) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from khsim.recording.cli_options import check_output_paths
+
+    check_output_paths(args)  # an existing --record/--video file: refused before the run
     if args.planner is not None:
         from khsim.planned_run import main as planned_main
 

@@ -17,7 +17,7 @@ from firmware_emu.clock import CLOCK_MODES, DEFAULT_WINDOW_S, make_clock
 from firmware_emu.pacing import DEFAULT_BAUD, check_baud
 from khsim import argtypes
 from khsim.errors import KhsimError
-from khsim.recording.cli_options import add_record_arguments, recording_for
+from khsim.recording.cli_options import add_record_arguments, check_output_paths, recording_for
 
 HELP = "serve emulated Khepera II robots on ptys (or TCP) in a simulated world"
 
@@ -75,6 +75,7 @@ def main(args: argparse.Namespace) -> int:
     make_clock(args.clock, args.baud, args.speedup, args.window_ms / 1000.0)  # fail early
     if args.tcp is not None and args.link:
         raise KhsimError("--link is for ptys; it cannot be combined with --tcp")
+    check_output_paths(args)  # before any pty, link or file is made
     server = Server.from_scenario(
         args.scenario,
         seed=args.seed,

@@ -24,6 +24,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="MCAP file (default recordings/tap-<UTC timestamp>.mcap)",
     )
     parser.add_argument(
+        "--overwrite", action="store_true", help="replace an existing --record file"
+    )
+    parser.add_argument(
         "--scenario",
         default=None,
         help="attach this scenario (lets `replay --resimulate` compare with the simulator)",
@@ -38,7 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from firmware_emu.pacing import check_baud
-    from khsim.recording.writer import Recorder, default_recording_path, interrupt_on_sigterm
+    from khsim.recording.cli_options import DEFAULT, record_path
+    from khsim.recording.writer import Recorder, interrupt_on_sigterm
     from khsim.tap import SerialTap, TapError, check_link, open_device
 
     scenario = None
@@ -50,8 +54,10 @@ def main(args: argparse.Namespace) -> int:
         raise TapError("--baud 0 (unlimited) is for emulated lines: give the device's rate")
     if args.link:
         check_link(args.link)
+    # an existing --record file is refused before the device is opened
+    name = f"{scenario.name}-tap" if scenario else "tap"
+    path = record_path(args.record or DEFAULT, name, args.overwrite)
     open_device(args.device, args.baud).close()  # fail early, before creating a file
-    path = args.record or default_recording_path(f"{scenario.name}-tap" if scenario else "tap")
     with (
         interrupt_on_sigterm(),
         Recorder(

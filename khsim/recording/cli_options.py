@@ -1,10 +1,16 @@
-"""The ``--record`` / ``--video`` options shared by ``run``, ``serve``, ``drive`` and ``demo``.
+"""The ``--record`` / ``--video`` / ``--overwrite`` options shared by ``run`` and ``serve``,
+and the no-overwrite checks that ``drive``, ``tap``, ``demo`` and ``replay`` use too.
 
 ::
 
     add_record_arguments(parser)                  # in add_arguments
+    check_output_paths(args)                      # early: refuse existing files up front
     with recording_for(args, sim, clock_mode="virtual", server=srv) as session:
         ...                                       # session is None when neither option is given
+
+An existing file is never replaced unless ``--overwrite`` is given (a folder never is);
+the default ``--record`` path (``recordings/<scenario>-<UTC time>.mcap``) is never an
+error: when a run that started in the same second holds it, ``-2``, ``-3``, ... is added.
 """
 
 from __future__ import annotations
@@ -17,10 +23,71 @@ from pathlib import Path
 from typing import Any
 
 from khsim.argtypes import frame_rate, positive_float
+from khsim.errors import KhsimError
 from khsim.recording.session import RunSession, record_run
-from khsim.recording.writer import default_recording_path
+from khsim.recording.writer import RecordingError, default_recording_path
 
 DEFAULT = "default"
+OVERWRITE_HELP = "replace existing --record/--video files"
+
+
+def add_overwrite_argument(parser: argparse.ArgumentParser, help: str = OVERWRITE_HELP) -> None:
+    """Add ``--overwrite`` (without it, an existing output file is an error)."""
+    parser.add_argument("--overwrite", action="store_true", help=help)
+
+
+def refuse_existing(
+    path: str | Path, flag: str, overwrite: bool, error: type[KhsimError] = RecordingError
+) -> None:
+    """Raise ``error`` when ``path`` is a folder, or exists and ``overwrite`` is false.
+
+    Call it before any file is created: the message says nothing was written.
+    A dangling symlink counts as existing (writing would create its target).
+    """
+    p = Path(path)
+    if p.is_dir():
+        raise error(f"{p}: is a folder ({flag} wants a file name); nothing was written")
+    if not overwrite and (p.exists() or p.is_symlink()):
+        raise error(f"{p}: already exists (pass --overwrite to replace it); nothing was written")
+
+
+def free_path(path: Path) -> Path:
+    """``path`` if nothing is there, else the first free ``<stem>-2<suffix>``, ``-3``, ..."""
+    candidate, n = path, 1
+    while candidate.exists() or candidate.is_symlink():
+        n += 1
+        candidate = path.with_name(f"{path.stem}-{n}{path.suffix}")
+    return candidate
+
+
+def record_path(record: str | None, scenario_name: str, overwrite: bool) -> Path | None:
+    """The file ``--record`` writes: None when not given; ``DEFAULT`` gives a free default
+    path; an explicit path goes through :func:`refuse_existing`."""
+    if record is None:
+        return None
+    if record == DEFAULT:
+        return free_path(default_recording_path(scenario_name))
+    refuse_existing(record, "--record", overwrite)
+    return Path(record)
+
+
+def check_output_paths(args: argparse.Namespace) -> None:
+    """Refuse bad explicit ``--record`` / ``--video`` paths (existing files without
+    ``--overwrite``, folders, an unknown video type, both naming one file) before
+    anything is created. :func:`recording_for` calls it too; call it early where a
+    command builds something first (a server's ptys and links)."""
+    record = getattr(args, "record", None)
+    video = getattr(args, "video", None)
+    overwrite = bool(getattr(args, "overwrite", False))
+    if record not in (None, DEFAULT):
+        refuse_existing(record, "--record", overwrite)
+    if video is not None:
+        from khsim.video import VideoError, check_video_path
+
+        refuse_existing(video, "--video", overwrite, VideoError)
+        check_video_path(video)
+        if record not in (None, DEFAULT) and Path(video).resolve() == Path(record).resolve():
+            raise VideoError(f"{video}: --video and --record name the same file")
 
 
 def add_record_arguments(parser: argparse.ArgumentParser) -> None:
@@ -51,6 +118,7 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--video-speed", type=positive_float, default=1.0, help="video speed-up (default 1)"
     )
+    add_overwrite_argument(parser)
 
 
 @contextlib.contextmanager
@@ -70,14 +138,9 @@ def recording_for(
     if record is None and video is None:
         yield None
         return
-    path = default_recording_path(sim.scenario.name) if record == DEFAULT else record
-    if video is not None:
-        from khsim.video import VideoError, check_video_path
-
-        check_video_path(video)  # before the recording file is created
-        if path is not None and Path(video).resolve() == Path(path).resolve():
-            raise VideoError(f"{video}: --video and --record name the same file")
+    check_output_paths(args)  # before the recording file is created
     size = parse_size(getattr(args, "video_size", None), (1280, 720), flag="--video-size")
+    path = record_path(record, sim.scenario.name, bool(getattr(args, "overwrite", False)))
     with record_run(
         sim,
         path,
