@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from planner.fitness import FitnessParams, StepFitness, StepProblem
-from planner.geometry import FAR, norm2, polygon_edges, swept_distance
+from planner.geometry import FAR, norm2, point_segment_distance, polygon_edges, swept_distance
 from planner.optimizers import Params, minimise_batch, params_for
 from planner.visibility import CostToGo, LocalCostToGo, VisibilityGraph
 
@@ -444,6 +444,12 @@ class StepPlanner:
         rj = self.robots[j]
         patience = 3 * self.cfg.stuck_window
         if rj.mode == "yield" and rj.yield_to == i:
+            if rb.mode == "normal" and self.cfg.variant == "paper":
+                # j makes way and i still stalls: the greedy goal term holds it against an
+                # obstacle (j only happened to be near), so i follows sub-goals.
+                rb.mode = "subgoal"
+                self.events.append(Event(self.step_index, i, "subgoal"))
+                return
             if rj.yield_steps < patience:
                 return  # j is already making way
             self._release(j)  # it did not help: swap roles
@@ -492,12 +498,24 @@ class StepPlanner:
             return
         cand = cand[ok]
         travel = self.world.graph.cost_to_go(self.pos[y]).query(cand)
+        # Prefer spots reached in a straight line clear of every teammate: a spot behind
+        # the robot it makes way for cannot be reached (that robot is in the way).
+        direct = self.world.graph.visible(self.pos[y][None], cand)[0]
+        if len(others):
+            gap = point_segment_distance(self.pos[others][None], self.pos[y], cand[:, None, :])
+            direct &= gap.min(axis=1) >= 2.0 * r * (1.0 + cfg.fitness.contact_margin)
+        if (direct & np.isfinite(travel)).any():
+            travel = np.where(direct, travel, np.inf)
         k = int(np.argmin(travel))
         if not np.isfinite(travel[k]):
             return
         rb = self.robots[y]
+        again = rb.mode == "yield" and rb.yield_to == q
         rb.mode, rb.target, rb.yield_to = "yield", cand[k].copy(), q
-        rb.yield_steps, rb.yield_min_dist = 0, np.inf
+        # A fresh spot for the same teammate keeps the count: the other robot's patience
+        # runs out and the roles swap, rather than one robot re-yielding forever.
+        rb.yield_steps = rb.yield_steps if again else 0
+        rb.yield_min_dist = np.inf
         rb.d_cache, rb.history = None, []
         self.events.append(Event(self.step_index, y, "yield", q))
 
@@ -522,8 +540,6 @@ class StepPlanner:
 
 
 def _point_polyline_distance(p: NDArray, path: NDArray) -> NDArray:
-    from planner.geometry import point_segment_distance
-
     if len(path) == 1:
         return norm2(p - path[0])
     a, b = path[:-1], path[1:]
