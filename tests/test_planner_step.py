@@ -87,6 +87,31 @@ def test_corridor_swap_needs_and_gets_yields() -> None:
     assert any(e.kind == "yield" for e in res.events)
 
 
+@pytest.mark.parametrize(
+    ("obstacles", "robots", "seed", "variant"),
+    [
+        (10, 5, 7, "geodesic"),  # a robot parked on its goal in a gap; its first yield
+        # spot lay behind the robot it made way for (264 steps, 50 yields before)
+        (10, 15, 13, "paper"),  # a greedy robot trapped by an obstacle with a teammate
+        # near by: yields went back and forth until the step limit (400 steps, failed)
+        (10, 20, 27, "paper"),  # the same trap, 20 robots (failed)
+    ],
+)
+def test_clutter_deadlocks_that_once_livelocked_now_resolve(
+    obstacles: int, robots: int, seed: int, variant: str
+) -> None:
+    from khsim.clutter import random_clutter
+
+    sc = random_clutter(obstacles, robots, seed)
+    cfg = PlannerConfig(variant=variant, max_steps=400)
+    res = StepPlanner(sc, cfg, rng=np.random.default_rng(seed)).run()
+    m = run_metrics(res, sc)
+    assert res.success and m.collisions == 0
+    assert res.steps <= 80
+    yields = sum(e.kind == "yield" for e in res.events)
+    assert yields <= 3 * robots  # no robot yields over and over
+
+
 def test_plan_step_api_answers_next_waypoints() -> None:
     sc = load_scenario("paper-table1")
     pl = StepPlanner(sc, PlannerConfig(), rng=1)
