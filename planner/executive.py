@@ -54,6 +54,7 @@ from khsim.body import (
 )
 from khsim.errors import KhsimError
 from planner.geometry import swept_distance
+from planner.interrupts import deferred_interrupts
 from planner.known_map import bumper_sees
 from planner.odometry import Odometry, wrap_angle
 
@@ -334,7 +335,8 @@ class Executive:
                 if bool(np.all(self.planner.at_goal(positions))):
                     break
                 self.steps = step
-                waypoints = np.asarray(self.planner.next_waypoints(positions), dtype=float)
+                with deferred_interrupts():  # Ctrl-C lands between steps, not in a kernel
+                    waypoints = np.asarray(self.planner.next_waypoints(positions), dtype=float)
                 self.execute_step(waypoints)
                 if self.on_step is not None:
                     self.on_step(step, positions, waypoints, self._step_info())
