@@ -19,7 +19,7 @@ from khsim.calibration import (
     shipped_data_bytes,
     shipped_fit_path,
 )
-from khsim.scenario import Obstacle, RobotSpec, Scenario
+from khsim.scenario import Obstacle, RobotSpec, Scenario, load_scenario
 from khsim.sensors.ir import FAN_ANGLES_DEG, FAN_WEIGHTS, REACH_MM, calibration
 from khsim.simulation import Simulation
 from khsim.world import RAY_BATCH_MAX, ROBOT_Z_MM
@@ -233,12 +233,59 @@ def test_skipping_rays_of_robots_with_nothing_near_changes_no_reading():
             return SensorSuite(sc, ROBOT_Z_MM, *rngs, cull=cull)
 
         culled, full = suite(True), suite(False)
-        skipped = 0
+        skipped = rays_skipped = 0
         for _ in range(20):
             sim.step(0.1)
             poses = sim.poses()
-            skipped += int((~culled._nearby.near(poses)).sum())
+            near = culled._nearby.near(poses)
+            skipped += int((~near).sum())
             a = culled.sense(poses, sim.world.ray_fractions)
             b = full.sense(poses, sim.world.ray_fractions)
             assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+            rays_skipped += int(near.sum()) * culled.ir.rays_per_robot - culled.last_cast
         assert skipped > 0  # the culling did skip robots
+        assert rays_skipped > 0  # and single rays of the robots it kept
+
+
+def test_skipping_light_rays_of_sensors_facing_away_changes_no_reading():
+    from khsim.sensors import SensorSuite
+    from khsim.wander import Wanderer
+
+    sc = load_scenario("paper-table1")  # one lamp
+    assert sc.lights
+    with Simulation(sc, seed=3) as sim:
+        sim.add_tick_callback(Wanderer(sim))
+        rngs = [[np.random.default_rng(s) for s in (7, 8, 9)] for _ in range(2)]
+        culled = SensorSuite(sc, ROBOT_Z_MM, *rngs[0], cull=True)
+        full = SensorSuite(sc, ROBOT_Z_MM, *rngs[1], cull=False)
+        away = 0
+        for _ in range(10):
+            sim.step(0.3)
+            poses = sim.poses()
+            a = culled.sense(poses, sim.world.ray_fractions)
+            b = full.sense(poses, sim.world.ray_fractions)
+            assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+            away += int((culled.ambient.geometry(poses)[1] <= 0).sum())
+        assert away > 0  # some sensors faced away, so their light rays were not cast
+
+
+def test_ray_culling_of_a_big_fleet_changes_no_reading():
+    """Above 256 robots the per-ray robot test uses a k-d tree: still bit-identical."""
+    from khsim.clutter import random_clutter
+    from khsim.sensors import SensorSuite
+    from khsim.wander import Wanderer
+
+    sc = random_clutter(10, 300, seed=4)
+    with Simulation(sc, seed=2) as sim:
+        sim.add_tick_callback(Wanderer(sim))
+        rngs = [[np.random.default_rng(s) for s in (4, 5, 6)] for _ in range(2)]
+        culled = SensorSuite(sc, ROBOT_Z_MM, *rngs[0], cull=True)
+        full = SensorSuite(sc, ROBOT_Z_MM, *rngs[1], cull=False)
+        for _ in range(3):
+            sim.step(0.2)
+            poses = sim.poses()
+            a = culled.sense(poses, sim.world.ray_fractions)
+            b = full.sense(poses, sim.world.ray_fractions)
+            assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+            assert 0 < culled.last_cast < full.last_cast
+            assert np.any(a[0] > a[0].min())  # some sensors do see something

@@ -76,17 +76,28 @@ class AmbientSensors:
         start = start + RAY_START_MM * d / np.linalg.norm(d, axis=-1, keepdims=True)
         return start.reshape(-1, 3), np.ascontiguousarray(end).reshape(-1, 3)
 
-    def readings(self, poses: NDArray, fractions: NDArray) -> NDArray[np.int64]:
-        """Readings ``(n, 8)``; ``fractions`` are the light rays' hit fractions."""
+    def geometry(self, poses: NDArray) -> tuple[NDArray, NDArray]:
+        """Distance and cosine of the angle off each sensor's axis, ``(n, 8, lights)``.
+        A sensor facing away from a light (cos <= 0) gets nothing from it, blocked or not,
+        so its ray need not be cast."""
+        n, m = len(poses), len(self._lights)
+        pos, look = self._sensor_world(poses)
+        d = np.empty((n, IR_COUNT, m, 3))
+        d[..., :2] = self._lights[None, None, :, :2] - pos[:, :, None, :]
+        d[..., 2] = self._lights[:, 2] - self._z
+        dist = np.linalg.norm(d, axis=-1)
+        cos = np.einsum("nkmj,nkj->nkm", d[..., :2], look) / np.maximum(dist, 1e-9)
+        return dist, cos
+
+    def readings(
+        self, poses: NDArray, fractions: NDArray, geometry: tuple[NDArray, NDArray] | None = None
+    ) -> NDArray[np.int64]:
+        """Readings ``(n, 8)``; ``fractions`` are the light rays' hit fractions (any value
+        for the rays of sensors facing away); ``geometry`` from :meth:`geometry`, if known."""
         n, m = len(poses), len(self._lights)
         light = np.zeros((n, IR_COUNT))
         if m:
-            pos, look = self._sensor_world(poses)
-            d = np.empty((n, IR_COUNT, m, 3))
-            d[..., :2] = self._lights[None, None, :, :2] - pos[:, :, None, :]
-            d[..., 2] = self._lights[:, 2] - self._z
-            dist = np.linalg.norm(d, axis=-1)
-            cos = np.einsum("nkmj,nkj->nkm", d[..., :2], look) / np.maximum(dist, 1e-9)
+            dist, cos = geometry if geometry is not None else self.geometry(poses)
             visible = fractions.reshape(n, IR_COUNT, m) >= 1.0
             light = (visible * np.maximum(cos, 0.0) * (REF_MM / np.maximum(dist, 1.0)) ** 2).sum(-1)
         value = BRIGHT + (DARK - BRIGHT) / (1.0 + light)

@@ -71,6 +71,11 @@ class IRSensors:
         self.gain = 1.0 + cal.gain_spread * z
 
     @property
+    def ray_length(self) -> float:
+        """Length of every IR ray (mm), from its start to its end."""
+        return self._length
+
+    @property
     def rays_per_robot(self) -> int:
         return len(self._dir)
 
