@@ -138,26 +138,11 @@ def capsule_pairs(
                 min(_seg_dist(cx, cy, ax, ay, bx, by), _seg_dist(ux, uy, ax, ay, bx, by)),
                 min(_seg_dist(ax, ay, cx, cy, ux, uy), _seg_dist(bx, by, cx, cy, ux, uy)),
             )
-            if d > lim and not _cross(cx, cy, ux, uy, ax, ay, bx, by):
+            if d > lim and not _crosses(cx, cy, ux, uy, ax, ay, bx, by, 0.0):
                 continue
             iu[k], ie[k] = u, j
             k += 1
     return iu[:k], ie[:k]
-
-
-@njit(cache=True, inline="always")
-def _cross(
-    p0x: float, p0y: float, p1x: float, p1y: float, q0x: float, q0y: float, q1x: float, q1y: float
-) -> bool:
-    dpx, dpy = p1x - p0x, p1y - p0y
-    dqx, dqy = q1x - q0x, q1y - q0y
-    d1 = dqx * (p0y - q0y) - dqy * (p0x - q0x)
-    d2 = dqx * (p1y - q0y) - dqy * (p1x - q0x)
-    d3 = dpx * (q0y - p0y) - dpy * (q0x - p0x)
-    d4 = dpx * (q1y - p0y) - dpy * (q1x - p0x)
-    return ((d1 > 0 and d2 < 0) or (d1 < 0 and d2 > 0)) and (
-        (d3 > 0 and d4 < 0) or (d3 < 0 and d4 > 0)
-    )
 
 
 @njit(cache=True)
@@ -236,7 +221,7 @@ def step_fitness(
                     bx, by = edges[i, k, 1, 0], edges[i, k, 1, 1]
                     dn = _seg_dist(nx, ny, ax, ay, bx, by)
                     clear = min(clear, dn)
-                    if _cross(cx, cy, nx, ny, ax, ay, bx, by):
+                    if _crosses(cx, cy, nx, ny, ax, ay, bx, by, 0.0):
                         seg = 0.0
                     else:
                         seg = min(
