@@ -48,44 +48,47 @@ class SensorSuite:
 
     def sense(self, poses: NDArray, ray_test: RayTest) -> tuple[NDArray, NDArray]:
         """Proximity ``(n, 8)`` and ambient ``(n, 8)`` readings for robot poses ``(n, 3)``."""
-        n, k = len(poses), self._per_robot
-        robots = np.arange(n) if self._nearby is None else np.flatnonzero(self._nearby.near(poses))
-        start, end = self.ir.rays(poses[robots])
-        cast = None  # indices (into the rays of ``robots``) actually cast; None: all
-        if self._rays is not None and len(start):
+        ir_idx, ir_start, ir_end = self._ir_rays(poses)
+        lit, light_start, light_end, geometry = self._light_rays(poses)
+        m = len(ir_idx)
+        self.last_cast = m
+        if len(lit):
+            ir_start = np.concatenate((ir_start, light_start))
+            ir_end = np.concatenate((ir_end, light_end))
+        fractions = ray_test(ir_start, ir_end) if len(ir_start) else np.ones(0)
+        ir = np.ones(len(poses) * self._per_robot)  # a ray not cast is a miss
+        ir[ir_idx] = fractions[:m]
+        light = np.ones(len(poses) * self.ambient.rays_per_robot)
+        light[lit] = fractions[m:]
+        return self.ir.readings(ir), self.ambient.readings(poses, light, geometry)
+
+    def _ir_rays(self, poses: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        """The IR rays to cast: flat indices into all ``n * 8 * F`` rays, starts, ends."""
+        k = self._per_robot
+        if self._nearby is None:
+            robots = np.arange(len(poses))
+        else:
+            robots = np.flatnonzero(self._nearby.near(poses))
+        start, end = self.ir.rays(poses[robots] if len(robots) < len(poses) else poses)
+        idx = (robots[:, None] * k + np.arange(k)).reshape(-1)
+        if self._rays is not None and len(idx):
             mid = 0.5 * (start[:, :2] + end[:, :2])
             need = self._rays.needed(mid, np.repeat(robots, k), poses[:, :2])
-            if not need.all():
-                cast = np.flatnonzero(need)
-                start, end = start[cast], end[cast]
-        m = len(start)
-        self.last_cast = m
-        geometry = lit = None
-        if self.ambient.rays_per_robot:
-            a_start, a_end = self.ambient.rays(poses)
-            if self._rays is not None:  # only sensors facing a light need its ray
-                geometry = self.ambient.geometry(poses)
-                lit = np.flatnonzero(geometry[1].reshape(-1) > 0.0)
-                a_start, a_end = a_start[lit], a_end[lit]
-            start = np.concatenate((start, a_start))
-            end = np.concatenate((end, a_end))
-        fractions = ray_test(start, end) if len(start) else np.ones(0)
-        ir_robots = fractions[:m]
-        if cast is not None:
-            ir_robots = np.ones(len(robots) * k)
-            ir_robots[cast] = fractions[:m]
-        if len(robots) == n:
-            ir_fractions = ir_robots.reshape(n, k)
-        else:
-            ir_fractions = np.ones((n, k))
-            ir_fractions[robots] = ir_robots.reshape(-1, k)
-        prox = self.ir.readings(ir_fractions.reshape(-1))
-        amb_fractions = fractions[m:]
-        if lit is not None:
-            amb_fractions = np.ones(n * self.ambient.rays_per_robot)
-            amb_fractions[lit] = fractions[m:]
-        amb = self.ambient.readings(poses, amb_fractions, geometry)
-        return prox, amb
+            idx, start, end = idx[need], start[need], end[need]
+        return idx, start, end
+
+    def _light_rays(self, poses: NDArray) -> tuple[NDArray, NDArray, NDArray, tuple | None]:
+        """The light rays to cast (flat indices, starts, ends) and the sensor-to-light
+        geometry; a sensor facing away from a light casts no ray to it."""
+        if not self.ambient.rays_per_robot:
+            none = np.zeros((0, 3))
+            return np.zeros(0, dtype=np.intp), none, none, None
+        start, end = self.ambient.rays(poses)
+        geometry = self.ambient.geometry(poses)
+        if self._rays is None:
+            return np.arange(len(start)), start, end, geometry
+        lit = np.flatnonzero(geometry[1].reshape(-1) > 0.0)
+        return lit, start[lit], end[lit], geometry
 
 
 __all__ = ["SensorSuite", "IRSensors", "AmbientSensors"]
