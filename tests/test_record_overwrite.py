@@ -157,3 +157,19 @@ def test_the_default_path_of_a_run_in_the_same_second_gets_a_suffix(
     _existing(second)
     assert free_path(first) == Path("recordings/empty-20240506T070809Z-3.mcap")
     assert first.read_bytes() == OLD
+
+
+def test_the_recorder_itself_refuses_atomically_when_told_not_to_overwrite(
+    tmp_path: Path,
+) -> None:
+    """A file created between the CLI's check and the open is still not replaced: the
+    recorder opens with O_EXCL when ``overwrite=False``."""
+    from khsim.recording.writer import Recorder, RecordingError
+
+    path = _existing(tmp_path / "raced.mcap")
+    with pytest.raises(RecordingError, match="already exists"):
+        Recorder(path, None, overwrite=False)
+    assert path.read_bytes() == OLD
+    with Recorder(path, None, overwrite=True) as rec:  # the library default replaces
+        rec.write("/log", {"level": 2, "message": "x"}, 0.0)
+    assert open_recording(path).summary()["complete"]

@@ -172,6 +172,7 @@ def record_drive(
             baud=args.baud,
             command_line=sys.argv,
             extra_metadata={"ports": ",".join(args.port), "algorithm": args.algorithm},
+            overwrite=args.overwrite,
         ) as recorder,
     ):
         for i, robot in enumerate(robots):

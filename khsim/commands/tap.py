@@ -66,6 +66,7 @@ def main(args: argparse.Namespace) -> int:
             clock_mode="tap",
             baud=args.baud,
             extra_metadata={"device": args.device, "robot_id": str(args.robot_id)},
+            overwrite=args.overwrite,
         ) as rec,
     ):
         tap = SerialTap(args.device, args.baud, rec, link=args.link, robot_id=args.robot_id)

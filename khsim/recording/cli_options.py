@@ -153,5 +153,6 @@ def recording_for(
         fps=args.video_fps,
         speed=args.video_speed,
         command_line=sys.argv,
+        overwrite=bool(getattr(args, "overwrite", False)),
     ) as session:
         yield session

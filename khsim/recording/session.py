@@ -57,11 +57,13 @@ def record_run(
     command_line: list[str] | None = None,
     extra_metadata: dict[str, str] | None = None,
     progress: bool = False,
+    overwrite: bool = True,
 ) -> Iterator[RunSession]:
     """Record ``sim`` into ``path`` (None: no file) and film it into ``video`` (None: no
     video) for the duration of the block. With ``server`` (a
     ``firmware_emu.server.Server``), every serial exchange is recorded too. SIGTERM is
-    turned into ``KeyboardInterrupt`` inside the block so the file is always finalised."""
+    turned into ``KeyboardInterrupt`` inside the block so the file is always finalised.
+    ``overwrite=False`` refuses an existing ``path`` (:class:`RecordingError`)."""
     with interrupt_on_sigterm():
         recorder = Recorder(
             path,
@@ -74,6 +76,7 @@ def record_run(
                 "sensing": str(getattr(sim, "sensing", True)),
                 **(extra_metadata or {}),
             },
+            overwrite=overwrite,
         )
         movie = None
         try:

@@ -107,6 +107,7 @@ class Recorder:
         chunk_size: int = 512 * 1024,
         flush_interval_s: float = 1.0,
         capture_logs: bool = True,
+        overwrite: bool = True,
     ) -> None:
         self.path = None if path is None else Path(path)
         self.scenario = scenario
@@ -121,7 +122,7 @@ class Recorder:
         self._writer: ChunkedWriter | None = None
         self._log_handler: _RecorderLogHandler | None = None
         if self.path is not None:
-            self._open(self.path, chunk_size)
+            self._open(self.path, chunk_size, overwrite)
             self._write_run_metadata(seed, clock_mode, baud, command_line, extra_metadata or {})
             if scenario is not None:
                 self._attach_scenario(scenario)
@@ -132,10 +133,15 @@ class Recorder:
                 for name in _LOGGERS:
                     logging.getLogger(name).addHandler(self._log_handler)
 
-    def _open(self, path: Path, chunk_size: int) -> None:
+    def _open(self, path: Path, chunk_size: int, overwrite: bool) -> None:
+        """Create the file; ``overwrite=False`` refuses an existing one atomically."""
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(path, "wb")  # noqa: SIM115 - closed in close()
+            self._file = open(path, "wb" if overwrite else "xb")  # noqa: SIM115 - close()
+        except FileExistsError:
+            raise RecordingError(
+                f"{path}: already exists (pass --overwrite to replace it); nothing was written"
+            ) from None
         except OSError as err:
             raise RecordingError(f"{path}: cannot create recording: {err.strerror}") from err
         self._writer = ChunkedWriter(self._file, chunk_size=chunk_size)
