@@ -216,6 +216,20 @@ def minimise_batch(
     return BatchResult(best_x=gbest_x, best_f=gbest_f, history=history)
 
 
+def _hybrid_schedule(p: Params, t: int, iters: int) -> tuple[float, float, float]:
+    """C1, C2 (Eq. 8–9) and IGSA's α at iteration ``t`` of ``iters``: linear in t/T."""
+    frac = t / iters
+    c1 = p.c1_i - (p.c1_i - p.c1_f) * frac
+    c2 = p.c2_i + (p.c2_f - p.c2_i) * frac
+    alpha = p.alpha_max - (p.alpha_max - p.alpha_min) * frac
+    return c1, c2, alpha
+
+
+def _gravity(p: Params, alpha: float, t: int, iters: int) -> float:
+    """G(t) = G0 · exp(−α t / T)."""
+    return p.g0 * np.exp(-alpha * t / iters)
+
+
 def _minimise_compiled(
     fitness: BatchFitness,
     p: Params,
@@ -245,14 +259,11 @@ def _minimise_compiled(
         history[t] = gbest_f
         if t == iters - 1:
             break
-        frac = t / iters
         r = rng.random((4, b, n, d))
-        alpha = p.alpha_max - (p.alpha_max - p.alpha_min) * frac
         k = _k_best(p, n, t, iters)
         rand = rng.random((b, n, k), dtype=np.float32) if use_gsa else _NO_RAND
-        c1 = p.c1_i - (p.c1_i - p.c1_f) * frac
-        c2 = p.c2_i + (p.c2_f - p.c2_i) * frac
-        g = p.g0 * np.exp(-alpha * t / iters)
+        c1, c2, alpha = _hybrid_schedule(p, t, iters)
+        g = _gravity(p, alpha, t, iters)
         coef = np.array([p.w_min, p.w_max, c1, c2, p.c3, p.c4, g, p.eps])
         hybrid_move(x, v, fit, pbest_x, gbest_x, r, rand, frame2, lo, hi, vmax2, coef, k)
     return BatchResult(best_x=gbest_x, best_f=gbest_f, history=history)
@@ -290,13 +301,11 @@ def _velocity(
         dist = np.linalg.norm(gbest_x[:, None] - x, axis=2)  # (B, N)
         dmax = dist.max(axis=1, keepdims=True)
         w = p.w_min + (p.w_max - p.w_min) * dist / np.where(dmax > 0, dmax, 1.0)
-        c1 = p.c1_i - (p.c1_i - p.c1_f) * frac
-        c2 = p.c2_i + (p.c2_f - p.c2_i) * frac
+        c1, c2, _ = _hybrid_schedule(p, t, iters)
         v_pso = w[..., None] * v + c1 * r[0] * (pbest_x - x) + c2 * r[1] * (gbest_x[:, None] - x)
         total += p.c3 * r[2] * v_pso
     if use_gsa:
-        alpha = p.alpha_max - (p.alpha_max - p.alpha_min) * frac
-        a = _gsa(p, x, fit, t, iters, frame, rng, alpha=alpha)
+        a = _gsa(p, x, fit, t, iters, frame, rng, alpha=_hybrid_schedule(p, t, iters)[2])
         total += p.c4 * (1.0 - r[2]) * (r[3] * v + a)
     return total
 
@@ -312,7 +321,7 @@ def _gsa(
     alpha: float,
 ) -> NDArray:
     b, n, _ = x.shape
-    g = p.g0 * np.exp(-alpha * t / iters)
+    g = _gravity(p, alpha, t, iters)
     k = _k_best(p, n, t, iters)
     rand = rng.random((b, n, k), dtype=np.float32)
     finite = np.isfinite(fit)
