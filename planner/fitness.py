@@ -33,6 +33,10 @@ in step lengths, so that the paper's weights (all 0.25) mean the same in pixels 
   swarm still climbs out of an all-infeasible start.
 
 fit = λ1 F1 + λ2 F2 + λ3 F3 + λ4 F4 + infeasibility (Eq. 37).
+
+:meth:`StepFitness.reference` is this in numpy; by default :meth:`StepFitness.evaluate`
+runs the same arithmetic compiled (:func:`planner.kernels.step_fitness`), one pass per
+candidate, and the tests hold the two to 1e-12.
 """
 
 from __future__ import annotations
