@@ -38,7 +38,8 @@ from typing import Any
 from firmware_emu.clock import DEFAULT_WINDOW_S, Clock, make_clock
 from firmware_emu.firmware import Firmware
 from firmware_emu.pacing import DEFAULT_BAUD
-from firmware_emu.transports import Received, Transport, TransportError, open_transport
+from firmware_emu.transports import Received, Transport, TransportError, links, open_transport
+from firmware_emu.transports.pty import PtyTransport
 from khsim.body import CONTROL_DT
 
 ExchangeHook = Callable[[int, str, bytes, float, float], None]
@@ -383,7 +384,7 @@ def _build_transports(
     try:
         for i in range(n):
             if spec == "pty":
-                out.append(open_transport("pty://" + (link_path(link, i, n) if link else "")))
+                out.append(PtyTransport(link=link_path(link, i, n) if link else None))
             elif spec == "tcp":
                 out.append(open_transport(f"tcp://{host}:{port + i if port else 0}"))
             else:
@@ -396,10 +397,11 @@ def _build_transports(
 
 
 def link_path(pattern: str, i: int, n: int) -> str:
-    """The symlink path for robot ``i`` from a pattern like ``/tmp/khepera{i}``."""
+    """The symlink path for robot ``i`` from a pattern like ``/tmp/khepera{i}``: a file
+    system path (relative to the working directory), never parsed as a URL."""
     if n > 1 and "{i}" not in pattern:
         raise TransportError(f"link pattern {pattern!r} needs {{i}} (one link per robot)")
     try:
-        return pattern.format(i=i)
+        return links.resolve(pattern.format(i=i))
     except (KeyError, IndexError, ValueError) as err:
         raise TransportError(f"bad link pattern {pattern!r}: only {{i}} may be used") from err

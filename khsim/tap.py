@@ -19,10 +19,10 @@ import stat
 import threading
 import time
 import tty
-from pathlib import Path
 
 import serial
 
+from firmware_emu.transports import links
 from khsim.errors import KhsimError
 from khsim.recording.writer import Recorder
 
@@ -42,24 +42,9 @@ def open_device(device: str, baud: int) -> serial.SerialBase:
 
 
 def check_link(link: str) -> None:
-    """Raise :class:`TapError` unless ``link`` can be made: its folder exists and the path
-    is free or a symlink (which is replaced)."""
-    path = Path(link)
-    if not path.is_symlink() and path.exists():
-        raise TapError(f"{link}: exists and is not a symlink; not replacing it")
-    if not path.parent.is_dir():
-        raise TapError(f"{link}: cannot create link: no folder {path.parent}")
-
-
-def _make_link(link: str, target: str) -> None:
-    path = Path(link)
-    check_link(link)
-    if path.is_symlink():
-        path.unlink()
-    try:
-        path.symlink_to(target)
-    except OSError as err:
-        raise TapError(f"{link}: cannot create link: {err.strerror}") from err
+    """Raise unless ``link`` can be made now: its folder exists and the path is free or a
+    stale link that khsim made (see :mod:`firmware_emu.transports.links`)."""
+    links.check_link(link)
 
 
 class SerialTap:
@@ -80,17 +65,23 @@ class SerialTap:
     ) -> None:
         self.recorder = recorder
         self.robot_id = robot_id
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
         self.device = open_device(device, baud)
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)  # no echo, no line editing: bytes pass unchanged
         self.port = os.ttyname(self._slave)
         os.chmod(self.port, stat.S_IRUSR | stat.S_IWUSR)  # owner-only
         os.set_blocking(self._master, False)
-        self.link = link
+        self._link: links.LinkClaim | None = None
+        self.link: str | None = None
         if link:
-            _make_link(link, self.port)
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+            try:
+                self._link = links.LinkClaim(link, self.port)
+            except BaseException:
+                self.close()
+                raise
+            self.link = self._link.path
         self._t0 = time.monotonic()
         self.bytes_rx = 0
         self.bytes_tx = 0
@@ -151,10 +142,9 @@ class SerialTap:
     def close(self) -> None:
         """Stop, remove the link, close the pty and the device. Idempotent."""
         self.stop()
-        if self.link:
-            with contextlib.suppress(OSError):
-                if os.path.islink(self.link) and os.readlink(self.link) == self.port:
-                    os.unlink(self.link)
+        if self._link is not None:
+            self._link.close()
+            self._link = None
             self.link = None
         for fd in (self._master, self._slave):
             with contextlib.suppress(OSError):

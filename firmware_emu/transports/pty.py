@@ -2,7 +2,9 @@
 
 * Raw mode (no echo, no line editing, no CR/LF translation), so bytes pass unchanged.
 * Owner-only permissions (0600) on the slave device.
-* Optionally a stable symlink (e.g. ``/tmp/khepera0``) to the slave, removed on close.
+* Optionally a stable symlink (e.g. ``/tmp/khepera0``) to the slave, removed on close
+  (claimed through :mod:`firmware_emu.transports.links`, which never replaces what it
+  did not make).
 
 Reconnects: the server does not keep the slave open itself, and watches the slave with
 inotify. Every open of the slave (IN_OPEN, queued by the kernel before the client can
@@ -41,8 +43,8 @@ from firmware_emu.transports import (
     Transport,
     TransportError,
     read_nonblocking,
-    split_url,
 )
+from firmware_emu.transports.links import LinkClaim
 
 PROBE_INTERVAL_S = 0.02  # without inotify: how often a hung-up pty is checked for a client
 _IN_OPEN = 0x20
@@ -115,15 +117,14 @@ class PtyTransport(Transport):
         self._opens = watch_opens(self.port)
         self._set_connected(False)
         self.link = None
-        self._link_lock: int | None = None
+        self._link: LinkClaim | None = None
         if link:
             try:
-                self._link_lock = lock_link(link)
-                make_link(link, self.port)
+                self._link = LinkClaim(link, self.port)
             except BaseException:
                 self.close()
                 raise
-            self.link = link
+            self.link = self._link.path
 
     @property
     def connected(self) -> bool:
@@ -212,12 +213,10 @@ class PtyTransport(Transport):
             raise
 
     def close(self) -> None:
-        if self.link:
-            remove_link(self.link, self.port)
+        if self._link is not None:
+            self._link.close()
+            self._link = None
             self.link = None
-        if self._link_lock is not None:
-            unlock_link(self._link_lock)
-            self._link_lock = None
         if self._master is not None:
             os.close(self._master)
             self._master = None
@@ -227,53 +226,10 @@ class PtyTransport(Transport):
         self._set_connected(False)
 
 
-def lock_link(path: str) -> int:
-    """Hold ``path.lock`` (an ``flock``, released by the kernel when the process dies) so
-    that a second server cannot take over a link a running one serves; returns the fd."""
-    lock_path = f"{path}.lock"
-    try:
-        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600)
-    except OSError as err:
-        raise TransportError(f"cannot link {path}: {lock_path}: {err.strerror}") from None
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        os.close(fd)
-        raise TransportError(
-            f"cannot link {path}: another running server holds it ({lock_path} is locked)"
-        ) from None
-    return fd
-
-
-def unlock_link(fd: int) -> None:
-    """Release a :func:`lock_link` lock (the lock file stays: removing it would race)."""
-    os.close(fd)
-
-
-def make_link(path: str, target: str) -> None:
-    """Point the symlink ``path`` at ``target``, replacing a stale symlink (never a file)."""
-    if os.path.lexists(path) and not os.path.islink(path):
-        raise TransportError(f"cannot link {path} -> {target}: {path} exists and is not a symlink")
-    tmp = f"{path}.{os.getpid()}.tmp"
-    try:
-        os.symlink(target, tmp)
-        os.replace(tmp, path)
-    except OSError as err:
-        if os.path.lexists(tmp):
-            os.unlink(tmp)
-        raise TransportError(f"cannot link {path} -> {target}: {err.strerror}") from None
-
-
-def remove_link(path: str, target: str) -> None:
-    """Remove the symlink ``path`` if it still points at ``target`` (another run may own it)."""
-    try:
-        if os.path.islink(path) and os.readlink(path) == target:
-            os.unlink(path)
-    except OSError:
-        pass
-
-
 def from_url(url: str) -> PtyTransport:
-    """``pty://`` or ``pty:///path/of/link``."""
-    _, _, _, path = split_url(url)
-    return PtyTransport(link=path or None)
+    """``pty://`` or ``pty://PATH``: everything after ``pty://`` is the link's file system
+    path, taken verbatim (``pty:///tmp/khepera0``, ``pty://relative/link``; no URL
+    decoding, so ``#`` and ``?`` are ordinary characters)."""
+    if not url.startswith("pty://"):
+        raise TransportError(f"bad pty URL {url!r}: expected pty:// or pty://PATH")
+    return PtyTransport(link=url[len("pty://") :] or None)
