@@ -19,7 +19,13 @@ All robots share one clock. Two modes:
       moves to its end time and the simulation is stepped there.
     * Commands that arrive within a gathering ``window`` (real time, default 2 ms) of the
       last input or reply count as pending together: their wire times overlap. The clock
-      waits for the window to pass with no input before completing an exchange.
+      completes the earliest pending exchange when the window has passed with no input,
+      or at once when every link that has a client has an exchange pending (no other
+      command can join the group), or after ``MAX_GATHER_WINDOWS`` windows whatever
+      arrives (so a client that never stops writing cannot hold the others up).
+    * The simulation is stepped to the completed exchange's end at most
+      ``MAX_TICKS_PER_TURN`` ticks per server loop turn; no input is read until it is
+      there, so the timeline does not depend on how the stepping is split.
 
     So a single-threaded client that talks to six robots in turn spends the SUM of the
     wire times (each command arrives only after the previous reply), while commands
@@ -47,6 +53,12 @@ from khsim.errors import KhsimError
 TICKS_PER_SECOND = round(1.0 / CONTROL_DT)  # 100 control ticks per simulated second
 DEFAULT_WINDOW_S = 0.002  # virtual clock's gathering window (real seconds)
 MAX_CATCHUP_TICKS = 10  # realtime: ticks stepped before serving I/O again when behind
+# Virtual: ticks stepped per loop turn; a long exchange is stepped over several turns (no
+# input is read meanwhile, so the timeline is unchanged) and a stop request is seen between.
+MAX_TICKS_PER_TURN = 10
+MAX_WINDOW_S = 1.0  # the longest gathering window accepted
+# A gathering window that input keeps open closes after this many windows all the same.
+MAX_GATHER_WINDOWS = 5
 # Realtime: the loop wakes this long before a reply is due and polls until it is, since a
 # timed sleep overshoots by 0.1-0.3 ms on a busy or virtual host (about 5 % of an N
 # exchange at 115200 baud). Costs a little CPU per paced exchange; ticks are not spun for.
@@ -85,6 +97,14 @@ class Clock(ABC):
 
     def note_input(self, wall: float) -> None:  # noqa: B027 - optional hook
         """Bytes arrived (of a complete command or not)."""
+
+    def note_clients(self, live: int) -> None:  # noqa: B027 - optional hook
+        """``live`` links have a client connected now."""
+
+    def behind(self) -> bool:
+        """Whether control ticks are still owed for time already passed (the server steps
+        them before it reads more input)."""
+        return False
 
     @abstractmethod
     def pop_due(self, wall: float) -> list[Release]:
@@ -190,58 +210,101 @@ class VirtualClock(Clock):
                 "the virtual clock needs a baud rate: it advances by wire time, "
                 "which is zero at --baud 0 (use --clock realtime for an unlimited line)"
             )
-        if window < 0:
-            raise ClockError(f"gathering window must be >= 0 s, not {window!r}")
+        if not 0 <= window <= MAX_WINDOW_S:
+            raise ClockError(f"gathering window must be 0..{MAX_WINDOW_S} s, not {window!r}")
         self.baud = baud
         self.window = window if links > 1 else 0.0
         self.bits = 0  # virtual time since start, in bit times (1 / baud s)
         self._ticks_done = 0
         self._pending: list[tuple[int, int, int, bytes]] = []
         self._busy: dict[int, int] = {}
+        self._pending_by_link: dict[int, int] = {}  # link -> exchanges pending on it
+        self._live = links  # links with a client now (the server says, see note_clients)
         self._seq = itertools.count()
         self._last_activity = 0.0
+        self._gathering_since: float | None = None  # wall time the oldest pending arrived
 
     def start(self, wall: float) -> None:
         self._last_activity = wall
+
+    def note_clients(self, live: int) -> None:
+        self._live = live
 
     def submit(self, link: int, command_len: int, reply: bytes, wall: float) -> bool:
         start = max(self.bits, self._busy.get(link, 0))
         end = start + wire_bits(command_len, len(reply))
         self._busy[link] = end
         heapq.heappush(self._pending, (end, next(self._seq), link, reply))
+        self._pending_by_link[link] = self._pending_by_link.get(link, 0) + 1
         self._last_activity = wall
+        if self._gathering_since is None:
+            self._gathering_since = wall
         return False
 
     def note_input(self, wall: float) -> None:
         self._last_activity = wall
 
+    def gathered(self, wall: float) -> bool:
+        """Whether the pending exchanges are complete as a group: the window has passed
+        with no input, every link with a client has an exchange pending (nothing more
+        can join), or the group has gathered for ``MAX_GATHER_WINDOWS`` windows (a link
+        that never stops writing cannot hold the others up)."""
+        if wall - self._last_activity >= self.window:
+            return True
+        if len(self._pending_by_link) >= self._live:
+            return True
+        return wall - self._gathering_since >= MAX_GATHER_WINDOWS * self.window
+
     def pop_due(self, wall: float) -> list[Release]:
-        if not self._pending or wall - self._last_activity < self.window:
+        if not self._pending or not self.gathered(wall):
             return []
         end = self._pending[0][0]
         self.bits = max(self.bits, end)
         out = []
         while self._pending and self._pending[0][0] == end:
             _, _, link, reply = heapq.heappop(self._pending)
+            self._forget_one(link)
             out.append(Release(link, reply, self.elapsed()))
         self._last_activity = wall
+        self._gathering_since = wall if self._pending else None
         return out
 
+    def _forget_one(self, link: int) -> None:
+        left = self._pending_by_link[link] - 1
+        if left:
+            self._pending_by_link[link] = left
+        else:
+            del self._pending_by_link[link]
+
+    def _ticks_owed(self) -> int:
+        return self.bits * TICKS_PER_SECOND // self.baud - self._ticks_done
+
     def take_ticks(self, wall: float) -> int:
-        due = self.bits * TICKS_PER_SECOND // self.baud
-        n = due - self._ticks_done
-        self._ticks_done = due
+        n = min(self._ticks_owed(), MAX_TICKS_PER_TURN)
+        self._ticks_done += n
         return n
 
+    def behind(self) -> bool:
+        return self._ticks_owed() > 0
+
     def timeout(self, wall: float) -> float | None:
+        if self._ticks_owed():
+            return 0.0
         if not self._pending:
             return None
-        return max(0.0, self._last_activity + self.window - wall)
+        if self.gathered(wall):
+            return 0.0
+        quiet = self._last_activity + self.window
+        capped = self._gathering_since + MAX_GATHER_WINDOWS * self.window
+        return max(0.0, min(quiet, capped) - wall)
 
     def drop_link(self, link: int) -> None:
         self._pending = [p for p in self._pending if p[2] != link]
         heapq.heapify(self._pending)
         self._busy.pop(link, None)
+        self._pending_by_link.pop(link, None)
+        if not self._pending:
+            self._gathering_since = None
 
     def elapsed(self) -> float:
         return self.bits / self.baud

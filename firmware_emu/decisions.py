@@ -22,6 +22,12 @@ ERROR_NON_ASCII = ERROR_PROTOCOL
 # counters, is 25 characters; T pass-through lines are longer but still short.
 MAX_LINE_BYTES = 128
 
+# Wire time charged for one command is at most that of a full buffer plus its terminator.
+# The bytes of a longer line are dropped (the reply is an error), and they are not charged
+# as the seconds they would take on a real wire (``b"A" * 2**20`` is 20 min at 9600 baud),
+# which under the virtual clock would move every robot's simulated time by as much.
+MAX_CHARGED_COMMAND_BYTES = MAX_LINE_BYTES + 1
+
 # The real BIOS only knows upper-case command letters: "d,10,10" is an unknown command.
 ACCEPT_LOWERCASE_COMMANDS = False
 

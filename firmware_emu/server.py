@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from firmware_emu.clock import DEFAULT_WINDOW_S, Clock, make_clock
+from firmware_emu.decisions import MAX_CHARGED_COMMAND_BYTES
 from firmware_emu.firmware import Firmware
 from firmware_emu.pacing import DEFAULT_BAUD
 from firmware_emu.transports import Received, Transport, TransportError, links, open_transport
@@ -178,6 +179,7 @@ class Server:
         self._loop_done.clear()
         self._loop_thread_id = threading.get_ident()
         self.clock.start(time.monotonic())
+        self.clock.note_clients(self._clients())
         try:
             while not self._stop:
                 self._iterate()
@@ -270,6 +272,9 @@ class Server:
         return self._rfds, self._readers, writers
 
     def _iterate(self) -> None:
+        if self.clock.behind():
+            self._catch_up()
+            return
         rfds, readers, writers = self._watched()
         wall = _monotonic()
         timeout = self._timeout(wall)
@@ -295,16 +300,28 @@ class Server:
         if self._queued or (timeout is not None and now >= wall + timeout):
             self._advance(now)
 
+    def _catch_up(self) -> None:
+        """Step ticks still owed for time already passed, a bounded number per turn; only
+        the wake-up pipe (stop requests, calls) is served meanwhile, so input is read at
+        the same simulated time as if the ticks had been stepped at once."""
+        rlist, _, _ = select.select([self._wake_r], _NO_FDS, _NO_FDS, 0)
+        if rlist:
+            self._drain_wake()
+        self._step_due(_monotonic())
+
+    def _step_due(self, now: float) -> None:
+        for _ in range(self.clock.take_ticks(now)):
+            self.sim.step(CONTROL_DT)
+            if self.on_step is not None:
+                self.on_step(self.sim)
+
     def _advance(self, now: float) -> None:
         # Replies go out before the world steps on: the reply was computed when its command
         # arrived, and the client's next command is read only after this step anyway.
         clock = self.clock
         for rel in clock.pop_due(now):
             self._send(self.links[rel.link], rel.data, rel.t)
-        for _ in range(clock.take_ticks(now)):
-            self.sim.step(CONTROL_DT)
-            if self.on_step is not None:
-                self.on_step(self.sim)
+        self._step_due(now)
 
     def _send(self, lk: RobotLink, data: bytes, t: float | None) -> None:
         """Send one reply; ``t`` is its clock time (None: now, asked only if observed)."""
@@ -319,6 +336,7 @@ class Server:
         if got.client_changed:
             lk.firmware.reset_input()
             self.clock.drop_link(lk.robot_id)
+            self.clock.note_clients(self._clients())
             lk.command_len = 0
         data = got.data
         if not data:
@@ -338,13 +356,18 @@ class Server:
 
     def _feed(self, lk: RobotLink, segment: bytes, now: float) -> None:
         """Feed at most one line's worth of bytes; each reply is one exchange."""
-        lk.command_len += len(segment)
+        # a line longer than the buffer is charged as a full buffer (see decisions)
+        lk.command_len = min(lk.command_len + len(segment), MAX_CHARGED_COMMAND_BYTES)
         for reply in lk.firmware.feed(segment):
             if self.clock.submit(lk.robot_id, lk.command_len, reply, now):
                 self._send(lk, reply, None)
             else:
                 self._queued = True
             lk.command_len = 0
+
+    def _clients(self) -> int:
+        """How many links have a client connected now."""
+        return sum(lk.transport.connected for lk in self.links)
 
     def _drain_wake(self) -> None:
         try:

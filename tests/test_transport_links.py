@@ -170,8 +170,10 @@ def test_tap_refuses_a_foreign_symlink(tmp_path: Path) -> None:
     from khsim.tap import SerialTap
 
     (tmp_path / "t").symlink_to(tmp_path / "elsewhere")
-    with Recorder(tmp_path / "t.mcap", None, clock_mode="tap", baud=9600) as rec:
-        with pytest.raises(TransportError, match="did not make"):
-            SerialTap("loop://", 9600, rec, link=str(tmp_path / "t"))
+    with (
+        Recorder(tmp_path / "t.mcap", None, clock_mode="tap", baud=9600) as rec,
+        pytest.raises(TransportError, match="did not make"),
+    ):
+        SerialTap("loop://", 9600, rec, link=str(tmp_path / "t"))
     assert os.readlink(tmp_path / "t") == str(tmp_path / "elsewhere")
     assert not (tmp_path / "t.lock").exists()

@@ -76,6 +76,11 @@ class Transport(ABC):
         """Periodic check for changes that no fd signals (e.g. a pty client reopening)."""
         return NOTHING
 
+    @property
+    def connected(self) -> bool:
+        """Whether a client is connected now (as far as this side knows)."""
+        return self._output_fd() is not None
+
     # -- writing ----------------------------------------------------------------------
     @abstractmethod
     def _write_some(self, data: bytes | bytearray) -> int:
