@@ -137,6 +137,7 @@ def run_planned(
     timeout: float = 2.0,
     record: Any = None,
     known_map: Any = None,
+    on_exchange: Any = None,
 ) -> PlannedRun:
     """Serve ``scenario`` in-process (virtual clock) and drive it with ``planner``.
 
@@ -147,7 +148,8 @@ def run_planned(
     ``RunSession`` or None: the run's serial traffic, world state, planner steps and
     final metrics then go into its recorder. ``known_map`` (a
     ``planner.known_map.KnownMap``; default: the scenario's walls and obstacles) is what
-    the executive's IR bumper treats as known.
+    the executive's IR bumper treats as known. ``on_exchange`` is the server's hook
+    (``robot, direction, data, t_sim, t_wall``, called in its loop thread).
     """
     from firmware_emu.server import Server
     from khsim.recording.planner_hooks import PlannerRecorder, chain
@@ -161,7 +163,14 @@ def run_planned(
     config.clock, config.baud = "virtual", baud
     truth = TruthWatch(scenario)
     server = Server.from_scenario(
-        scenario, seed=seed, transport=transport, baud=baud, clock="virtual", on_step=truth
+        scenario,
+        seed=seed,
+        transport=transport,
+        baud=baud,
+        clock="virtual",
+        window=0.0,  # the executive is one thread: it never has two exchanges pending
+        on_step=truth,
+        on_exchange=on_exchange,
     )
     robots: list[Any] = []
     with contextlib.ExitStack() as stack:

@@ -111,3 +111,6 @@ def test_serve_over_tcp_and_stop(tmp_path: Path) -> None:
     finally:
         rc = stop_server(proc)
     assert rc == 0
+    last = json.loads(proc.stdout.read().strip().splitlines()[-1])
+    assert last["stopped"] is True and last["sim_time_s"] > 0
+    assert last["exchanges"] >= 2  # W and R (the driver may flush with more)

@@ -100,10 +100,13 @@ def main(args: argparse.Namespace) -> int:
                 server.stop()
                 for sig, handler in previous.items():
                     signal.signal(sig, handler)
+        sim_time, exchanges = server.sim_time(), sum(lk.exchanges for lk in server.links)
     finally:
         server.close()
-    if not args.json:
-        _say("stopped", args)
+    if args.json:
+        _say(json.dumps({"stopped": True, "sim_time_s": sim_time, "exchanges": exchanges}), args)
+    else:
+        _say(f"stopped: {sim_time:.2f} s simulated, {exchanges} exchanges", args)
     return 0
 
 

@@ -1,0 +1,254 @@
+"""``khsim bench hil``: virtual-clock hardware-in-the-loop runs against their own compute.
+
+Cases (paper-table1, 6 robots, 9600 baud, virtual clock, IPSO-IGSA geodesic, seed 1):
+
+* ``inproc``: ``khsim run --planner --fast``: world + emulators + executive in one
+  process, in-process links;
+* ``pty``: the same over real ptys;
+* ``serve-threads``: ``khsim serve --clock virtual`` in a subprocess, one pyserial client
+  thread per robot in this process, each looping ``D`` / ``N`` / ``H`` (a wander).
+
+For each: ``wall_s`` (the run, process start-up and imports excluded), ``realtime_factor``
+(simulated / wall seconds), ``compute_s`` (the same run's work done alone: a fresh world
+with one firmware per robot stepped through the same ticks, fed the same serial commands
+at the same ticks, no I/O and no threads; plus the planner's own time, measured around
+its calls in the run) and ``ratio`` = wall / compute. The serve case's commands come from
+a second, recorded serve run of the same clients (its compute), so its wall is not charged
+for the recorder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+HELP = "virtual-clock HIL runs (in-process, ptys, khsim serve) against their own compute"
+SCENARIO = "paper-table1"
+BAUD = 9600
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--rounds", type=int, default=300, help="serve-threads: rounds per robot")
+
+
+def main(args: argparse.Namespace) -> int:
+    rows = [_planned_case("inproc", args.seed), _planned_case("pty", args.seed)]
+    rows.append(_serve_case(args.seed, args.rounds))
+    for row in rows:
+        if args.json:
+            print(json.dumps(row))
+        else:
+            print(
+                f"{row['case']:14s} {row['sim_s']:7.2f} s simulated in {row['wall_s']:6.2f} s "
+                f"({row['realtime_factor']:5.1f}x real time); compute {row['compute_s']:6.2f} s;"
+                f" wall / compute {row['ratio']:.2f}"
+            )
+    return 0
+
+
+def _row(case: str, sim_s: float, wall_s: float, compute_s: float, **extra: Any) -> dict:
+    return {
+        "case": case,
+        "realtime_factor": sim_s / wall_s,
+        "compute_s": compute_s,
+        "wall_s": wall_s,
+        "ratio": wall_s / compute_s,
+        "sim_s": sim_s,
+        **extra,
+    }
+
+
+class _Timed:
+    """Wrap a planner: the same answers, with the seconds spent in it counted."""
+
+    def __init__(self, planner: Any) -> None:
+        self._planner = planner
+        self.seconds = 0.0
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._planner, name)
+
+    def next_waypoints(self, positions: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return self._planner.next_waypoints(positions)
+        finally:
+            self.seconds += time.perf_counter() - t0
+
+    def at_goal(self, positions: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return self._planner.at_goal(positions)
+        finally:
+            self.seconds += time.perf_counter() - t0
+
+
+def _planned_case(transport: str, seed: int) -> dict:
+    from khsim.planned_run import run_planned
+    from khsim.scenario import load_scenario
+    from planner.executive import build_planner
+
+    scenario = load_scenario(SCENARIO)
+    build_planner(scenario, "ipso-igsa", "geodesic", seed).next_waypoints  # noqa: B018 - warm
+    planner = _Timed(build_planner(scenario, "ipso-igsa", "geodesic", seed))
+    rx: list[tuple[float, int, bytes]] = []
+    t0 = time.perf_counter()
+    run = run_planned(
+        scenario,
+        planner,
+        transport=transport,
+        baud=BAUD,
+        seed=seed,
+        on_exchange=lambda robot, d, data, t_sim, _w: (
+            rx.append((t_sim, robot, data)) if d == "rx" else None
+        ),
+    )
+    wall = time.perf_counter() - t0
+    world_s = _world_alone(scenario, seed, rx, run.sim_time, watch=True)
+    return _row(
+        transport,
+        run.sim_time,
+        wall,
+        world_s + planner.seconds,
+        world_s=world_s,
+        planning_s=planner.seconds,
+        steps=run.result.steps,
+        success=run.result.success,
+    )
+
+
+def _world_alone(
+    scenario: Any, seed: int, rx: list[tuple[float, int, bytes]], sim_s: float, watch: bool
+) -> float:
+    """Seconds to step a fresh world + firmwares through ``sim_s``, fed ``rx`` at its ticks."""
+    from firmware_emu.firmware import Firmware
+    from khsim.body import CONTROL_DT
+    from khsim.planned_run import TruthWatch
+    from khsim.simulation import Simulation
+
+    feeds = sorted((math.floor(t / CONTROL_DT + 1e-6), k, r, d) for k, (t, r, d) in enumerate(rx))
+    end_tick = math.floor(sim_s / CONTROL_DT + 1e-6)
+    with Simulation(scenario, seed=seed) as sim:
+        fws = [Firmware(robot, robot_id=i) for i, robot in enumerate(sim.robots)]
+        for fw in fws:
+            sim.add_tick_callback(fw.tick)
+        truth = TruthWatch(scenario) if watch else None
+        t0 = time.perf_counter()
+        for tick, _, robot, data in feeds:
+            _step_to(sim, tick, truth)
+            fws[robot].feed(data)
+        _step_to(sim, end_tick, truth)
+        return time.perf_counter() - t0
+
+
+def _step_to(sim: Any, tick: int, truth: Any) -> None:
+    from khsim.body import CONTROL_DT
+
+    while sim.ticks < tick:
+        sim.step(CONTROL_DT)
+        if truth is not None:
+            truth(sim)
+
+
+def _serve_case(seed: int, rounds: int) -> dict:
+    from khsim.recording.reader import open_recording
+    from khsim.scenario import load_scenario
+
+    with tempfile.TemporaryDirectory(prefix="khsim-bench-hil-") as tmp:
+        wall, sim_s, exchanges = _serve_run(seed, rounds, None)
+        rec_path = Path(tmp) / "serve.mcap"
+        _, rec_sim_s, _ = _serve_run(seed, rounds, rec_path)
+        rx = _recorded_rx(open_recording(rec_path))
+        compute = _world_alone(load_scenario(SCENARIO), seed, rx, rec_sim_s, watch=False)
+    return _row("serve-threads", sim_s, wall, compute, exchanges=exchanges, compute_sim_s=rec_sim_s)
+
+
+def _serve_run(seed: int, rounds: int, record: Path | None) -> tuple[float, float, int]:
+    """(wall s, simulated s, exchanges) of a ``khsim serve`` driven by one thread per robot."""
+    import serial
+
+    cmd = [sys.executable, "-m", "khsim.cli", "serve", SCENARIO, "--clock", "virtual"]
+    cmd += ["--baud", str(BAUD), "--seed", str(seed), "--json"]
+    if record is not None:
+        cmd.append(f"--record={record}")
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        ports = _ports(proc)
+        links = [serial.Serial(p, BAUD, timeout=10) for p in ports]
+        threads = [
+            threading.Thread(target=_wander, args=(link, i, rounds)) for i, link in enumerate(links)
+        ]
+        t0 = time.perf_counter()
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join()
+        wall = time.perf_counter() - t0
+        for link in links:
+            link.close()
+        proc.terminate()
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    last = json.loads(out.strip().splitlines()[-1])
+    if not last.get("stopped"):
+        raise RuntimeError(f"khsim serve did not stop cleanly: {err}")
+    return wall, float(last["sim_time_s"]), int(last["exchanges"])
+
+
+def _ports(proc: subprocess.Popen) -> list[str]:
+    ports = []
+    while True:
+        line = proc.stdout.readline()
+        if not line:
+            raise RuntimeError(f"khsim serve ended early: {proc.stderr.read()}")
+        rec = json.loads(line)
+        if "port" in rec:
+            ports.append(rec["port"])
+        if rec.get("ready"):
+            return ports
+
+
+def _wander(link: Any, robot: int, rounds: int) -> None:
+    """A fixed client loop: every 10th round new wheel speeds, else read IR and counters."""
+    for r in range(rounds):
+        if r % 10 == 0:
+            turn = ((r // 10 + robot) % 5 - 2) * 2
+            _ask(link, f"D,{8 + turn},{8 - turn}")
+        _ask(link, "N" if r % 2 else "H")
+    _ask(link, "D,0,0")
+
+
+def _ask(link: Any, command: str) -> bytes:
+    link.write(command.encode() + b"\r")
+    reply = link.readline()
+    if not reply.endswith(b"\r\n"):
+        raise RuntimeError(f"no reply to {command!r} (got {reply!r})")
+    return reply
+
+
+def _recorded_rx(rec: Any) -> list[tuple[float, int, bytes]]:
+    import base64
+
+    out = []
+    for m in rec.messages(["/serial"]):
+        if m.data["direction"] == "rx":
+            out.append(
+                (
+                    float(m.data["t_sim"]),
+                    int(m.data["robot"]),
+                    base64.b64decode(m.data["data_base64"]),
+                )
+            )
+    return out
