@@ -57,6 +57,7 @@ MAX_CATCHUP_TICKS = 10  # realtime: ticks stepped before serving I/O again when 
 # input is read meanwhile, so the timeline is unchanged) and a stop request is seen between.
 MAX_TICKS_PER_TURN = 10
 MAX_WINDOW_S = 1.0  # the longest gathering window accepted
+MAX_SPEEDUP = 1000.0  # realtime: the fastest speed-up accepted
 # A gathering window that input keeps open closes after this many windows all the same.
 MAX_GATHER_WINDOWS = 5
 # Realtime: the loop wakes this long before a reply is due and polls until it is, since a
@@ -106,6 +107,25 @@ class Clock(ABC):
         them before it reads more input)."""
         return False
 
+    # -- interactive control (pause, single step, speed-up); see Server.pause -------------
+    paused: bool = False
+
+    @abstractmethod
+    def pause(self, wall: float) -> None:
+        """Stop simulated time: no ticks are due and replies go out at once until resumed."""
+
+    @abstractmethod
+    def resume(self, wall: float) -> None:
+        """Let simulated time run again from where it stood."""
+
+    @abstractmethod
+    def advance_ticks(self, n: int, wall: float) -> int:
+        """While paused: move simulated time on by ``n`` ticks, counted as done; returns the
+        ticks the caller must step now."""
+
+    def set_speedup(self, speedup: float, wall: float) -> None:
+        raise ClockError(f"the {self.kind} clock has no speed-up (it follows the serial traffic)")
+
     @abstractmethod
     def pop_due(self, wall: float) -> list[Release]:
         """Replies to send now (the server steps the simulation first, see ``take_ticks``)."""
@@ -134,8 +154,10 @@ class RealtimeClock(Clock):
 
     def __init__(self, baud: int, speedup: float = 1.0) -> None:
         self.baud = check_baud(baud)
-        if not speedup > 0:
-            raise ClockError(f"speed-up must be a positive number, not {speedup!r}")
+        if not 0 < speedup <= MAX_SPEEDUP:
+            raise ClockError(
+                f"speed-up must be a positive number up to {MAX_SPEEDUP:g}, not {speedup!r}"
+            )
         self.speedup = float(speedup)
         self._wall0 = 0.0
         self._ticks_done = 0
@@ -152,9 +174,33 @@ class RealtimeClock(Clock):
             return 0.0
         return wire_bits(command_len, reply_len) / self.baud / self.speedup
 
+    def _rebase(self, wall: float) -> None:
+        """Count wall time from ``wall`` on, with the ticks done so far already behind."""
+        self._wall0 = wall - (self._ticks_done + 1e-6) / (self.speedup * TICKS_PER_SECOND)
+
+    def pause(self, wall: float) -> None:
+        self.paused = True
+
+    def resume(self, wall: float) -> None:
+        if self.paused:
+            self.paused = False
+            self._rebase(wall)
+
+    def advance_ticks(self, n: int, wall: float) -> int:
+        self._ticks_done += n
+        return n
+
+    def set_speedup(self, speedup: float, wall: float) -> None:
+        if not 0 < speedup <= MAX_SPEEDUP:
+            raise ClockError(
+                f"speed-up must be a positive number up to {MAX_SPEEDUP:g}, not {speedup!r}"
+            )
+        self.speedup = float(speedup)
+        self._rebase(wall)
+
     def submit(self, link: int, command_len: int, reply: bytes, wall: float) -> bool:
-        if self.baud == 0:
-            return True  # an unlimited line: no exchange ever waits
+        if self.baud == 0 or self.paused:
+            return True  # an unlimited line (or a paused world): no exchange waits
         start = max(wall, self._busy.get(link, wall))
         end = start + self._wire_wall(command_len, len(reply))
         self._busy[link] = end
@@ -162,11 +208,11 @@ class RealtimeClock(Clock):
         return False
 
     def pop_due(self, wall: float) -> list[Release]:
-        if not self._pending or self._pending[0][0] > wall:
+        if not self._pending or (self._pending[0][0] > wall and not self.paused):
             return []
         out = []
         t = self.elapsed()
-        while self._pending and self._pending[0][0] <= wall:
+        while self._pending and (self._pending[0][0] <= wall or self.paused):
             _, _, link, reply = heapq.heappop(self._pending)
             out.append(Release(link, reply, t))
         return out
@@ -175,6 +221,8 @@ class RealtimeClock(Clock):
         return int((wall - self._wall0) * self.speedup * TICKS_PER_SECOND)
 
     def take_ticks(self, wall: float) -> int:
+        if self.paused:
+            return 0
         behind = self._ticks_due(wall) - self._ticks_done
         if behind <= 0:
             return 0  # most loop turns: no tick due yet
@@ -185,6 +233,8 @@ class RealtimeClock(Clock):
         return n
 
     def timeout(self, wall: float) -> float | None:
+        if self.paused:
+            return 0.0 if self._pending else None
         next_tick = self._wall0 + (self._ticks_done + 1) / (self.speedup * TICKS_PER_SECOND)
         if self._pending:
             next_tick = min(next_tick, self._pending[0][0] - RELEASE_SPIN_S)
@@ -230,7 +280,24 @@ class VirtualClock(Clock):
     def note_clients(self, live: int) -> None:
         self._live = live
 
+    def pause(self, wall: float) -> None:
+        self.paused = True
+
+    def resume(self, wall: float) -> None:
+        self.paused = False
+        self._last_activity = wall
+
+    def advance_ticks(self, n: int, wall: float) -> int:
+        # the first bit time at which n more ticks are due (exact for any baud)
+        owed = self._ticks_owed()
+        target = self._ticks_done + owed + n
+        self.bits = max(self.bits, -(-target * self.baud // TICKS_PER_SECOND))
+        self._ticks_done = target
+        return owed + n
+
     def submit(self, link: int, command_len: int, reply: bytes, wall: float) -> bool:
+        if self.paused:
+            return True  # time stands still: answered at once, no wire time counted
         start = max(self.bits, self._busy.get(link, 0))
         end = start + wire_bits(command_len, len(reply))
         self._busy[link] = end
@@ -256,6 +323,8 @@ class VirtualClock(Clock):
         return wall - self._gathering_since >= MAX_GATHER_WINDOWS * self.window
 
     def pop_due(self, wall: float) -> list[Release]:
+        if self.paused:
+            return self._release_all()
         if not self._pending or not self.gathered(wall):
             return []
         end = self._pending[0][0]
@@ -269,6 +338,14 @@ class VirtualClock(Clock):
         self._gathering_since = wall if self._pending else None
         return out
 
+    def _release_all(self) -> list[Release]:
+        """Paused: whatever is pending goes out now, at the current time."""
+        out = [Release(link, reply, self.elapsed()) for _, _, link, reply in sorted(self._pending)]
+        self._pending.clear()
+        self._pending_by_link.clear()
+        self._gathering_since = None
+        return out
+
     def _forget_one(self, link: int) -> None:
         left = self._pending_by_link[link] - 1
         if left:
@@ -280,7 +357,7 @@ class VirtualClock(Clock):
         return self.bits * TICKS_PER_SECOND // self.baud - self._ticks_done
 
     def take_ticks(self, wall: float) -> int:
-        n = min(self._ticks_owed(), MAX_TICKS_PER_TURN)
+        n = min(self._ticks_owed(), MAX_TICKS_PER_TURN)  # (paused: only advance_ticks owes)
         self._ticks_done += n
         return n
 
@@ -291,6 +368,9 @@ class VirtualClock(Clock):
         if self._ticks_owed():
             return 0.0
         if not self._pending:
+            return None
+        if self.paused:
+            return 0.0
             return None
         if self.gathered(wall):
             return 0.0

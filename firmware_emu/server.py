@@ -20,11 +20,21 @@ Observer hooks, both called in the loop thread:
   (``"rx"``) and every reply sent (``"tx"``); ``t_sim`` is the clock's simulated time of
   the event (s since the simulation began), ``t_wall`` is ``time.time()``.
 * ``on_step(sim)``: after every 10 ms control tick the loop steps.
+* ``on_event(kind, text, robot_id, t_sim)``: what happened that is not a byte or a tick:
+  a client connected or went away, a protocol error reply, and every interactive
+  control (pause, resume, single steps, speed-up, teleport, manual drive). ``robot_id``
+  is None for the whole run.
+
+Interactive control (any thread; each runs in the loop and is reported as an event):
+:meth:`pause`, :meth:`resume`, :meth:`step_ticks`, :meth:`set_speedup`,
+:meth:`teleport`, :meth:`drive`. While paused, simulated time stands still: the world is
+not stepped and serial commands are answered at once from the frozen world.
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import re
 import select
@@ -35,6 +45,7 @@ from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
 
+from firmware_emu import decisions
 from firmware_emu.clock import DEFAULT_WINDOW_S, Clock, make_clock
 from firmware_emu.decisions import MAX_CHARGED_COMMAND_BYTES
 from firmware_emu.firmware import Firmware
@@ -42,15 +53,24 @@ from firmware_emu.pacing import DEFAULT_BAUD
 from firmware_emu.transports import Received, Transport, TransportError, links, open_transport
 from firmware_emu.transports.pty import PtyTransport
 from khsim.body import CONTROL_DT
+from khsim.errors import KhsimError
 
 ExchangeHook = Callable[[int, str, bytes, float, float], None]
 StepHook = Callable[[Any], None]
+EventHook = Callable[[str, str, "int | None", float], None]
+MAX_STEP_TICKS = 1000  # step_ticks: the most ticks (10 s) one request may ask for
 TRANSPORT_KINDS = ("pty", "tcp", "inproc")
 _TERMINATOR = re.compile(rb"[\r\n]")
 _NO_WRITERS: dict[int, RobotLink] = {}
 _NO_LINKS: list[RobotLink] = []
 _NO_FDS: list[int] = []
 _monotonic = time.monotonic
+_ERROR_REPLIES = (decisions.ERROR_PROTOCOL, decisions.ERROR_UNKNOWN_COMMAND)
+_ERROR_STARTS = {r[:1] for r in _ERROR_REPLIES}
+
+
+class ServerControlError(KhsimError):
+    """An interactive control request that cannot be done (bad robot, not paused, ...)."""
 
 
 @dataclass
@@ -81,6 +101,7 @@ class Server:
         window: float = DEFAULT_WINDOW_S,
         on_exchange: ExchangeHook | None = None,
         on_step: StepHook | None = None,
+        on_event: EventHook | None = None,
         own_sim: bool = False,
     ) -> None:
         self.sim = sim
@@ -92,6 +113,7 @@ class Server:
         self._note_input = type(self.clock).note_input is not Clock.note_input
         self.on_exchange = on_exchange
         self.on_step = on_step
+        self.on_event = on_event
         self._sim_t0 = float(sim.time)
         self._calls: list[tuple[Callable[[Any], Any], Future]] = []
         self._calls_lock = threading.Lock()
@@ -239,6 +261,89 @@ class Server:
         self.wake()
         return fut.result(timeout)
 
+    # -- interactive control -------------------------------------------------------------
+    @property
+    def paused(self) -> bool:
+        return self.clock.paused
+
+    def pause(self) -> None:
+        """Stop simulated time (the world freezes; commands are still answered)."""
+        self.call(lambda _sim: self._control("paused", self.clock.pause))
+
+    def resume(self) -> None:
+        """Let simulated time run again."""
+        self.call(lambda _sim: self._control("resumed", self.clock.resume))
+
+    def step_ticks(self, n: int = 1) -> float:
+        """While paused: advance ``n`` 10 ms control ticks; returns the new sim time."""
+        if not 1 <= int(n) <= MAX_STEP_TICKS:
+            raise ServerControlError(f"ticks to step must be 1..{MAX_STEP_TICKS}, not {n!r}")
+
+        def step(_sim: Any) -> float:
+            if not self.clock.paused:
+                raise ServerControlError("single steps need a paused run: pause it first")
+            for _ in range(self.clock.advance_ticks(int(n), _monotonic())):
+                self._step_one()
+            self._event("stepped", f"stepped {int(n)} tick(s) to t = {self.sim_time():.2f} s")
+            return self.sim_time()
+
+        return self.call(step)
+
+    def set_speedup(self, speedup: float) -> None:
+        """Realtime clock: run ``speedup`` x real time from now on."""
+
+        def apply(_sim: Any) -> None:
+            self.clock.set_speedup(float(speedup), _monotonic())
+            self._event("speedup", f"speed-up set to {float(speedup):g}x")
+
+        try:
+            self.call(apply)
+        except KhsimError as err:
+            raise ServerControlError(str(err)) from None
+
+    def teleport(self, robot_id: int, x_mm: float, y_mm: float, heading_rad: float) -> None:
+        """Put a robot somewhere else (stopped); its wheel counters are kept."""
+        self._check_robot(robot_id)
+        values = (float(x_mm), float(y_mm), float(heading_rad))
+        if not all(math.isfinite(v) for v in values):
+            raise ServerControlError(f"teleport needs finite numbers, not {values!r}")
+
+        def place(sim: Any) -> None:
+            sim.robots[robot_id].place(*values)
+            text = f"robot {robot_id} teleported to ({values[0]:.1f}, {values[1]:.1f}) mm"
+            self._event("teleport", text + f", {math.degrees(values[2]):.1f} deg", robot_id)
+
+        self.call(place)
+
+    def drive(self, robot_id: int, left: int, right: int) -> bytes:
+        """Set a robot's wheel speeds (speed units, as ``D``) from outside its link; refused
+        while a client holds the link (the client drives it then)."""
+        self._check_robot(robot_id)
+
+        def apply(_sim: Any) -> bytes:
+            lk = self.links[robot_id]
+            if lk.transport.connected:
+                raise ServerControlError(f"robot {robot_id}: a client holds its link")
+            reply = lk.firmware.handle_line(b"D,%d,%d" % (int(left), int(right)))
+            self._event("drive", f"robot {robot_id} driven by hand: D,{left},{right}", robot_id)
+            return reply
+
+        return self.call(apply)
+
+    def _check_robot(self, robot_id: int) -> None:
+        if not (isinstance(robot_id, int) and 0 <= robot_id < len(self.links)):
+            raise ServerControlError(f"no robot {robot_id!r} (robots 0..{len(self.links) - 1})")
+
+    def _control(self, kind: str, action: Callable[[float], None]) -> None:
+        was = self.clock.paused
+        action(_monotonic())
+        if was != self.clock.paused:
+            self._event(kind, f"run {kind} at t = {self.sim_time():.2f} s")
+
+    def _event(self, kind: str, text: str, robot_id: int | None = None) -> None:
+        if self.on_event is not None:
+            self.on_event(kind, text, robot_id, self.sim_time())
+
     # -- the loop ------------------------------------------------------------------------
     def _timeout(self, wall: float) -> float | None:
         """How long select() may wait; notes the transports that asked to be probed."""
@@ -311,9 +416,12 @@ class Server:
 
     def _step_due(self, now: float) -> None:
         for _ in range(self.clock.take_ticks(now)):
-            self.sim.step(CONTROL_DT)
-            if self.on_step is not None:
-                self.on_step(self.sim)
+            self._step_one()
+
+    def _step_one(self) -> None:
+        self.sim.step(CONTROL_DT)
+        if self.on_step is not None:
+            self.on_step(self.sim)
 
     def _advance(self, now: float) -> None:
         # Replies go out before the world steps on: the reply was computed when its command
@@ -338,6 +446,9 @@ class Server:
             self.clock.drop_link(lk.robot_id)
             self.clock.note_clients(self._clients())
             lk.command_len = 0
+            if self.on_event is not None:
+                state = "connected" if lk.transport.connected else "disconnected"
+                self._event(f"client_{state}", f"robot {lk.robot_id}: client {state}", lk.robot_id)
         data = got.data
         if not data:
             return False
@@ -359,11 +470,19 @@ class Server:
         # a line longer than the buffer is charged as a full buffer (see decisions)
         lk.command_len = min(lk.command_len + len(segment), MAX_CHARGED_COMMAND_BYTES)
         for reply in lk.firmware.feed(segment):
+            if reply[:1] in _ERROR_STARTS and self.on_event is not None:
+                self._protocol_error(lk, segment, reply)
             if self.clock.submit(lk.robot_id, lk.command_len, reply, now):
                 self._send(lk, reply, None)
             else:
                 self._queued = True
             lk.command_len = 0
+
+    def _protocol_error(self, lk: RobotLink, segment: bytes, reply: bytes) -> None:
+        if reply.rstrip(b"\r\n") in _ERROR_REPLIES:
+            shown = segment[:40].decode("latin-1").encode("unicode_escape").decode("ascii")
+            text = f"robot {lk.robot_id}: protocol error for {shown!r}"
+            self._event("protocol_error", text, lk.robot_id)
 
     def _clients(self) -> int:
         """How many links have a client connected now."""
