@@ -61,8 +61,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from firmware_emu.pacing import check_baud
+    from khsim.argtypes import parse_size
     from khsim.commands.drive import print_summary
-    from khsim.commands.replay import parse_size
     from khsim.errors import KhsimError
     from khsim.planned_run import run_planned
     from khsim.recording.cli_options import free_path

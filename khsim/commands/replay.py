@@ -5,7 +5,13 @@ from __future__ import annotations
 import argparse
 import json
 
-from khsim.argtypes import frame_rate, non_negative_float, positive_float, positive_int
+from khsim.argtypes import (
+    frame_rate,
+    non_negative_float,
+    parse_size,
+    positive_float,
+    positive_int,
+)
 
 X264_PRESETS = (
     "ultrafast",
@@ -68,22 +74,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --video file")
-
-
-def parse_size(text: str | None, default: tuple[int, int], flag: str = "--size") -> tuple[int, int]:
-    """``"1920x1080"`` -> (1920, 1080), checked against 16x16 .. 3840x2160; errors name
-    the option ``flag``."""
-    from khsim.errors import KhsimError
-
-    if text is None:
-        return default
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise KhsimError(f"{flag} {text!r}: expected WIDTHxHEIGHT, e.g. 1920x1080") from None
-    if not (16 <= w <= 3840 and 16 <= h <= 2160):
-        raise KhsimError(f"{flag} {text}: must be between 16x16 and 3840x2160")
-    return w, h
 
 
 def main(args: argparse.Namespace) -> int:

@@ -131,7 +131,7 @@ def recording_for(
     baud: int | None = None,
 ) -> Iterator[RunSession | None]:
     """Record and/or film ``sim`` as ``args`` ask (yields None when they ask neither)."""
-    from khsim.commands.replay import parse_size
+    from khsim.argtypes import parse_size
 
     record = getattr(args, "record", None)
     video = getattr(args, "video", None)
