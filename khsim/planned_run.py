@@ -143,7 +143,7 @@ def run_planned(
     ``transport`` is ``"inproc"`` (fast, no device files) or ``"pty"`` (real ptys, opened
     by name like any serial port). ``config`` is an ``ExecutiveConfig`` (its clock and
     baud are set to the server's). ``record(sim, server)``, if given, is a context
-    manager (e.g. ``khsim.recording.cli_options.recording_for``) yielding a
+    manager (e.g. ``khsim.commands._record_options.recording_for``) yielding a
     ``RunSession`` or None: the run's serial traffic, world state, planner steps and
     final metrics then go into its recorder. ``known_map`` (a
     ``planner.known_map.KnownMap``; default: the scenario's walls and obstacles) is what
@@ -217,7 +217,7 @@ def main(args: argparse.Namespace) -> int:
 
     @contextlib.contextmanager
     def record(sim: Any, server: Any) -> Iterator[Any]:
-        from khsim.recording.cli_options import recording_for
+        from khsim.commands._record_options import recording_for
 
         with recording_for(args, sim, clock_mode="virtual", server=server, baud=args.baud) as s:
             sessions.append(s)

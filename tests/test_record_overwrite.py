@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from khsim.cli import main
-from khsim.recording import cli_options
-from khsim.recording.cli_options import DEFAULT, free_path, record_path
+from khsim.commands import _record_options
+from khsim.commands._record_options import DEFAULT, free_path, record_path
 from khsim.recording.reader import open_recording
 from khsim.recording.writer import default_recording_path
 
@@ -145,7 +145,7 @@ def test_the_default_path_of_a_run_in_the_same_second_gets_a_suffix(
 ) -> None:
     now = dt.datetime(2024, 5, 6, 7, 8, 9, tzinfo=dt.UTC)
     monkeypatch.setattr(
-        cli_options, "default_recording_path", lambda name: default_recording_path(name, now)
+        _record_options, "default_recording_path", lambda name: default_recording_path(name, now)
     )
     monkeypatch.chdir(tmp_path)
     first = Path("recordings/empty-20240506T070809Z.mcap")

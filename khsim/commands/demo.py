@@ -62,10 +62,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from firmware_emu.pacing import check_baud
     from khsim.argtypes import parse_size
+    from khsim.commands._record_options import free_path
     from khsim.commands.drive import print_summary
     from khsim.errors import KhsimError
     from khsim.planned_run import run_planned
-    from khsim.recording.cli_options import free_path
     from khsim.recording.reader import open_recording
     from khsim.recording.session import record_run
     from khsim.replay import MAX_STILLS, write_stills
@@ -140,7 +140,7 @@ def main(args: argparse.Namespace) -> int:
 def check_demo_outputs(out: Path, scenario_name: str, overwrite: bool) -> list[Path]:
     """Refuse (without ``overwrite``) an ``out`` holding an earlier demo's recording, video
     or stills; returns those stills (to remove before the new ones are written)."""
-    from khsim.recording.cli_options import refuse_existing
+    from khsim.commands._record_options import refuse_existing
 
     if not out.is_dir():
         return []  # a file there is refused when the folder is made

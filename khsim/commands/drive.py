@@ -115,7 +115,7 @@ def main(args: argparse.Namespace) -> int:
     check_baud(args.baud)
     if args.clock == "virtual" and args.baud == 0:
         raise KhsimError("--clock virtual needs the line's baud rate (the server's --baud)")
-    from khsim.recording.cli_options import record_path
+    from khsim.commands._record_options import record_path
 
     # an existing --record file is refused before any port is opened or file made
     path = record_path(args.record, scenario.name, args.overwrite)

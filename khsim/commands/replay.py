@@ -84,7 +84,7 @@ def main(args: argparse.Namespace) -> int:
     summary = rec.summary()
     out: dict = {"summary": summary}
     if args.video:
-        from khsim.recording.cli_options import refuse_existing
+        from khsim.commands._record_options import refuse_existing
         from khsim.video import VideoError
 
         refuse_existing(args.video, "--video", args.overwrite, VideoError)

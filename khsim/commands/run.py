@@ -31,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=argtypes.seed, default=0, help="random seed (default 0)")
     add_planned_arguments(parser)
-    from khsim.recording.cli_options import add_record_arguments
+    from khsim.commands._record_options import add_record_arguments
 
     add_record_arguments(parser)
 
@@ -105,14 +105,14 @@ def print_summary(sim, stats: dict) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from khsim.recording.cli_options import check_output_paths
+    from khsim.commands._record_options import check_output_paths
 
     check_output_paths(args)  # an existing --record/--video file: refused before the run
     if args.planner is not None:
         from khsim.planned_run import main as planned_main
 
         return planned_main(args)
-    from khsim.recording.cli_options import recording_for
+    from khsim.commands._record_options import recording_for
 
     sim = build_simulation(args)
     try:

@@ -16,8 +16,8 @@ from typing import Any
 from firmware_emu.clock import CLOCK_MODES, DEFAULT_WINDOW_S, make_clock
 from firmware_emu.pacing import DEFAULT_BAUD, check_baud
 from khsim import argtypes
+from khsim.commands._record_options import add_record_arguments, check_output_paths, recording_for
 from khsim.errors import KhsimError
-from khsim.recording.cli_options import add_record_arguments, check_output_paths, recording_for
 
 HELP = "serve emulated Khepera II robots on ptys (or TCP) in a simulated world"
 
