@@ -11,10 +11,8 @@ walls, and contact events. With the virtual clock the whole run is deterministic
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import math
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -199,48 +197,3 @@ def planner_name(planner: Any) -> str:
         if isinstance(value, str):
             return value
     return type(planner).__name__
-
-
-def main(args: argparse.Namespace) -> int:
-    """``khsim run SCENARIO --planner ALGO [--fast] [--variant V] ...``."""
-    from khsim.commands.drive import StepPrinter, print_summary
-    from khsim.scenario import load_scenario
-    from planner.executive import ExecutiveConfig, build_planner
-
-    scenario = load_scenario(args.scenario)
-    planner = build_planner(scenario, args.planner, args.variant, args.seed, step_mm=args.step_mm)
-    config = ExecutiveConfig()
-    if args.max_steps is not None:
-        config.max_steps = args.max_steps
-    as_json = bool(getattr(args, "json", False))
-    sessions: list[Any] = []
-
-    @contextlib.contextmanager
-    def record(sim: Any, server: Any) -> Iterator[Any]:
-        from khsim.commands._record_options import recording_for
-
-        with recording_for(args, sim, clock_mode="virtual", server=server, baud=args.baud) as s:
-            sessions.append(s)
-            yield s
-
-    run = run_planned(
-        scenario,
-        planner,
-        transport="inproc" if args.fast else "pty",
-        baud=args.baud,
-        seed=args.seed,
-        config=config,
-        on_step=StepPrinter(as_json),
-        record=record,
-    )
-    header = (
-        f"{scenario.name}, {args.planner} ({args.variant}), seed {args.seed}, "
-        + ("in-process links" if args.fast else "ptys")
-        + f", {args.baud} baud virtual clock, {run.sim_time:.2f} s simulated"
-    )
-    print_summary(run.summary(), as_json, header=header)
-    if sessions and sessions[0] is not None and not as_json:
-        print(sessions[0].describe())
-    if run.result.interrupted:
-        return 130
-    return 0 if run.result.success else 1

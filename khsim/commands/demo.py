@@ -63,7 +63,7 @@ def main(args: argparse.Namespace) -> int:
     from firmware_emu.pacing import check_baud
     from khsim.argtypes import parse_size
     from khsim.commands._record_options import free_path
-    from khsim.commands.drive import print_summary
+    from khsim.commands._run_report import print_summary
     from khsim.errors import KhsimError
     from khsim.planned_run import run_planned
     from khsim.recording.reader import open_recording

@@ -15,19 +15,16 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
-import math
 import sys
 from collections.abc import Iterator
 from typing import Any
 
 from khsim import argtypes
+from khsim.commands._planner_options import add_planner_arguments
+from khsim.commands._run_report import StepPrinter, print_summary
 from khsim.errors import KhsimError
 
 HELP = "plan with IPSO-IGSA and drive robots to their goals over serial links"
-
-ALGORITHMS = ("ipso-igsa", "ipso", "igsa", "straight")
-VARIANTS = ("geodesic", "paper")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -63,37 +60,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--overwrite", action="store_true", help="replace an existing --record file"
-    )
-
-
-def add_planner_arguments(parser: Any, flag: str = "--algorithm") -> None:
-    """The planner options shared by ``drive`` and ``run --planner``."""
-    if flag == "--algorithm":
-        parser.add_argument(
-            "--algorithm",
-            choices=ALGORITHMS,
-            default="ipso-igsa",
-            help="optimiser of the step planner (default ipso-igsa); straight: head for "
-            "the goal ignoring everything (link bring-up, bumper tests)",
-        )
-        parser.add_argument(
-            "--seed", type=argtypes.seed, default=0, help="planner seed (default 0)"
-        )
-    parser.add_argument(
-        "--variant",
-        choices=VARIANTS,
-        default="geodesic",
-        help="fitness variant: geodesic (cost-to-go on the visibility graph) or paper "
-        "(straight-line goal term, as published); default geodesic",
-    )
-    parser.add_argument(
-        "--max-steps", type=argtypes.positive_int, default=None, help="planning step limit"
-    )
-    parser.add_argument(
-        "--step-mm",
-        type=float,
-        default=None,
-        help="planner step length, mm (default: the planner's table default)",
     )
 
 
@@ -214,79 +180,3 @@ def open_robots(ports: list[str], baud: int, timeout: float) -> list[Any]:
             robot.close()
         raise
     return robots
-
-
-class StepPrinter:
-    """The executive's ``on_step``: one short line (or JSON object) per planning step."""
-
-    def __init__(self, as_json: bool) -> None:
-        self.as_json = as_json
-
-    def __call__(self, step: int, positions: Any, waypoints: Any, info: dict[str, Any]) -> None:
-        at_goal = [bool(b) for b in info["at_goal"]]
-        if self.as_json:
-            rec = {
-                "event": "step",
-                "step": step,
-                "positions": [[round(float(v), 2) for v in p] for p in info["arrived"]],
-                "waypoints": [[round(float(v), 2) for v in w] for w in waypoints],
-                "at_goal": at_goal,
-            }
-            if "best_fitness" in info:
-                rec["best_fitness"] = [_num(v) for v in info["best_fitness"]]
-            print(json.dumps(rec), flush=True)
-            return
-        line = f"step {step:3d}: {sum(at_goal)}/{len(at_goal)} at goal"
-        stops = sum(info.get("safety_stops", []))
-        if stops:
-            line += f", {stops} safety stops so far"
-        print(line, flush=True)
-
-
-def print_summary(summary: dict[str, Any], as_json: bool, header: str = "") -> None:
-    """The run's final summary, as text or as one JSON object."""
-    if as_json:
-        print(json.dumps({"event": "summary", **summary}), flush=True)
-        return
-    out = sys.stdout
-    verdict = "all robots at their goals" if summary["success"] else "NOT all robots at goals"
-    if summary.get("stalled"):
-        verdict += " (stalled: nothing moved for many steps)"
-    if summary.get("interrupted"):
-        verdict = "interrupted: all robots stopped"
-    print(f"{header}: {summary['steps']} steps, {verdict}", file=out)
-    for i, (err, length, stops) in enumerate(
-        zip(
-            summary["goal_errors_mm"],
-            summary["path_lengths_mm"],
-            summary["safety_stops"],
-            strict=True,
-        )
-    ):
-        err_txt = "no goal" if err is None else f"goal error {err:6.1f} mm"
-        held = summary.get("withheld_drives", [0] * (i + 1))[i]
-        held_txt = f" ({held} drives withheld)" if held else ""
-        print(
-            f"  robot {i}: {err_txt}, path {length:7.1f} mm, {stops} safety stops{held_txt}",
-            file=out,
-        )
-    sep = summary["min_separation_mm"]
-    sep_txt = "n/a" if sep is None else f"{sep:.1f} mm"
-    print(
-        f"  odometry: min separation {sep_txt}, {summary['collisions']} collisions; "
-        f"{summary['exchanges']} exchanges "
-        f"({', '.join(f'{k} {v}' for k, v in summary['exchanges_by_command'].items())}), "
-        f"line time {summary['line_time_s']:.2f} s",
-        file=out,
-    )
-    for key, value in summary.items():
-        if key.startswith("true_"):
-            print(f"  {key[5:].replace('_', ' ')} (simulator): {value}", file=out)
-        elif key in ("odometry_errors_mm", "sim_time_s"):
-            print(f"  {key.replace('_', ' ')}: {value}", file=out)
-    out.flush()
-
-
-def _num(v: Any) -> float | None:
-    f = float(v)
-    return round(f, 4) if math.isfinite(f) else None

@@ -12,6 +12,7 @@ import time
 import numpy as np
 
 from khsim import argtypes
+from khsim.commands._planned_run import add_planned_arguments
 from khsim.errors import KhsimError
 
 HELP = "run a scenario headless with every robot wandering (Braitenberg obstacle avoidance)"
@@ -34,25 +35,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from khsim.commands._record_options import add_record_arguments
 
     add_record_arguments(parser)
-
-
-def add_planned_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--planner`` and its options: plan and drive over serial (khsim.planned_run)."""
-    from khsim.commands.drive import ALGORITHMS, add_planner_arguments
-
-    group = parser.add_argument_group("planned run (instead of wandering)")
-    group.add_argument(
-        "--planner",
-        choices=ALGORITHMS,
-        default=None,
-        help="plan with this optimiser and drive the robots over emulated serial links",
-    )
-    group.add_argument(
-        "--fast", action="store_true", help="with --planner: in-process links instead of ptys"
-    )
-    group.add_argument("--baud", type=int, default=9600, help="with --planner: line speed")
-    group.add_argument("--json", action="store_true", help="with --planner: JSON lines")
-    add_planner_arguments(group, flag="--planner")
 
 
 def build_simulation(args: argparse.Namespace):
@@ -109,7 +91,7 @@ def main(args: argparse.Namespace) -> int:
 
     check_output_paths(args)  # an existing --record/--video file: refused before the run
     if args.planner is not None:
-        from khsim.planned_run import main as planned_main
+        from khsim.commands._planned_run import main as planned_main
 
         return planned_main(args)
     from khsim.commands._record_options import recording_for

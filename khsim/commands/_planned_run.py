@@ -1,0 +1,74 @@
+"""``khsim run SCENARIO --planner ALGO``: the world, the emulators and the HIL executive in
+one process (:func:`khsim.planned_run.run_planned`), with the planner options of
+``khsim drive``, the recording options of ``khsim serve`` and the same terminal output."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+from collections.abc import Iterator
+from typing import Any
+
+from khsim.commands._planner_options import ALGORITHMS, add_planner_arguments
+from khsim.commands._record_options import recording_for
+from khsim.commands._run_report import StepPrinter, print_summary
+
+
+def add_planned_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--planner`` and its options: plan and drive over serial (khsim.planned_run)."""
+    group = parser.add_argument_group("planned run (instead of wandering)")
+    group.add_argument(
+        "--planner",
+        choices=ALGORITHMS,
+        default=None,
+        help="plan with this optimiser and drive the robots over emulated serial links",
+    )
+    group.add_argument(
+        "--fast", action="store_true", help="with --planner: in-process links instead of ptys"
+    )
+    group.add_argument("--baud", type=int, default=9600, help="with --planner: line speed")
+    group.add_argument("--json", action="store_true", help="with --planner: JSON lines")
+    add_planner_arguments(group, flag="--planner")
+
+
+def main(args: argparse.Namespace) -> int:
+    """``khsim run SCENARIO --planner ALGO [--fast] [--variant V] ...``."""
+    from khsim.planned_run import run_planned
+    from khsim.scenario import load_scenario
+    from planner.executive import ExecutiveConfig, build_planner
+
+    scenario = load_scenario(args.scenario)
+    planner = build_planner(scenario, args.planner, args.variant, args.seed, step_mm=args.step_mm)
+    config = ExecutiveConfig()
+    if args.max_steps is not None:
+        config.max_steps = args.max_steps
+    as_json = bool(getattr(args, "json", False))
+    sessions: list[Any] = []
+
+    @contextlib.contextmanager
+    def record(sim: Any, server: Any) -> Iterator[Any]:
+        with recording_for(args, sim, clock_mode="virtual", server=server, baud=args.baud) as s:
+            sessions.append(s)
+            yield s
+
+    run = run_planned(
+        scenario,
+        planner,
+        transport="inproc" if args.fast else "pty",
+        baud=args.baud,
+        seed=args.seed,
+        config=config,
+        on_step=StepPrinter(as_json),
+        record=record,
+    )
+    header = (
+        f"{scenario.name}, {args.planner} ({args.variant}), seed {args.seed}, "
+        + ("in-process links" if args.fast else "ptys")
+        + f", {args.baud} baud virtual clock, {run.sim_time:.2f} s simulated"
+    )
+    print_summary(run.summary(), as_json, header=header)
+    if sessions and sessions[0] is not None and not as_json:
+        print(sessions[0].describe())
+    if run.result.interrupted:
+        return 130
+    return 0 if run.result.success else 1
