@@ -183,7 +183,7 @@ def write_video(
         progress=progress,
         total_frames=total,
     )
-    from khsim.recording.writer import interrupt_on_sigterm
+    from khsim.signals import interrupt_on_sigterm
 
     try:
         with interrupt_on_sigterm():  # SIGTERM, too, ends the loop with KeyboardInterrupt

@@ -53,8 +53,8 @@ from khsim.body import (
     WHEEL_BASE_MM,
 )
 from khsim.errors import KhsimError
+from khsim.signals import deferred_interrupts
 from planner.geometry import swept_distance
-from planner.interrupts import deferred_interrupts
 from planner.known_map import bumper_sees
 from planner.odometry import Odometry, wrap_angle
 

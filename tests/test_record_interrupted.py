@@ -18,7 +18,8 @@ from khsim.recording.reader import is_finalised, open_recording, read_messages
 # and prints READY once at least one flush has happened.
 CHILD = """
 import sys, time
-from khsim.recording.writer import Recorder, interrupt_on_sigterm
+from khsim.recording.writer import Recorder
+from khsim.signals import interrupt_on_sigterm
 from khsim.recording.probe import SimProbe
 from khsim.scenario import load_scenario
 from khsim.simulation import Simulation

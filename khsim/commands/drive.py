@@ -125,7 +125,8 @@ def record_drive(
     time since the start with ``--clock realtime``): the driver cannot see a simulator.
     """
     from khsim.recording.planner_hooks import PlannerRecorder, chain
-    from khsim.recording.writer import Recorder, interrupt_on_sigterm
+    from khsim.recording.writer import Recorder
+    from khsim.signals import interrupt_on_sigterm
 
     clock = executive.pacer.now
     with (

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 from typing import Any
 
@@ -18,6 +17,7 @@ from firmware_emu.pacing import DEFAULT_BAUD, check_baud
 from khsim import argtypes
 from khsim.commands._record_options import add_record_arguments, check_output_paths, recording_for
 from khsim.errors import KhsimError
+from khsim.signals import call_on_signals
 
 HELP = "serve emulated Khepera II robots on ptys (or TCP) in a simulated world"
 
@@ -89,32 +89,24 @@ def main(args: argparse.Namespace) -> int:
         window=args.window_ms / 1000.0,
     )
     try:
-        with recording_for(
-            args, server.sim, clock_mode=args.clock, server=server, baud=args.baud
-        ) as session:
-            previous = _install_stop_handlers(server)  # after the recorder's: a stop ends
-            try:  # the loop, the recording block then finalises the file
+        # the stop handler goes in after the recorder's: a stop signal ends the loop,
+        # then the recording block finalises the file
+        with (
+            recording_for(
+                args, server.sim, clock_mode=args.clock, server=server, baud=args.baud
+            ) as session,
+            call_on_signals(server.request_stop),
+        ):
+            try:
                 _announce(server, args, session)
                 server.serve_forever()
             finally:
                 server.stop()
-                for sig, handler in previous.items():
-                    signal.signal(sig, handler)
     finally:
         server.close()
     if not args.json:
         _say("stopped", args)
     return 0
-
-
-def _install_stop_handlers(server: Any) -> dict:
-    def stop(signum: int, frame: object) -> None:
-        server.request_stop()
-
-    previous = {}
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-        previous[sig] = signal.signal(sig, stop)
-    return previous
 
 
 def _announce(server: Any, args: argparse.Namespace, session: Any = None) -> None:

@@ -42,7 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from firmware_emu.pacing import check_baud
     from khsim.commands._record_options import DEFAULT, record_path
-    from khsim.recording.writer import Recorder, interrupt_on_sigterm
+    from khsim.recording.writer import Recorder
+    from khsim.signals import interrupt_on_sigterm
     from khsim.tap import SerialTap, TapError, check_link, open_device
 
     scenario = None

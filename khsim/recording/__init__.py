@@ -15,12 +15,8 @@ from __future__ import annotations
 
 from khsim.recording.probe import SimProbe
 from khsim.recording.reader import Recording, open_recording, read_messages
-from khsim.recording.writer import (
-    Recorder,
-    RecordingError,
-    default_recording_path,
-    interrupt_on_sigterm,
-)
+from khsim.recording.writer import Recorder, RecordingError, default_recording_path
+from khsim.signals import interrupt_on_sigterm
 
 __all__ = [
     "Recorder",

@@ -18,7 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from khsim.recording.probe import SimProbe
-from khsim.recording.writer import Recorder, interrupt_on_sigterm
+from khsim.recording.writer import Recorder
+from khsim.signals import interrupt_on_sigterm
 
 
 @dataclass

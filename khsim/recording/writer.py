@@ -6,7 +6,7 @@ A :class:`Recorder` writes one MCAP file with zstd-compressed chunks and every i
 Losing nothing:
 
 * ``with Recorder(...)`` finalises the file (summary, indexes, footer) on any exit,
-  exceptions and ``KeyboardInterrupt`` included; :func:`interrupt_on_sigterm` makes
+  exceptions and ``KeyboardInterrupt`` included; ``khsim.signals.interrupt_on_sigterm`` makes
   SIGTERM behave like Ctrl-C, so a terminated CLI run finalises too.
 * A killed process (SIGKILL, power loss) cannot finalise, so the recorder closes the open
   chunk and flushes it to the OS at least every ``flush_interval_s`` of wall time (and
@@ -17,7 +17,6 @@ Losing nothing:
 from __future__ import annotations
 
 import base64
-import contextlib
 import dataclasses
 import datetime as dt
 import functools
@@ -25,11 +24,10 @@ import importlib.metadata
 import json
 import logging
 import platform
-import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +39,7 @@ from khsim.recording import foxglove
 from khsim.recording.mcap_writer import ChunkedWriter
 from khsim.recording.schemas import TOPICS
 from khsim.scenario import Scenario
+from khsim.signals import WRITE_GATE as _GATE
 
 JSON = dict[str, Any]
 Sink = Callable[[str, JSON, float], None]
@@ -348,57 +347,3 @@ def _metric(value: Any) -> Any:
         return float(value)  # numpy scalars
     except (TypeError, ValueError):
         return str(value)
-
-
-class _SignalGate:
-    """Defers Ctrl-C/SIGTERM raised by :func:`interrupt_on_sigterm`'s handler while the
-    main thread is inside an MCAP write, so an interrupt never leaves half a record."""
-
-    def __init__(self) -> None:
-        self.depth = 0
-        self.pending: int | None = None
-
-    @contextlib.contextmanager
-    def closed(self) -> Iterator[None]:
-        if threading.current_thread() is not threading.main_thread():
-            yield
-            return
-        self.depth += 1
-        try:
-            yield
-        finally:
-            self.leave()
-
-    def leave(self) -> None:
-        self.depth -= 1
-        if self.depth == 0 and self.pending is not None:
-            signum, self.pending = self.pending, None
-            raise KeyboardInterrupt(f"signal {signum}")
-
-    def handler(self, signum: int, _frame: object) -> None:
-        if self.depth:
-            self.pending = signum
-            return
-        raise KeyboardInterrupt(f"signal {signum}")
-
-
-_GATE = _SignalGate()
-
-
-@contextlib.contextmanager
-def interrupt_on_sigterm() -> Iterator[None]:
-    """Within the block, Ctrl-C, SIGTERM and SIGHUP raise ``KeyboardInterrupt`` — but never
-    in the middle of a recorder's write (it is raised when the write is done) — so
-    ``with Recorder(...)`` blocks finalise intact files. Main thread only; restores the
-    previous handlers on exit."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = {}
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-        previous[sig] = signal.signal(sig, _GATE.handler)
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)

@@ -1,4 +1,5 @@
-"""Ctrl-C during planning lands after the planning call, as a KeyboardInterrupt."""
+"""The stop-signal helper (khsim.signals): Ctrl-C during planning lands after the planning
+call; serve's stop handler; SIGTERM as KeyboardInterrupt for the recorder."""
 
 from __future__ import annotations
 
@@ -6,7 +7,12 @@ import signal
 
 import pytest
 
-from planner.interrupts import deferred_interrupts
+from khsim.signals import (
+    STOP_SIGNALS,
+    call_on_signals,
+    deferred_interrupts,
+    interrupt_on_sigterm,
+)
 
 
 def test_sigint_inside_the_block_is_raised_when_it_ends() -> None:
@@ -36,3 +42,20 @@ def test_no_signal_no_exception_and_handlers_restored() -> None:
         assert seen == [signal.SIGTERM]  # the previous handler ran once, after
     finally:
         signal.signal(signal.SIGTERM, old)
+
+
+def test_call_on_signals_calls_stop_for_each_and_restores() -> None:
+    stops = []
+    before = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
+    with call_on_signals(lambda: stops.append(True)):
+        for sig in STOP_SIGNALS:
+            signal.raise_signal(sig)  # without the block: an exception or death
+    assert stops == [True] * len(STOP_SIGNALS)
+    assert {sig: signal.getsignal(sig) for sig in STOP_SIGNALS} == before
+
+
+def test_interrupt_on_sigterm_turns_sigterm_into_keyboard_interrupt() -> None:
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(KeyboardInterrupt, match="signal 15"), interrupt_on_sigterm():
+        signal.raise_signal(signal.SIGTERM)
+    assert signal.getsignal(signal.SIGTERM) == before  # restored
