@@ -101,7 +101,7 @@ def _finite(v: float) -> float | None:
 class PlannedRun:
     """What :func:`run_planned` returns."""
 
-    result: Any  # planner.executive.ExecutionResult
+    result: Any  # planner.hil.executive.ExecutionResult
     truth: TruthWatch
     true_poses: NDArray[np.float64]  # (n, 3) at the end, mm, mm, rad
     sim_time: float  # simulated seconds
@@ -144,14 +144,14 @@ def run_planned(
     manager (e.g. ``khsim.commands._record_options.recording_for``) yielding a
     ``RunSession`` or None: the run's serial traffic, world state, planner steps and
     final metrics then go into its recorder. ``known_map`` (a
-    ``planner.known_map.KnownMap``; default: the scenario's walls and obstacles) is what
+    ``planner.hil.known_map.KnownMap``; default: the scenario's walls and obstacles) is what
     the executive's IR bumper treats as known.
     """
     from firmware_emu.server import Server
     from khsim.recording.planner_hooks import PlannerRecorder, chain
-    from planner.executive import Executive, ExecutiveConfig, scenario_starts
-    from planner.khepera import Khepera
-    from planner.known_map import KnownMap
+    from planner.hil.executive import Executive, ExecutiveConfig, scenario_starts
+    from planner.hil.khepera import Khepera
+    from planner.hil.known_map import KnownMap
 
     if transport not in ("inproc", "pty"):
         raise KhsimError(f"transport must be inproc or pty, not {transport!r}")

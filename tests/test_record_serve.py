@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from khsim.recording.reader import open_recording
-from planner.khepera import Khepera
+from planner.hil.khepera import Khepera
 
 
 def _serve(*args: str) -> tuple[subprocess.Popen, list[dict]]:

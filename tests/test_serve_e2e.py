@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from planner.khepera import Khepera
+from planner.hil.khepera import Khepera
 
 SCENARIO = """
 name = "wall-ahead"

@@ -10,7 +10,7 @@ from firmware_emu.server import Server
 from firmware_emu.transports import TransportError
 from khsim.scenario import load_scenario
 from khsim.simulation import Simulation
-from planner.khepera import Khepera
+from planner.hil.khepera import Khepera
 
 
 def make_server(transport: str = "inproc", **kw) -> Server:

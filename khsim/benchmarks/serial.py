@@ -237,7 +237,7 @@ def _latency(client: _Client, n: int) -> np.ndarray:
 
 
 def _driver_latency(port: str, n: int) -> np.ndarray:
-    from planner.khepera import Khepera
+    from planner.hil.khepera import Khepera
 
     with Khepera(port, baud=115200, timeout=1.0) as robot:
         out = np.empty(n)

@@ -15,7 +15,7 @@ import pytest
 from firmware_emu.server import Server
 from khsim.scenario import load_scenario
 from khsim.simulation import Simulation
-from planner.khepera import (
+from planner.hil.khepera import (
     Khepera,
     KheperaError,
     KheperaErrorReply,

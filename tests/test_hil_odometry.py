@@ -7,7 +7,7 @@ import math
 import pytest
 
 from khsim.body import MM_PER_PULSE, WHEEL_BASE_MM
-from planner.odometry import Odometry, counter_delta, wrap_angle
+from planner.hil.odometry import Odometry, counter_delta, wrap_angle
 
 
 def test_counter_delta_handles_32bit_wrap() -> None:

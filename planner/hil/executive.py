@@ -1,6 +1,6 @@
 """The HIL executive: carries out planned waypoints on robots over their serial links.
 
-It talks to robots only through :class:`planner.khepera.Khepera` (never through the
+It talks to robots only through :class:`planner.hil.khepera.Khepera` (never through the
 simulator), so the same code drives emulated robots on ptys and real ones on
 ``/dev/ttyUSB*``. Each planning step it:
 
@@ -55,8 +55,8 @@ from khsim.body import (
 from khsim.errors import KhsimError
 from khsim.signals import deferred_interrupts
 from planner.geometry import swept_distance
-from planner.known_map import bumper_sees
-from planner.odometry import Odometry, wrap_angle
+from planner.hil.known_map import bumper_sees
+from planner.hil.odometry import Odometry, wrap_angle
 
 BITS_PER_CHAR = 11  # 8N2 serial line: start + 8 data + 2 stop bits
 J_ACC_UNIT_MM_S2 = 3.125  # one J acceleration unit (KHEPERA2.md)
@@ -307,7 +307,7 @@ class Executive:
         self.planner = planner
         self.config = config or ExecutiveConfig()
         self.on_step = on_step
-        self.known_map = known_map  # planner.known_map.KnownMap: walls the bumper ignores
+        self.known_map = known_map  # planner.hil.known_map.KnownMap: walls the bumper ignores
         self.odometry = [Odometry(float(x), float(y), float(h)) for x, y, h in starts]
         self.goals = list(goals) if goals is not None else [None] * len(robots)
         self.reports = [

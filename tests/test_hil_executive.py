@@ -1,6 +1,6 @@
 """The HIL executive on the in-process transport, with the real Firmware and Simulation.
 
-The executive only talks serial (``planner.khepera.Khepera`` over ``inproc://`` links,
+The executive only talks serial (``planner.hil.khepera.Khepera`` over ``inproc://`` links,
 virtual clock at 9600 baud); the simulator is only *watched* (``TruthWatch``, a per-tick
 hook) to judge the run by the robots' true poses.
 """
@@ -18,7 +18,7 @@ from firmware_emu.server import Server
 from khsim.body import BODY_RADIUS_MM
 from khsim.planned_run import PlannedRun, run_planned
 from khsim.scenario import load_scenario
-from planner.executive import (
+from planner.hil.executive import (
     GOAL_TOLERANCE_MM,
     ExecutiveConfig,
     StraightLinePlanner,
@@ -27,8 +27,8 @@ from planner.executive import (
     profile_seconds,
     synchronised_profiles,
 )
-from planner.khepera import Khepera
-from planner.known_map import KnownMap
+from planner.hil.khepera import Khepera
+from planner.hil.known_map import KnownMap
 
 # Two robots swapping ends of a small open table: their straight paths meet head on
 # (20 mm apart), so the planner must steer them round each other.

@@ -9,7 +9,7 @@ import pytest
 
 from khsim.cli import main
 from khsim.scenario import load_scenario
-from planner.executive import ExecutiveError, build_planner
+from planner.hil.executive import ExecutiveError, build_planner
 
 SCENARIO = """
 name = "short-hop"

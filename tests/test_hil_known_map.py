@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from khsim.scenario import load_scenario
-from planner.known_map import KnownMap, bumper_sees
+from planner.hil.known_map import KnownMap, bumper_sees
 
 THRESHOLDS = (0, 300, 150, 150, 300, 0, 0, 0)
 
