@@ -35,7 +35,7 @@ from planner.step_planner import PlannerConfig, PlanningWorld, StepPlanner
 
 ALGORITHMS = ("ipso-igsa", "ipso", "igsa")
 VARIANTS = ("paper", "geodesic")
-PX_MM = 35.0 / 6.0  # one paper pixel in mm (the paper's 6 px robot is a Khepera II)
+PX_MM = BODY_RADIUS_MM / 6.0  # one paper pixel in mm (the paper's 6 px robot is a Khepera II)
 STEP_MM = 2.0 * BODY_RADIUS_MM  # one body diameter per planning step (≈ 12 px)
 EXTRA_SEED = 2016
 TABLE8_GRID = tuple((o, r) for r in (5, 10, 15, 20, 25) for o in (10, 20, 30))

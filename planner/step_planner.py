@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from khsim.body import BODY_RADIUS_MM
 from planner.fitness import FitnessParams, StepFitness, StepProblem
 from planner.geometry import FAR, norm2, point_segment_distance, polygon_edges, swept_distance
 from planner.optimizers import Params, minimise_batch, params_for
@@ -53,8 +54,8 @@ class PlannerConfig:
 
     algorithm: str = "ipso-igsa"
     variant: str = "geodesic"
-    radius: float = 35.0  # robot radius (Khepera II)
-    step: float = 70.0  # step length v: one body diameter per step
+    radius: float = BODY_RADIUS_MM  # robot radius (Khepera II)
+    step: float = 2.0 * BODY_RADIUS_MM  # step length v: one body diameter per step
     goal_tol: float | None = None  # ε; default 2 % of a step
     max_steps: int = 300
     optimizer: Params | None = None  # default: params_for(algorithm)

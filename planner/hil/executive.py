@@ -44,6 +44,8 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from firmware_emu.decisions import ACC_UNIT_PULSES_PER_TICK2
+from firmware_emu.pacing import wire_time
 from khsim.body import (
     BODY_RADIUS_MM,
     CONTROL_DT,
@@ -58,8 +60,6 @@ from planner.geometry import swept_distance
 from planner.hil.known_map import bumper_sees
 from planner.hil.odometry import Odometry, wrap_angle
 
-BITS_PER_CHAR = 11  # 8N2 serial line: start + 8 data + 2 stop bits
-J_ACC_UNIT_MM_S2 = 3.125  # one J acceleration unit (KHEPERA2.md)
 CLOCKS = ("realtime", "virtual")
 # The bumper's envelope. Reach: the front sensors pass their threshold 20-25 mm from a
 # white wall (khsim's calibrated IR model, the real robot's data); 15 mm leaves a margin.
@@ -206,7 +206,7 @@ class Pacer:
     def charge(self, command: str, reply: str) -> None:
         """Count one exchange (without terminators: ``\\r`` out, ``\\r\\n`` back)."""
         if self.baud > 0:
-            self.line_time += (len(command) + 1 + len(reply) + 2) * BITS_PER_CHAR / self.baud
+            self.line_time += wire_time(len(command) + 1, len(reply) + 2, self.baud)
 
     def now(self) -> float:
         if self.clock == "virtual":
@@ -232,7 +232,7 @@ def bumper_speed(n_robots: int, baud: int, cap: int = 20) -> int:
     Then ``D,0,0`` ramps the wheels down at ``STOP_DECEL_MM_S2``. The speed ``v`` solves
     ``v T + v^2 / (2 a) = BUMPER_REACH_MM``.
     """
-    t = SENSE_DT + (0.0 if baud <= 0 else n_robots * N_EXCHANGE_CHARS * BITS_PER_CHAR / baud)
+    t = SENSE_DT + (0.0 if baud <= 0 else wire_time(n_robots * N_EXCHANGE_CHARS, 0, baud))
     a = STOP_DECEL_MM_S2
     v = a * (-t + math.sqrt(t * t + 2.0 * BUMPER_REACH_MM / a))
     return int(max(1, min(cap, math.floor(v / SPEED_UNIT_MM_S))))
@@ -254,7 +254,7 @@ def synchronised_profiles(
     if d_max == 0:
         return [(speed, acceleration)] * len(distances)
     span = profile_seconds(d_max, speed, acceleration) / CONTROL_DT  # ticks
-    unit = J_ACC_UNIT_MM_S2 * CONTROL_DT * CONTROL_DT / MM_PER_PULSE  # pulses / tick^2
+    unit = ACC_UNIT_PULSES_PER_TICK2  # one J acceleration unit in pulses / tick^2
     out = []
     for d in distances:
         d = abs(d)
@@ -274,7 +274,7 @@ def profile_seconds(distance_pulses: float, max_speed: int, acceleration: int) -
     d = abs(distance_pulses)
     if d == 0:
         return 0.0
-    acc = acceleration * J_ACC_UNIT_MM_S2 * CONTROL_DT * CONTROL_DT / MM_PER_PULSE  # /tick^2
+    acc = acceleration * ACC_UNIT_PULSES_PER_TICK2  # pulses / tick^2
     v = max(max_speed, 1)
     ticks = d / v + v / acc if d >= v * v / acc else 2.0 * math.sqrt(d / acc)
     return ticks * CONTROL_DT

@@ -2,7 +2,8 @@
 
 Opens any pyserial port or URL (``/dev/ttyUSB0``, ``/dev/pts/5``, ``socket://HOST:PORT``)
 with 8N2, or takes an already-open serial-like object (``write``, ``read_until``,
-``reset_input_buffer``, ``timeout``). Nothing in it knows about the emulator.
+``reset_input_buffer``, ``timeout``). Nothing in it knows about the emulator; the BIOS's
+argument ranges it checks come from ``firmware_emu/decisions.py``, their one source.
 
 Every exchange: clear stale input, send ``<command>\\r``, read one line, check it strictly
 (the command's letter in lower case, the field count, integers where integers belong,
@@ -23,13 +24,12 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
+from firmware_emu import decisions as bios  # the BIOS's argument ranges: one source
 from khsim.body import MM_PER_PULSE, SPEED_UNIT_MM_S
 from khsim.errors import KhsimError
 
 EOL = b"\r"  # what real clients send (RoadNarrows Fusion); the BIOS also takes \n and \r\n
 MAX_REPLY_BYTES = 256
-POSITION_TARGET_LIMIT = 2**23 - 2
-COUNTER_LIMITS = (-(2**31), 2**31 - 1)
 ERROR_TEXTS = (b"command not found",)  # compared case-insensitively, after an optional "z,"
 
 
@@ -75,9 +75,9 @@ def _check_int(name: str, value: Any, lo: int | None = None, hi: int | None = No
 
 def _gains(kp: int, ki: int, kd: int) -> tuple[int, int, int]:
     return (
-        _check_int("Kp", kp, 0, 32767),
-        _check_int("Ki", ki, 0, 32767),
-        _check_int("Kd", kd, 0, 32767),
+        _check_int("Kp", kp, *bios.GAIN_RANGE),
+        _check_int("Ki", ki, *bios.GAIN_RANGE),
+        _check_int("Kd", kd, *bios.GAIN_RANGE),
     )
 
 
@@ -226,13 +226,15 @@ class Khepera:
 
     def set_position_target(self, left: int, right: int) -> None:
         """C: move to absolute counter positions (pulses) with the J profile."""
-        lim = POSITION_TARGET_LIMIT
+        lim = bios.POSITION_TARGET_LIMIT
         self._cmd("C", _check_int("left", left, -lim, lim), _check_int("right", right, -lim, lim))
 
     def set_speed(self, left: int, right: int) -> None:
         """D: wheel speeds in pulses per 10 ms (the robot clamps at +-127)."""
         self._cmd(
-            "D", _check_int("left", left, -32768, 32767), _check_int("right", right, -32768, 32767)
+            "D",
+            _check_int("left", left, *bios.SPEED_ARG_RANGE),
+            _check_int("right", right, *bios.SPEED_ARG_RANGE),
         )
 
     def read_speed(self) -> tuple[int, int]:
@@ -246,7 +248,7 @@ class Khepera:
 
     def set_position(self, left: int, right: int) -> None:
         """G: set the 32-bit position counters (pulses)."""
-        lo, hi = COUNTER_LIMITS
+        lo, hi = bios.COUNTER_RANGE
         self._cmd("G", _check_int("left", left, lo, hi), _check_int("right", right, lo, hi))
 
     def read_position(self) -> tuple[int, int]:
@@ -256,7 +258,7 @@ class Khepera:
 
     def read_adc(self, channel: int) -> int:
         """I: 10-bit ADC reading of channel 0..5."""
-        return self._cmd("I", _check_int("channel", channel, 0, 5), fields=1)[0]
+        return self._cmd("I", _check_int("channel", channel, 0, bios.ADC_CHANNELS - 1), fields=1)[0]
 
     def set_profile(self, *args: int) -> None:
         """J: position-mode profile, ``(max_speed, acc)`` or ``(max_l, acc_l, max_r, acc_r)``."""
@@ -271,7 +273,9 @@ class Khepera:
 
     def set_led(self, led: int, action: int) -> None:
         """L: LED 0/1 off (0), on (1) or toggle (2)."""
-        self._cmd("L", _check_int("led", led, 0, 1), _check_int("action", action, 0, 2))
+        self._cmd(
+            "L", _check_int("led", led, 0, bios.LED_COUNT - 1), _check_int("action", action, 0, 2)
+        )
 
     def read_proximity(self) -> list[int]:
         """N: 8 IR proximity readings 0..1023 (higher = nearer)."""
@@ -283,15 +287,25 @@ class Khepera:
 
     def set_pwm(self, left: int, right: int) -> None:
         """P: open-loop motor PWM, -255..255."""
-        self._cmd("P", _check_int("left", left, -255, 255), _check_int("right", right, -255, 255))
+        self._cmd(
+            "P",
+            _check_int("left", left, *bios.PWM_RANGE),
+            _check_int("right", right, *bios.PWM_RANGE),
+        )
 
     def read_bus(self, address: int) -> int:
         """R: read a byte of the extension bus (address 0..63)."""
-        return self._cmd("R", _check_int("address", address, 0, 63), fields=1)[0]
+        return self._cmd(
+            "R", _check_int("address", address, 0, bios.EXTENSION_BUS_BYTES - 1), fields=1
+        )[0]
 
     def write_bus(self, data: int, address: int) -> None:
         """W: write a byte on the extension bus (data first, as the BIOS wants)."""
-        self._cmd("W", _check_int("data", data, 0, 255), _check_int("address", address, 0, 63))
+        self._cmd(
+            "W",
+            _check_int("data", data, 0, 255),
+            _check_int("address", address, 0, bios.EXTENSION_BUS_BYTES - 1),
+        )
 
     def turret(self, turret_id: int, *args: int) -> list[str]:
         """T: pass a command to an add-on turret; returns the reply's fields after ``t``."""
