@@ -149,7 +149,8 @@ def run_planned(
     """
     from firmware_emu.server import Server
     from khsim.recording.planner_hooks import PlannerRecorder, chain
-    from planner.hil.executive import Executive, ExecutiveConfig, scenario_starts
+    from planner.hil.executive import Executive, ExecutiveConfig
+    from planner.hil.factory import scenario_starts
     from planner.hil.khepera import Khepera
     from planner.hil.known_map import KnownMap
 

@@ -22,7 +22,7 @@ import pytest
 from khsim.body import BODY_RADIUS_MM
 from khsim.planned_run import run_planned
 from khsim.scenario import load_scenario
-from planner.hil.executive import GOAL_TOLERANCE_MM, build_planner
+from planner.hil.factory import GOAL_TOLERANCE_MM, build_planner
 from planner.hil.khepera import Khepera
 
 SCENARIO = """

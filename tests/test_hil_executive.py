@@ -18,17 +18,11 @@ from firmware_emu.server import Server
 from khsim.body import BODY_RADIUS_MM
 from khsim.planned_run import PlannedRun, run_planned
 from khsim.scenario import load_scenario
-from planner.hil.executive import (
-    GOAL_TOLERANCE_MM,
-    ExecutiveConfig,
-    StraightLinePlanner,
-    build_planner,
-    bumper_speed,
-    profile_seconds,
-    synchronised_profiles,
-)
+from planner.hil.executive import ExecutiveConfig
+from planner.hil.factory import GOAL_TOLERANCE_MM, StraightLinePlanner, build_planner
 from planner.hil.khepera import Khepera
 from planner.hil.known_map import KnownMap
+from planner.hil.motion import profile_seconds
 
 # Two robots swapping ends of a small open table: their straight paths meet head on
 # (20 mm apart), so the planner must steer them round each other.
@@ -151,19 +145,3 @@ def test_profile_prediction_matches_the_emulated_motor() -> None:
                 pass
             actual = srv.sim_time() - t0
             assert actual == pytest.approx(profile_seconds(distance, speed, acc), abs=0.03)
-
-
-def test_synchronised_profiles_take_as_long_as_the_longest_move() -> None:
-    distances = [875, 600, 300, 40, 0]
-    profiles = synchronised_profiles(distances, 11, 128)
-    span = profile_seconds(875, 11, 128)
-    assert profiles[0] == (11, 128)
-    for d, (v, acc) in zip(distances[1:4], profiles[1:4], strict=True):
-        assert 1 <= v <= 11 and 1 <= acc <= 255
-        assert profile_seconds(d, v, acc) == pytest.approx(span, rel=0.05)
-
-
-def test_bumper_speed_falls_with_a_slower_or_busier_line() -> None:
-    assert bumper_speed(1, 0) >= bumper_speed(1, 115200) >= bumper_speed(1, 9600)
-    assert bumper_speed(2, 9600) > bumper_speed(6, 9600) >= 1
-    assert bumper_speed(1, 0, cap=12) == 12

@@ -9,7 +9,8 @@ import pytest
 
 from khsim.cli import main
 from khsim.scenario import load_scenario
-from planner.hil.executive import ExecutiveError, build_planner
+from planner.hil.executive import ExecutiveError
+from planner.hil.factory import build_planner
 
 SCENARIO = """
 name = "short-hop"

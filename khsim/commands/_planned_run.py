@@ -35,7 +35,7 @@ def main(args: argparse.Namespace) -> int:
     """``khsim run SCENARIO --planner ALGO [--fast] [--variant V] ...``."""
     from khsim.planned_run import run_planned
     from khsim.scenario import load_scenario
-    from planner.hil.executive import ExecutiveConfig, build_planner
+    from planner.hil import ExecutiveConfig, build_planner
 
     scenario = load_scenario(args.scenario)
     planner = build_planner(scenario, args.planner, args.variant, args.seed, step_mm=args.step_mm)

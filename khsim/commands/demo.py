@@ -70,7 +70,7 @@ def main(args: argparse.Namespace) -> int:
     from khsim.recording.session import record_run
     from khsim.replay import MAX_STILLS, write_stills
     from khsim.scenario import load_scenario
-    from planner.hil.executive import build_planner
+    from planner.hil import build_planner
 
     check_baud(args.baud)  # every option is checked before the (long) run starts
     video_size = parse_size(args.video_size, (1280, 720), flag="--video-size")

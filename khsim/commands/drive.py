@@ -1,6 +1,6 @@
 """``khsim drive --scenario S --port P1 --port P2 ...``: plan and drive robots over serial.
 
-The HIL executive (``planner.hil.executive``) against any ports: the emulator's ptys
+The HIL executive (``planner.hil``) against any ports: the emulator's ptys
 (``khsim serve``), ``socket://HOST:PORT`` URLs, or real Khepera IIs on ``/dev/ttyUSB*``.
 The scenario gives the map, the start poses (the odometry's origin: put the robots
 there) and the goals; ports map to the scenario's robots in order.
@@ -65,8 +65,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from khsim.scenario import load_scenario
-    from planner.hil.executive import Executive, ExecutiveConfig, build_planner, scenario_starts
-    from planner.hil.known_map import KnownMap
+    from planner.hil import Executive, ExecutiveConfig, KnownMap, build_planner, scenario_starts
 
     scenario = load_scenario(args.scenario)
     if not args.port:
@@ -165,7 +164,7 @@ def _exchange_hook(recorder: Any, robot_id: int, clock: Any) -> Any:
 
 def open_robots(ports: list[str], baud: int, timeout: float) -> list[Any]:
     """Open a ``Khepera`` per port; on any failure close those opened and raise."""
-    from planner.hil.khepera import Khepera, KheperaError
+    from planner.hil import Khepera, KheperaError
 
     robots: list[Any] = []
     try:

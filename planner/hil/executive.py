@@ -30,6 +30,9 @@ spot). How it lets time pass depends on the far end's clock (``ExecutiveConfig.c
 
 Either way ``K`` remains the authority: a robot whose predicted time has passed is polled
 until it reports on target, and one that never does raises :class:`ExecutiveError`.
+
+Move durations and drive speeds come from :mod:`planner.hil.motion`, the report from
+:mod:`planner.hil.result`; :mod:`planner.hil.factory` builds the step planner it drives with.
 """
 
 from __future__ import annotations
@@ -38,36 +41,27 @@ import contextlib
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from firmware_emu.decisions import ACC_UNIT_PULSES_PER_TICK2
 from firmware_emu.pacing import wire_time
 from khsim.body import (
-    BODY_RADIUS_MM,
-    CONTROL_DT,
     MM_PER_PULSE,
     SENSE_DT,
-    SPEED_UNIT_MM_S,
     WHEEL_BASE_MM,
 )
 from khsim.errors import KhsimError
 from khsim.signals import deferred_interrupts
 from planner.geometry import swept_distance
 from planner.hil.known_map import bumper_sees
+from planner.hil.motion import bumper_speed, profile_seconds, synchronised_profiles
 from planner.hil.odometry import Odometry, wrap_angle
+from planner.hil.result import ExecutionResult, RobotReport
 
 CLOCKS = ("realtime", "virtual")
-# The bumper's envelope. Reach: the front sensors pass their threshold 20-25 mm from a
-# white wall (khsim's calibrated IR model, the real robot's data); 15 mm leaves a margin.
-BUMPER_REACH_MM = 15.0
-# How fast D,0,0 stops the wheels: the emulator's speed-mode ramp, 1 speed unit per tick
-# (firmware_emu.decisions.SPEED_MODE_ACC_PER_TICK); measure it on a real robot.
-STOP_DECEL_MM_S2 = 800.0
-N_EXCHANGE_CHARS = 3 + 8 * 4 + 7 + 2  # "N\r" + "n," 8 readings of up to 4 digits + "\r\n"
 
 
 class ExecutiveError(KhsimError):
@@ -107,76 +101,6 @@ class ExecutiveConfig:
     settle_margin_s: float = 0.03  # wait this much beyond a move's predicted end
     give_up_factor: float = 4.0  # a move taking this many times its prediction (+2 s) fails
     max_idle_steps: int = 25  # end the run after this many steps in which no robot moved
-
-
-@dataclass
-class RobotReport:
-    """One robot's account of a run, all from odometry."""
-
-    final_pose: tuple[float, float, float]
-    goal: tuple[float, float] | None
-    path_length_mm: float = 0.0
-    turns: int = 0
-    safety_stops: int = 0  # drives stopped by the IR bumper (D,0,0)
-    withheld: int = 0  # drives not started: the bumper still saw something ahead
-    blocked: bool = False  # the last drive ended in a safety stop
-
-    @property
-    def goal_error_mm(self) -> float | None:
-        if self.goal is None:
-            return None
-        return math.hypot(self.final_pose[0] - self.goal[0], self.final_pose[1] - self.goal[1])
-
-
-@dataclass
-class ExecutionResult:
-    """What a run did: steps, success, per-robot reports, and the link's cost."""
-
-    steps: int
-    success: bool
-    at_goal: list[bool]
-    robots: list[RobotReport]
-    trajectory: list[NDArray[np.float64]] = field(default_factory=list)  # (n, 2) per step
-    min_separation_mm: float = math.inf  # odometry, step and phase ends and drive sweeps
-    exchanges: int = 0
-    exchanges_by_command: dict[str, int] = field(default_factory=dict)
-    line_time_s: float = 0.0  # summed wire time of every exchange (8N2 at config.baud)
-    interrupted: bool = False
-    stalled: bool = False  # ended early: no robot moved for ``max_idle_steps`` steps
-
-    @property
-    def safety_stops(self) -> int:
-        return sum(r.safety_stops for r in self.robots)
-
-    def summary(self) -> dict[str, Any]:
-        """A JSON-friendly digest (what ``khsim drive --json`` prints last)."""
-        return {
-            "steps": self.steps,
-            "success": self.success,
-            "interrupted": self.interrupted,
-            "stalled": self.stalled,
-            "at_goal": self.at_goal,
-            "final_positions": [
-                [round(r.final_pose[0], 2), round(r.final_pose[1], 2)] for r in self.robots
-            ],
-            "goal_errors_mm": [
-                None if r.goal_error_mm is None else round(r.goal_error_mm, 2) for r in self.robots
-            ],
-            "path_lengths_mm": [round(r.path_length_mm, 2) for r in self.robots],
-            "turns": [r.turns for r in self.robots],
-            "safety_stops": [r.safety_stops for r in self.robots],
-            "withheld_drives": [r.withheld for r in self.robots],
-            "min_separation_mm": _finite(self.min_separation_mm),
-            "collisions": self.odometry_collisions(),
-            "exchanges": self.exchanges,
-            "exchanges_by_command": dict(sorted(self.exchanges_by_command.items())),
-            "line_time_s": round(self.line_time_s, 3),
-        }
-
-    def odometry_collisions(self, radius: float = BODY_RADIUS_MM) -> int:
-        """Robot pairs whose odometry discs overlapped at some recorded instant (0 or 1:
-        the minimum separation only tells whether it happened)."""
-        return int(self.min_separation_mm < 2.0 * radius - 1e-6)
 
 
 StepCallback = Callable[[int, NDArray[np.float64], NDArray[np.float64], dict[str, Any]], Any]
@@ -221,63 +145,6 @@ class Pacer:
         if delay > 0:
             time.sleep(delay)
         return True
-
-
-def bumper_speed(n_robots: int, baud: int, cap: int = 20) -> int:
-    """Fastest J drive speed (pulses / 10 ms) from which the IR bumper stops in its reach.
-
-    Between two ``N`` polls of a robot the executive polls every other driving robot, so
-    a robot is looked at every ``n_robots x`` (one ``N`` exchange's wire time), and what
-    it sees may be one 20 ms sensing period old: the reaction time ``T`` is their sum.
-    Then ``D,0,0`` ramps the wheels down at ``STOP_DECEL_MM_S2``. The speed ``v`` solves
-    ``v T + v^2 / (2 a) = BUMPER_REACH_MM``.
-    """
-    t = SENSE_DT + (0.0 if baud <= 0 else wire_time(n_robots * N_EXCHANGE_CHARS, 0, baud))
-    a = STOP_DECEL_MM_S2
-    v = a * (-t + math.sqrt(t * t + 2.0 * BUMPER_REACH_MM / a))
-    return int(max(1, min(cap, math.floor(v / SPEED_UNIT_MM_S))))
-
-
-def synchronised_profiles(
-    distances: Sequence[float], speed: int, acceleration: int
-) -> list[tuple[int, int]]:
-    """J ``(max_speed, acc)`` per move so that all moves take as long as the longest.
-
-    The planner checks its moves for contact as if all robots moved in straight lines
-    over the same interval (the paper's step model); robots with equal profiles but
-    different distances would not (the short move ends first). Scaling each robot's
-    profile by its share of the longest move keeps every robot at the same fraction of
-    its move at every instant. J takes integers, so the speed is rounded and the
-    acceleration (fine-grained) is solved for to match the duration.
-    """
-    d_max = max((abs(d) for d in distances), default=0)
-    if d_max == 0:
-        return [(speed, acceleration)] * len(distances)
-    span = profile_seconds(d_max, speed, acceleration) / CONTROL_DT  # ticks
-    unit = ACC_UNIT_PULSES_PER_TICK2  # one J acceleration unit in pulses / tick^2
-    out = []
-    for d in distances:
-        d = abs(d)
-        if d == 0 or d == d_max:
-            out.append((speed, acceleration))
-            continue
-        v = max(1, round(speed * d / d_max))
-        acc = v / (span - d / v) if span > d / v else 4.0 * d / span**2
-        if d < v * v / acc:  # the profile never reaches v: a triangle of the same span
-            acc = 4.0 * d / span**2
-        out.append((v, int(min(255, max(1, round(acc / unit))))))
-    return out
-
-
-def profile_seconds(distance_pulses: float, max_speed: int, acceleration: int) -> float:
-    """Duration of a trapezoidal J move of ``distance_pulses`` (s)."""
-    d = abs(distance_pulses)
-    if d == 0:
-        return 0.0
-    acc = acceleration * ACC_UNIT_PULSES_PER_TICK2  # pulses / tick^2
-    v = max(max_speed, 1)
-    ticks = d / v + v / acc if d >= v * v / acc else 2.0 * math.sqrt(d / acc)
-    return ticks * CONTROL_DT
 
 
 class Executive:
@@ -567,111 +434,3 @@ class Executive:
                 if not self.pacer.wait_until(wake) and self._on_target(first):
                     del moves[first]
         self._read_odometry(started)  # robots that did not move: their counters stand
-
-
-def _finite(v: float) -> float | None:
-    return round(v, 2) if math.isfinite(v) else None
-
-
-def scenario_starts(scenario: Any) -> list[tuple[float, float, float]]:
-    """The scenario's start poses as odometry origins (mm, mm, rad)."""
-    return [(r.start[0], r.start[1], math.radians(r.start[2])) for r in scenario.robots]
-
-
-class StraightLinePlanner:
-    """The trivial planner: every robot heads straight for its goal, ``step_mm`` at a time.
-
-    It knows no obstacles and no teammates. For bringing up a link or a real robot, and
-    for testing the IR safety stop (it drives robots at whatever is in their way).
-    """
-
-    def __init__(
-        self, goals: Sequence[tuple[float, float]], step_mm: float = 80.0, tolerance_mm: float = 5.0
-    ) -> None:
-        self.goals = np.asarray(goals, dtype=float).reshape(-1, 2)
-        self.step_mm = float(step_mm)
-        self.tolerance_mm = float(tolerance_mm)
-
-    def at_goal(self, positions: NDArray[np.float64]) -> NDArray[np.bool_]:
-        return np.hypot(*(np.asarray(positions) - self.goals).T) <= self.tolerance_mm
-
-    def next_waypoints(self, positions: NDArray[np.float64]) -> NDArray[np.float64]:
-        p = np.asarray(positions, dtype=float)
-        d = self.goals - p
-        dist = np.hypot(*d.T)[:, None]
-        ahead = p + d / np.maximum(dist, 1e-9) * self.step_mm
-        return np.where(dist <= self.step_mm, self.goals, ahead)
-
-
-PLANNING_MARGIN_MM = 3.0  # added to the body radius when planning (execution error budget)
-GOAL_TOLERANCE_MM = 3.0  # a robot this close to its goal (by odometry) has arrived
-
-
-class StepPlannerAdapter:
-    """:class:`planner.step_planner.StepPlanner` as the executive asks for it.
-
-    ``last_info`` after each step: the optimiser's name, the fitness variant and the
-    planner's events of that step (yield / subgoal ...).
-    """
-
-    def __init__(self, step_planner: Any, algorithm: str, variant: str) -> None:
-        self.planner = step_planner
-        self.algorithm = algorithm
-        self.variant = variant
-        self.last_info: dict[str, Any] = {}
-        self._seen_events = 0
-
-    def next_waypoints(self, positions: NDArray[np.float64]) -> NDArray[np.float64]:
-        moves = np.asarray(self.planner.plan_step(positions), dtype=float)
-        events = self.planner.events[self._seen_events :]
-        self._seen_events = len(self.planner.events)
-        self.last_info = {
-            "optimiser": self.algorithm,
-            "variant": self.variant,
-            "events": [(e.robot, e.kind, e.other) for e in events],
-        }
-        best = getattr(self.planner, "last_best_fitness", None)
-        if best is not None:
-            self.last_info["best_fitness"] = np.asarray(best, dtype=float)
-        return moves
-
-    def at_goal(self, positions: NDArray[np.float64]) -> NDArray[np.bool_]:
-        return np.asarray(self.planner.arrived(positions), dtype=bool)
-
-
-def build_planner(
-    scenario: Any,
-    algorithm: str = "ipso-igsa",
-    variant: str = "geodesic",
-    seed: int = 0,
-    *,
-    step_mm: float | None = None,
-    margin_mm: float = PLANNING_MARGIN_MM,
-    goal_tolerance_mm: float = GOAL_TOLERANCE_MM,
-) -> StepPlannerLike:
-    """The step planner for driving ``scenario``'s robots on the table (mm).
-
-    ``algorithm``: ``ipso-igsa``, ``ipso``, ``igsa`` (the swarm step planner) or
-    ``straight`` (:class:`StraightLinePlanner`). The swarm planner plans for a Khepera II
-    (``BODY_RADIUS_MM``) plus ``margin_mm`` of room for execution error, with its default
-    step length (one body diameter) unless ``step_mm`` is given.
-    """
-    missing = [i for i, r in enumerate(scenario.robots) if r.goal is None]
-    if missing:
-        raise ExecutiveError(f"scenario {scenario.name!r}: robots {missing} have no goal")
-    if algorithm == "straight":
-        goals = [r.goal for r in scenario.robots]
-        return StraightLinePlanner(goals, step_mm or 80.0, goal_tolerance_mm)
-    from planner.step_planner import PlannerConfig, StepPlanner
-
-    options: dict[str, Any] = {"radius": BODY_RADIUS_MM + margin_mm, "goal_tol": goal_tolerance_mm}
-    if step_mm is not None:
-        if not step_mm > 0:
-            raise ExecutiveError(f"step length must be positive, not {step_mm}")
-        options["step"] = float(step_mm)
-    try:
-        config = PlannerConfig(algorithm=algorithm, variant=variant, **options)
-        planner = StepPlanner(scenario, config, rng=np.random.default_rng(seed))
-    except ValueError as err:
-        raise ExecutiveError(f"cannot plan {scenario.name!r}: {err}") from None
-    return StepPlannerAdapter(planner, algorithm, variant)
