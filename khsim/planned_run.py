@@ -11,10 +11,8 @@ walls, and contact events. With the virtual clock the whole run is deterministic
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import math
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -103,7 +101,7 @@ def _finite(v: float) -> float | None:
 class PlannedRun:
     """What :func:`run_planned` returns."""
 
-    result: Any  # planner.executive.ExecutionResult
+    result: Any  # planner.hil.executive.ExecutionResult
     truth: TruthWatch
     true_poses: NDArray[np.float64]  # (n, 3) at the end, mm, mm, rad
     sim_time: float  # simulated seconds
@@ -144,18 +142,19 @@ def run_planned(
     ``transport`` is ``"inproc"`` (fast, no device files) or ``"pty"`` (real ptys, opened
     by name like any serial port). ``config`` is an ``ExecutiveConfig`` (its clock and
     baud are set to the server's). ``record(sim, server)``, if given, is a context
-    manager (e.g. ``khsim.recording.cli_options.recording_for``) yielding a
+    manager (e.g. ``khsim.commands._record_options.recording_for``) yielding a
     ``RunSession`` or None: the run's serial traffic, world state, planner steps and
     final metrics then go into its recorder. ``known_map`` (a
-    ``planner.known_map.KnownMap``; default: the scenario's walls and obstacles) is what
+    ``planner.hil.known_map.KnownMap``; default: the scenario's walls and obstacles) is what
     the executive's IR bumper treats as known. ``on_exchange`` is the server's hook
     (``robot, direction, data, t_sim, t_wall``, called in its loop thread).
     """
     from firmware_emu.server import Server
     from khsim.recording.planner_hooks import PlannerRecorder, chain
-    from planner.executive import Executive, ExecutiveConfig, scenario_starts
-    from planner.khepera import Khepera
-    from planner.known_map import KnownMap
+    from planner.hil.executive import Executive, ExecutiveConfig
+    from planner.hil.factory import scenario_starts
+    from planner.hil.khepera import Khepera
+    from planner.hil.known_map import KnownMap
 
     if transport not in ("inproc", "pty"):
         raise KhsimError(f"transport must be inproc or pty, not {transport!r}")
@@ -208,48 +207,3 @@ def planner_name(planner: Any) -> str:
         if isinstance(value, str):
             return value
     return type(planner).__name__
-
-
-def main(args: argparse.Namespace) -> int:
-    """``khsim run SCENARIO --planner ALGO [--fast] [--variant V] ...``."""
-    from khsim.commands.drive import StepPrinter, print_summary
-    from khsim.scenario import load_scenario
-    from planner.executive import ExecutiveConfig, build_planner
-
-    scenario = load_scenario(args.scenario)
-    planner = build_planner(scenario, args.planner, args.variant, args.seed, step_mm=args.step_mm)
-    config = ExecutiveConfig()
-    if args.max_steps is not None:
-        config.max_steps = args.max_steps
-    as_json = bool(getattr(args, "json", False))
-    sessions: list[Any] = []
-
-    @contextlib.contextmanager
-    def record(sim: Any, server: Any) -> Iterator[Any]:
-        from khsim.recording.cli_options import recording_for
-
-        with recording_for(args, sim, clock_mode="virtual", server=server, baud=args.baud) as s:
-            sessions.append(s)
-            yield s
-
-    run = run_planned(
-        scenario,
-        planner,
-        transport="inproc" if args.fast else "pty",
-        baud=args.baud,
-        seed=args.seed,
-        config=config,
-        on_step=StepPrinter(as_json),
-        record=record,
-    )
-    header = (
-        f"{scenario.name}, {args.planner} ({args.variant}), seed {args.seed}, "
-        + ("in-process links" if args.fast else "ptys")
-        + f", {args.baud} baud virtual clock, {run.sim_time:.2f} s simulated"
-    )
-    print_summary(run.summary(), as_json, header=header)
-    if sessions and sessions[0] is not None and not as_json:
-        print(sessions[0].describe())
-    if run.result.interrupted:
-        return 130
-    return 0 if run.result.success else 1

@@ -95,7 +95,7 @@ class _Timed:
 def _planned_case(transport: str, seed: int) -> dict:
     from khsim.planned_run import run_planned
     from khsim.scenario import load_scenario
-    from planner.executive import build_planner
+    from planner.hil.factory import build_planner
 
     scenario = load_scenario(SCENARIO)
     build_planner(scenario, "ipso-igsa", "geodesic", seed).next_waypoints  # noqa: B018 - warm

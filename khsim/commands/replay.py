@@ -5,7 +5,13 @@ from __future__ import annotations
 import argparse
 import json
 
-from khsim.argtypes import frame_rate, non_negative_float, positive_float, positive_int
+from khsim.argtypes import (
+    frame_rate,
+    non_negative_float,
+    parse_size,
+    positive_float,
+    positive_int,
+)
 
 X264_PRESETS = (
     "ultrafast",
@@ -70,22 +76,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --video file")
 
 
-def parse_size(text: str | None, default: tuple[int, int], flag: str = "--size") -> tuple[int, int]:
-    """``"1920x1080"`` -> (1920, 1080), checked against 16x16 .. 3840x2160; errors name
-    the option ``flag``."""
-    from khsim.errors import KhsimError
-
-    if text is None:
-        return default
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise KhsimError(f"{flag} {text!r}: expected WIDTHxHEIGHT, e.g. 1920x1080") from None
-    if not (16 <= w <= 3840 and 16 <= h <= 2160):
-        raise KhsimError(f"{flag} {text}: must be between 16x16 and 3840x2160")
-    return w, h
-
-
 def main(args: argparse.Namespace) -> int:
     from khsim import replay
     from khsim.recording.reader import open_recording
@@ -94,7 +84,7 @@ def main(args: argparse.Namespace) -> int:
     summary = rec.summary()
     out: dict = {"summary": summary}
     if args.video:
-        from khsim.recording.cli_options import refuse_existing
+        from khsim.commands._record_options import refuse_existing
         from khsim.video import VideoError
 
         refuse_existing(args.video, "--video", args.overwrite, VideoError)
