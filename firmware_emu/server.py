@@ -310,7 +310,7 @@ class Server:
 
         def place(sim: Any) -> None:
             sim.robots[robot_id].place(*values)
-            text = f"robot {robot_id} teleported to ({values[0]:.1f}, {values[1]:.1f}) mm"
+            text = f"teleported to ({values[0]:.1f}, {values[1]:.1f}) mm"
             self._event("teleport", text + f", {math.degrees(values[2]):.1f} deg", robot_id)
 
         self.call(place)
@@ -325,7 +325,7 @@ class Server:
             if lk.transport.connected:
                 raise ServerControlError(f"robot {robot_id}: a client holds its link")
             reply = lk.firmware.handle_line(b"D,%d,%d" % (int(left), int(right)))
-            self._event("drive", f"robot {robot_id} driven by hand: D,{left},{right}", robot_id)
+            self._event("drive", f"driven by hand: D,{left},{right}", robot_id)
             return reply
 
         return self.call(apply)
@@ -448,7 +448,7 @@ class Server:
             lk.command_len = 0
             if self.on_event is not None:
                 state = "connected" if lk.transport.connected else "disconnected"
-                self._event(f"client_{state}", f"robot {lk.robot_id}: client {state}", lk.robot_id)
+                self._event(f"client_{state}", f"client {state}", lk.robot_id)
         data = got.data
         if not data:
             return False
@@ -481,7 +481,7 @@ class Server:
     def _protocol_error(self, lk: RobotLink, segment: bytes, reply: bytes) -> None:
         if reply.rstrip(b"\r\n") in _ERROR_REPLIES:
             shown = segment[:40].decode("latin-1").encode("unicode_escape").decode("ascii")
-            text = f"robot {lk.robot_id}: protocol error for {shown!r}"
+            text = f"protocol error for {shown!r}"
             self._event("protocol_error", text, lk.robot_id)
 
     def _clients(self) -> int:

@@ -18,12 +18,13 @@ from __future__ import annotations
 import argparse
 import contextlib
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 from khsim.argtypes import frame_rate, positive_float
 from khsim.errors import KhsimError
+from khsim.recording.publisher import Sink
 from khsim.recording.session import RunSession, record_run
 from khsim.recording.writer import RecordingError, default_recording_path
 
@@ -129,13 +130,15 @@ def recording_for(
     clock_mode: str,
     server: Any | None = None,
     baud: int | None = None,
+    sinks: Sequence[Sink] = (),
 ) -> Iterator[RunSession | None]:
-    """Record and/or film ``sim`` as ``args`` ask (yields None when they ask neither)."""
+    """Record and/or film ``sim`` as ``args`` ask, and publish to ``sinks`` (live views);
+    yields None when there is nothing to do."""
     from khsim.argtypes import parse_size
 
     record = getattr(args, "record", None)
     video = getattr(args, "video", None)
-    if record is None and video is None:
+    if record is None and video is None and not sinks:
         yield None
         return
     check_output_paths(args)  # before the recording file is created
@@ -154,5 +157,6 @@ def recording_for(
         speed=args.video_speed,
         command_line=sys.argv,
         overwrite=bool(getattr(args, "overwrite", False)),
+        sinks=sinks,
     ) as session:
         yield session

@@ -100,6 +100,16 @@ def log(t: float, level: int, message: str, name: str, file: str = "", line: int
     }
 
 
+EVENT_PREFIX = "khsim.event."
+
+
+def event_log(t: float, kind: str, text: str, robot: int | None = None, level: int = 2) -> JSON:
+    """An event (goal reached, pause, protocol error, ...) as a ``foxglove.Log`` line named
+    ``khsim.event.<kind>``; a robot's events read ``robot N: <text>``."""
+    message = text if robot is None else f"robot {int(robot)}: {text}"
+    return log(t, level, message, EVENT_PREFIX + kind)
+
+
 def _entity(t: float, entity_id: str, frame_id: str = WORLD, **primitives: list[JSON]) -> JSON:
     entity: JSON = {
         "timestamp": stamp(t),

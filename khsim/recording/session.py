@@ -12,12 +12,13 @@
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from khsim.recording.probe import SimProbe
+from khsim.recording.publisher import Sink
 from khsim.recording.writer import Recorder
 from khsim.signals import interrupt_on_sigterm
 
@@ -59,11 +60,13 @@ def record_run(
     extra_metadata: dict[str, str] | None = None,
     progress: bool = False,
     overwrite: bool = True,
+    sinks: Sequence[Sink] = (),
 ) -> Iterator[RunSession]:
     """Record ``sim`` into ``path`` (None: no file) and film it into ``video`` (None: no
     video) for the duration of the block. With ``server`` (a
-    ``firmware_emu.server.Server``), every serial exchange is recorded too. SIGTERM is
-    turned into ``KeyboardInterrupt`` inside the block so the file is always finalised.
+    ``firmware_emu.server.Server``), every serial exchange and server event is recorded
+    too. ``sinks`` (live servers, ...) get every message as well. SIGTERM is turned into
+    ``KeyboardInterrupt`` inside the block so the file is always finalised.
     ``overwrite=False`` refuses an existing ``path`` (:class:`RecordingError`)."""
     with interrupt_on_sigterm():
         recorder = Recorder(
@@ -78,8 +81,10 @@ def record_run(
                 **(extra_metadata or {}),
             },
             overwrite=overwrite,
+            sinks=sinks,
         )
         movie = None
+        restore: list[Callable[[], None]] = []
         try:
             if video is not None:
                 from khsim.render.movie import MovieMaker
@@ -96,7 +101,8 @@ def record_run(
                 recorder.subscribe(movie)
             probe = SimProbe(sim, [recorder.write], pose_hz=pose_hz, sensor_hz=sensor_hz).attach()
             if server is not None:
-                _chain_exchange_hook(server, recorder.on_exchange)
+                restore.append(chain_hook(server, "on_exchange", recorder.on_exchange))
+                restore.append(chain_hook(server, "on_event", recorder.on_event))
             session = RunSession(
                 recorder, probe, movie, recorder.path, Path(video) if video else None
             )
@@ -109,8 +115,8 @@ def record_run(
             finally:
                 probe.sample(float(sim.time))  # the final state, exactly
                 probe.detach()
-                if server is not None:
-                    server.on_exchange = getattr(server, "_khsim_previous_hook", None)
+                for undo in restore:
+                    undo()
                 recorder.close(status)
         finally:
             recorder.close("error")  # no-op when already closed
@@ -118,15 +124,17 @@ def record_run(
                 movie.close(float(sim.time))
 
 
-def _chain_exchange_hook(server: Any, hook: Any) -> None:
-    previous = server.on_exchange
-    server._khsim_previous_hook = previous
+def chain_hook(owner: Any, attr: str, hook: Callable[..., None]) -> Callable[[], None]:
+    """Make ``owner.<attr>`` call its previous hook (if any), then ``hook``; returns the
+    function that puts the previous hook back."""
+    previous = getattr(owner, attr, None)
     if previous is None:
-        server.on_exchange = hook
-        return
+        setattr(owner, attr, hook)
+    else:
 
-    def both(*args: Any) -> None:
-        previous(*args)
-        hook(*args)
+        def both(*args: Any) -> None:
+            previous(*args)
+            hook(*args)
 
-    server.on_exchange = both
+        setattr(owner, attr, both)
+    return lambda: setattr(owner, attr, previous)
