@@ -30,6 +30,35 @@ from khsim.recording.writer import RecordingError, default_recording_path
 
 DEFAULT = "default"
 OVERWRITE_HELP = "replace existing --record/--video files"
+# Live sinks (Foxglove server, browser view): modules with ``add_arguments(parser)`` and
+# ``open_sinks(args, *, scenario, server) -> ContextManager[list[Sink]]`` (an empty list
+# when their options are not given). ``add_live_arguments`` adds their options to a
+# command; ``recording_for`` opens their sinks on the run's one publish path.
+SINK_PROVIDERS: tuple[str, ...] = ()
+
+
+def _providers() -> list[Any]:
+    import importlib
+
+    return [importlib.import_module(name) for name in SINK_PROVIDERS]
+
+
+def add_live_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add every live sink's options (``--live``, ``--view``, ...)."""
+    for provider in _providers():
+        provider.add_arguments(parser)
+
+
+@contextlib.contextmanager
+def live_sinks(args: argparse.Namespace, *, scenario: Any, server: Any = None) -> Iterator[list]:
+    """Open the live sinks ``args`` ask for (closed when the block ends)."""
+    with contextlib.ExitStack() as stack:
+        sinks: list = []
+        for provider in _providers():
+            sinks += stack.enter_context(
+                provider.open_sinks(args, scenario=scenario, server=server)
+            )
+        yield sinks
 
 
 def add_overwrite_argument(parser: argparse.ArgumentParser, help: str = OVERWRITE_HELP) -> None:
@@ -138,13 +167,35 @@ def recording_for(
 
     record = getattr(args, "record", None)
     video = getattr(args, "video", None)
-    if record is None and video is None and not sinks:
-        yield None
-        return
-    check_output_paths(args)  # before the recording file is created
-    size = parse_size(getattr(args, "video_size", None), (1280, 720), flag="--video-size")
-    path = record_path(record, sim.scenario.name, bool(getattr(args, "overwrite", False)))
-    with record_run(
+    check_output_paths(args)  # before the recording file or a live server is made
+    with contextlib.ExitStack() as stack:
+        sinks = [
+            *sinks,
+            *stack.enter_context(live_sinks(args, scenario=sim.scenario, server=server)),
+        ]
+        if record is None and video is None and not sinks:
+            yield None
+            return
+        size = parse_size(getattr(args, "video_size", None), (1280, 720), flag="--video-size")
+        path = record_path(record, sim.scenario.name, bool(getattr(args, "overwrite", False)))
+        session = stack.enter_context(
+            _record(args, sim, path, size, clock_mode, server, baud, sinks)
+        )
+        yield session
+
+
+def _record(
+    args: argparse.Namespace,
+    sim: Any,
+    path: Path | None,
+    size: tuple[int, int],
+    clock_mode: str,
+    server: Any,
+    baud: int | None,
+    sinks: Sequence[Sink],
+) -> contextlib.AbstractContextManager[RunSession]:
+    video = getattr(args, "video", None)
+    return record_run(
         sim,
         path,
         seed=getattr(args, "seed", None),
@@ -153,10 +204,9 @@ def recording_for(
         server=server,
         video=video,
         video_size=size,
-        fps=args.video_fps,
-        speed=args.video_speed,
+        fps=getattr(args, "video_fps", 30.0),
+        speed=getattr(args, "video_speed", 1.0),
         command_line=sys.argv,
         overwrite=bool(getattr(args, "overwrite", False)),
         sinks=sinks,
-    ) as session:
-        yield session
+    )
