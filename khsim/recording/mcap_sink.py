@@ -79,7 +79,11 @@ class McapSink(Sink):
         self._writer.add_metadata(RUN_METADATA, run.metadata())
         if run.scenario is not None:
             self._attach_scenario(run.scenario)
+
+    def flush(self) -> None:
+        """Close the open chunk and hand it to the OS (what a kill cannot take back)."""
         self._writer.flush()
+        self._last_flush = time.monotonic()
 
     def _attach_scenario(self, scenario: Scenario) -> None:
         if scenario.text is not None:

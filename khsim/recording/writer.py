@@ -84,3 +84,5 @@ class Recorder(Publisher):
             sinks=sinks,
             capture_logs=capture_logs and bool(sinks),
         )
+        if self.mcap is not None:
+            self.mcap.flush()  # the set-up records and the scene are safe from here on
