@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from khsim.scenario import Obstacle, RobotSpec, Scenario, load_scenario
-from planner.metrics import run_metrics, shortest_paths
+from planner.paper.metrics import run_metrics, shortest_paths
 from planner.step_planner import PlannerConfig, StepPlanner
 
 CUP = [

@@ -37,7 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from khsim.body import BODY_RADIUS_MM
     from khsim.scenario import load_scenario
-    from planner.experiments import STEP_MM
+    from planner.paper.experiments import STEP_MM
     from planner.step_planner import PlannerConfig, PlanningWorld, StepPlanner
 
     sc = load_scenario("paper-table1")

@@ -47,8 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from planner import experiments as ex
-    from planner.report import write_all
+    from planner.paper import experiments as ex
+    from planner.paper.report import write_all
 
     if args.runs < 1 or args.jobs < 1:
         raise KhsimError("--runs and --jobs must be at least 1")

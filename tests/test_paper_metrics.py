@@ -14,7 +14,7 @@ from planner.geometry import (
     segments_cross,
     swept_distance,
 )
-from planner.metrics import (
+from planner.paper.metrics import (
     attpd,
     attpn,
     attpt,

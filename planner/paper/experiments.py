@@ -30,7 +30,7 @@ import numpy as np
 
 from khsim.body import BODY_RADIUS_MM
 from khsim.scenario import RobotSpec, Scenario, load_scenario
-from planner.metrics import run_metrics, shortest_paths
+from planner.paper.metrics import run_metrics, shortest_paths
 from planner.step_planner import PlannerConfig, PlanningWorld, StepPlanner
 
 ALGORITHMS = ("ipso-igsa", "ipso", "igsa")

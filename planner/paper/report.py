@@ -1,7 +1,7 @@
-"""``khsim paper``'s outputs from the result rows: summary.json, report.md, figures.
+"""``khsim paper``'s outputs from the result rows: summary.json, report.md and the figures
+(:mod:`planner.paper.summary`, this module's tables, :mod:`planner.paper.figures`).
 
-Our numbers sit beside the paper's (Das et al. 2016, restated in
-``shared/docs/PAPER.md``); means are ± one standard deviation over seeds; differences
+Our numbers sit beside the paper's (Das et al. 2016; :mod:`planner.paper.published`); means are ± one standard deviation over seeds; differences
 between algorithms are tested with the two-sided Mann–Whitney U test (scipy), which
 assumes nothing about the distribution of steps or path ratios.
 """
@@ -15,58 +15,9 @@ from collections import defaultdict
 
 import numpy as np
 
-ALGS = ("ipso-igsa", "ipso", "igsa")
-VARIANTS = ("paper", "geodesic")
-
-# The paper's numbers (PAPER.md; Table 8 from the raw text).
-PAPER_T3 = {  # steps per robot 1-6, then all robots
-    "ipso-igsa": [21, 21, 21, 11, 21, 11, 21],
-    "ipso": [24, 25, 23, 14, 25, 13, 25],
-    "igsa": [23, 31, 27, 13, 25, 15, 31],
-}
-PAPER_T4 = {  # average trajectory distance travelled (px), time (s), robots 1-6
-    "ipso-igsa": (
-        [329.665, 308.665, 291.006, 250.787, 293.626, 232.79],
-        [15.234, 26.782, 45.362, 51.263, 58.234, 61.221],
-    ),
-    "ipso": (
-        [359.267, 321.456, 308.665, 289.462, 267.556, 245.662],
-        [17.432, 29.637, 48.538, 56.378, 62.469, 69.384],
-    ),
-    "igsa": (
-        [387.873, 336.479, 321.483, 291.697, 272.463, 248.382],
-        [24.347, 42.173, 52.467, 66.879, 78.467, 91.832],
-    ),
-}
-PAPER_T5 = {  # actual (shortest), travelled, std (IPSO-IGSA)
-    "shortest": [252.239, 274.590, 250, 130, 262.345, 221.655],
-    "travelled": [329.665, 308.665, 291.006, 250.787, 293.626, 232.79],
-    "std": [0, 10.5, 15.802, 28.979, 25.925, 33.065],
-}
-PAPER_T6 = {  # n robots: steps (3 algs), ATTPT (3), ATTPD (3)
-    2: ((12, 16, 18), (15.19, 16.5, 18.4), (5.30, 6.7, 7.7)),
-    3: ((15, 18, 20), (14.74, 18.6, 20.4), (7.26, 9.6, 10.6)),
-    4: ((17, 21, 24), (16.75, 20.5, 22.6), (18.24, 20.3, 21.9)),
-    5: ((19, 24, 26), (16.2, 21.6, 24.7), (19.72, 21.43, 23.89)),
-    6: ((21, 27, 29), (17.02, 26.7, 28.2), (20.74, 23.2, 25.2)),
-}
-PAPER_T8 = {  # (obstacles, robots): IPSO-IGSA turns, steps, ATTPD, AUTTD
-    (10, 5): (10, 19, 20.74, 36.89),
-    (20, 5): (12, 19, 23.56, 42.24),
-    (30, 5): (14, 21, 25.47, 51.56),
-    (10, 10): (12, 25, 27.23, 86.12),
-    (20, 10): (15, 27, 28.53, 102.67),
-    (30, 10): (17, 27, 28.89, 120.23),
-    (10, 15): (14, 29, 31.56, 198.45),
-    (20, 15): (16, 29, 51.34, 234.34),
-    (30, 15): (17, 29, 70.42, 286.78),
-    (10, 20): (15, 31, 152.45, 458.76),
-    (20, 20): (18, 31, 187.48, 552.56),
-    (30, 20): (20, 31, 224.67, 640.34),
-    (10, 25): (17, 39, 375.28, 1054.28),
-    (20, 25): (20, 39, 439.29, 1244.78),
-    (30, 25): (22, 39, 512.34, 1468.98),
-}
+from planner.paper.figures import make_figures
+from planner.paper.published import PAPER_T3, PAPER_T4, PAPER_T5, PAPER_T6, PAPER_T8
+from planner.paper.summary import ALGS, VARIANTS, attpd_of, by_config, by_robot_count, summarise
 
 
 def _ms(x) -> str:
@@ -83,47 +34,6 @@ def _pvalue(a, b) -> float:
     if len(a) < 2 or len(b) < 2 or (np.all(a == a[0]) and np.all(b == a[0])):
         return math.nan
     return float(mannwhitneyu(a, b, alternative="two-sided").pvalue)
-
-
-def _group(rows, experiment):
-    g = defaultdict(list)
-    for r in rows:
-        if r["experiment"] == experiment:
-            g[(r["variant"], r["algorithm"])].append(r)
-    return g
-
-
-def attpd_of(runs) -> float:
-    lengths = np.array([r["path_px"] for r in runs], dtype=float)
-    shortest = np.array(runs[0]["shortest_px"], dtype=float)
-    return float(np.abs(shortest - lengths.mean(axis=0)).sum())
-
-
-def summarise(rows) -> dict:
-    """``summary[variant][algorithm]`` on paper-table1 (the keys the issue names)."""
-    g = _group(rows, "table1")
-    out: dict = {}
-    for v in VARIANTS:
-        out[v] = {}
-        for a in ALGS:
-            runs = g.get((v, a), [])
-            if not runs:
-                continue
-            out[v][a] = {
-                "runs": len(runs),
-                "success_rate": float(np.mean([r["success"] for r in runs])),
-                "collisions": int(sum(r["collisions"] for r in runs)),
-                "mean_steps": float(np.mean([r["steps"] for r in runs])),
-                "std_steps": float(np.std([r["steps"] for r in runs])),
-                "mean_path_ratio": float(np.mean([r["mean_path_ratio"] for r in runs])),
-                "attpd": attpd_of(runs),
-                "mean_turns": float(np.mean([r["mean_turns"] for r in runs])),
-                "min_separation_px": float(min(r["min_separation_px"] for r in runs)),
-                "mean_plan_seconds": float(np.mean([r["plan_seconds"] for r in runs])),
-                "yields": int(sum(r["yields"] for r in runs)),
-                "subgoals": int(sum(r["subgoals"] for r in runs)),
-            }
-    return out
 
 
 def write_all(rows, out_dir: str, command: str = "") -> dict:
@@ -164,7 +74,7 @@ def render_markdown(rows, summary, figures, command: str = "") -> str:
 
 
 def _headline(rows, summary) -> list[str]:
-    g = _group(rows, "table1")
+    g = by_config(rows, "table1")
     if not g:
         return []
     out = [
@@ -220,7 +130,7 @@ def _p(p: float) -> str:
 
 
 def _table3(rows) -> list[str]:
-    g = _group(rows, "table1")
+    g = by_config(rows, "table1")
     if not g:
         return []
     out = ["## Table 3: steps to goal per robot (ours | paper)", ""]
@@ -249,7 +159,7 @@ def _table3(rows) -> list[str]:
 
 
 def _table4(rows) -> list[str]:
-    g = _group(rows, "table1")
+    g = by_config(rows, "table1")
     if not g:
         return []
     out = [
@@ -278,7 +188,7 @@ def _table4(rows) -> list[str]:
 
 
 def _table5(rows) -> list[str]:
-    g = _group(rows, "table1")
+    g = by_config(rows, "table1")
     if not g:
         return []
     some = next(iter(g.values()))[0]
@@ -308,16 +218,8 @@ def _table5(rows) -> list[str]:
     return out + [""]
 
 
-def _by_n(rows, experiment="robots"):
-    g = defaultdict(list)
-    for r in rows:
-        if r["experiment"] == experiment:
-            g[(r["n_robots"], r["variant"], r["algorithm"])].append(r)
-    return g
-
-
 def _table6(rows) -> list[str]:
-    g = _by_n(rows)
+    g = by_robot_count(rows)
     if not g:
         return []
     ns = sorted({k[0] for k in g})
@@ -406,65 +308,3 @@ def _table8(rows) -> list[str]:
         "",
     ]
     return out
-
-
-# ----------------------------------------------------------------- figures
-def make_figures(rows, out_dir: str) -> list[str]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    made = []
-
-    def save(fig, name):
-        for ext in ("png", "pdf"):
-            fig.savefig(os.path.join(out_dir, f"{name}.{ext}"), dpi=120, bbox_inches="tight")
-        plt.close(fig)
-        made.append(os.path.join(out_dir, f"{name}.png"))
-
-    g = _by_n(rows)
-    if g:
-        fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
-        for ax, v in zip(axes, VARIANTS, strict=True):
-            for a in ALGS:
-                ns = sorted({k[0] for k in g if k[1] == v and k[2] == a})
-                ax.plot(ns, [attpd_of(g[(n, v, a)]) for n in ns], marker="o", label=a)
-            ax.set_title(f"ATTPD vs robots ({v})")
-            ax.set_xlabel("robots")
-            ax.legend()
-        axes[0].set_ylabel("ATTPD (px)")
-        save(fig, "fig13_attpd_vs_robots")
-    t1 = _group(rows, "table1")
-    if t1:
-        fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
-        for ax, v in zip(axes, VARIANTS, strict=True):
-            for a in ALGS:
-                runs = t1.get((v, a), [])
-                if not runs:
-                    continue
-                width = max(len(r["uttd_px"]) for r in runs)
-                mat = np.array(
-                    [r["uttd_px"] + [r["uttd_px"][-1]] * (width - len(r["uttd_px"])) for r in runs]
-                )
-                ax.plot(np.arange(width), mat.mean(axis=0), label=a)
-            ax.set_title(f"UTTD per step ({v})")
-            ax.set_xlabel("step")
-            ax.legend()
-        axes[0].set_ylabel("Σ_k |g_k − c_k| (px)")
-        save(fig, "fig14_uttd_per_step")
-        fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
-        for ax, v in zip(axes, VARIANTS, strict=True):
-            width = 0.27
-            for i, a in enumerate(ALGS):
-                runs = t1.get((v, a), [])
-                if not runs:
-                    continue
-                turns = np.array([r["turns"] for r in runs]).mean(axis=0)
-                ax.bar(np.arange(len(turns)) + 1 + (i - 1) * width, turns, width, label=a)
-            ax.set_title(f"turns per robot ({v})")
-            ax.set_xlabel("robot")
-            ax.legend()
-        axes[0].set_ylabel("turns (> 5°)")
-        save(fig, "fig15_turns")
-    return made
