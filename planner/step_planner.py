@@ -13,22 +13,8 @@ what still conflicts after that waits in place. Waiting is always safe, so no st
 produces a collision. Priority: the robot with the longer remaining path goes first; a
 yielding robot ranks just below the one it yields to.
 
-Deadlocks are detected from progress, not from the step limit: a robot whose distance to
-its current target has dropped by less than ``stuck_progress`` steps over the last
-``stuck_window`` steps is stuck, and then
-
-* if a teammate is close in front of it (two robots blocking each other, or a robot parked
-  on its goal in the way), the one with lower priority *yields*: it gets a temporary goal,
-  the nearest free point (by exact shortest path) off the other robot's shortest path,
-  and holds it until the other has passed (or a timeout);
-* if it is within one step of its goal and no teammate is in the way, it is held back by
-  the repulsion of an obstacle next to the goal: it takes the step onto the goal as soon
-  as that move is feasible (``final``);
-* otherwise it is trapped by obstacles (the ``paper`` variant's greedy goal term in a
-  concave pocket): it follows *sub-goals*, the successive waypoints of its exact
-  shortest path, until the goal is in plain sight.
-
-Both resolutions are recorded as events, so a run reports how often each happened.
+Robots that stop making progress are handled by the deadlock state machine of
+:mod:`planner.deadlock` (yield, sub-goals, the final step onto the goal).
 """
 
 from __future__ import annotations
@@ -39,8 +25,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from khsim.body import BODY_RADIUS_MM
+from planner.deadlock import DeadlockResolution, Event, Mode, RobotState
 from planner.fitness import FitnessParams, StepFitness, StepProblem
-from planner.geometry import FAR, norm2, point_segment_distance, polygon_edges, swept_distance
+from planner.geometry import FAR, norm2, polygon_edges, swept_distance
 from planner.optimizers import Params, minimise_batch, params_for
 from planner.visibility import CostToGo, LocalCostToGo, VisibilityGraph
 
@@ -69,28 +56,6 @@ class PlannerConfig:
     @property
     def eps(self) -> float:
         return self.goal_tol if self.goal_tol is not None else 0.02 * self.step
-
-
-@dataclass
-class Event:
-    step: int
-    robot: int
-    kind: str  # "yield", "release", "subgoal", "subgoal-done"
-    other: int = -1
-
-
-@dataclass
-class _Robot:
-    goal: NDArray
-    mode: str = "normal"  # "normal", "subgoal", "yield", "final"
-    target: NDArray | None = None  # yield point
-    yield_to: int = -1
-    yield_steps: int = 0
-    yield_min_dist: float = np.inf
-    history: list[float] = field(default_factory=list)
-    last_move: NDArray = field(default_factory=lambda: np.zeros(2))
-    d_cache: tuple[NDArray, float, NDArray] | None = None  # (pos, D, first waypoint)
-    d_next: tuple[NDArray, float, NDArray] | None = None  # D at the planned move
 
 
 class PlanningWorld:
@@ -122,7 +87,7 @@ class PlanningWorld:
         return self._ctg[key]
 
 
-class StepPlanner:
+class StepPlanner(DeadlockResolution):
     """Plans all robots of a scenario step by step. See the module docstring.
 
     ``plan_step(positions)`` answers "next waypoint for each robot" from the given current
@@ -150,7 +115,7 @@ class StepPlanner:
         self.goals = np.array([r.goal for r in robots], dtype=float)
         self.n = len(robots)
         self.pos = self.starts.copy()
-        self.robots = [_Robot(goal=g) for g in self.goals]
+        self.robots = [RobotState(goal=g) for g in self.goals]
         self.step_index = 0
         self.events: list[Event] = []
         self.last_violation = np.zeros(self.n)
@@ -212,12 +177,12 @@ class StepPlanner:
     # ----------------------------------------------------------------- internals
     def _active(self) -> NDArray[np.bool_]:
         arrived = self.arrived()
-        yielding = np.array([rb.mode == "yield" for rb in self.robots])
+        yielding = np.array([rb.mode == Mode.YIELD for rb in self.robots])
         return ~arrived | yielding
 
     def _target(self, i: int) -> NDArray:
         rb = self.robots[i]
-        return rb.target if rb.mode == "yield" and rb.target is not None else rb.goal
+        return rb.target if rb.mode == Mode.YIELD and rb.target is not None else rb.goal
 
     def _ctg(self, i: int) -> CostToGo:
         return self.world.cost_to_go(self._target(i))
@@ -260,14 +225,14 @@ class StepPlanner:
         """Remaining distance for priorities and progress: exact, except in the paper
         variant's plain mode, which knows only the straight line."""
         rb = self.robots[i]
-        if self.cfg.variant == "paper" and rb.mode == "normal":
+        if self.cfg.variant == "paper" and rb.mode == Mode.NORMAL:
             return float(norm2(self.pos[i] - rb.goal))
         return self._distance(i)[0]
 
     def _priority(self) -> NDArray:
         prio = np.array([self._remaining(i) for i in range(self.n)])
         for i, rb in enumerate(self.robots):
-            if rb.mode == "yield" and rb.yield_to >= 0:
+            if rb.mode == Mode.YIELD and rb.yield_to >= 0:
                 prio[i] = prio[rb.yield_to] - 1e-6 * (1 + abs(prio[rb.yield_to]))
         return prio
 
@@ -284,12 +249,12 @@ class StepPlanner:
         goals, aims, geo_rows = [], [], []
         for i in idx:
             rb = self.robots[i]
-            if rb.mode == "subgoal":
+            if rb.mode == Mode.SUBGOAL:
                 wp = self._subgoal(i)
                 goals.append(wp)
                 aims.append(wp)
                 geo_rows.append(False)
-            elif cfg.variant == "geodesic" or rb.mode == "yield":
+            elif cfg.variant == "geodesic" or rb.mode == Mode.YIELD:
                 goals.append(self._target(i))
                 aims.append(self._target(i))
                 geo_rows.append(True)
@@ -329,7 +294,7 @@ class StepPlanner:
         seeds = pb.centres[:, None, :]  # "wait" is always a candidate
         res = minimise_batch(fit, lo, hi, self.rng, self.opt, x0=seeds, jit=self.cfg.jit)
         best = res.best_x[:, None, :]
-        final = np.array([self.robots[i].mode == "final" for i in idx])
+        final = np.array([self.robots[i].mode == Mode.FINAL for i in idx])
         if final.any():  # try the step onto the goal itself
             onto = np.where(final[:, None, None], self.goals[idx][:, None, :], best)
             _, viol = fit.evaluate(onto)
@@ -399,152 +364,6 @@ class StepPlanner:
             self._detect(active)
         finally:
             self.pos = old
-
-    def _detect(self, active: NDArray) -> None:
-        cfg = self.cfg
-        w = cfg.stuck_window
-        for i in np.flatnonzero(active):
-            rb = self.robots[i]
-            rb.history.append(self._remaining(i))
-            if len(rb.history) <= w:
-                continue
-            if rb.history[-1 - w] - rb.history[-1] >= cfg.stuck_progress * cfg.step:
-                continue
-            self._resolve(i)
-            rb.history.clear()
-
-    def _blocker(self, i: int) -> int:
-        """The teammate close in front of robot i, or -1."""
-        p = self.pos[i]
-        _, wp = self._distance(i)
-        ahead = wp - p
-        near = 2 * self.cfg.radius + 2 * self.cfg.step
-        best, best_d = -1, np.inf
-        for j in range(self.n):
-            if j == i:
-                continue
-            d = float(norm2(self.pos[j] - p))
-            if d < near and d < best_d and float(np.dot(self.pos[j] - p, ahead)) > -0.25 * d:
-                best, best_d = j, d
-        return best
-
-    def _resolve(self, i: int) -> None:
-        rb = self.robots[i]
-        if rb.mode == "normal" and norm2(self.pos[i] - rb.goal) <= self.cfg.step:
-            # Stalled within a step of the goal (F2 holds back a robot whose goal is a few
-            # mm from an obstacle): from now on it takes the step onto the goal when feasible.
-            rb.mode = "final"
-            self.events.append(Event(self.step_index, i, "final"))
-            return
-        j = self._blocker(i)
-        if j < 0:
-            if rb.mode == "normal":
-                rb.mode = "subgoal"
-                self.events.append(Event(self.step_index, i, "subgoal"))
-            return
-        rj = self.robots[j]
-        patience = 3 * self.cfg.stuck_window
-        if rj.mode == "yield" and rj.yield_to == i:
-            if rb.mode == "normal" and self.cfg.variant == "paper":
-                # j makes way and i still stalls: the greedy goal term holds it against an
-                # obstacle (j only happened to be near), so i follows sub-goals.
-                rb.mode = "subgoal"
-                self.events.append(Event(self.step_index, i, "subgoal"))
-                return
-            if rj.yield_steps < patience:
-                return  # j is already making way
-            self._release(j)  # it did not help: swap roles
-            self._start_yield(i, j)
-            return
-        if rb.mode == "yield" and rb.yield_to == j:
-            self._start_yield(i, j)  # a fresh spot, away from j's current path
-            return
-        prio = self._priority()
-        arrived_j = bool(self.arrived()[j]) and rj.mode != "yield"
-        if arrived_j or prio[i] >= prio[j]:
-            self._start_yield(j, i)
-        else:
-            self._start_yield(i, j)
-
-    def _release(self, i: int) -> None:
-        rb = self.robots[i]
-        q = rb.yield_to
-        rb.mode, rb.target, rb.yield_to = "normal", None, -1
-        rb.d_cache, rb.history = None, []
-        self.events.append(Event(self.step_index, i, "release", q))
-
-    def _start_yield(self, y: int, q: int) -> None:
-        """Robot y makes way for robot q: go to the nearest point off q's shortest path."""
-        cfg = self.cfg
-        r = cfg.radius
-        _, path = self.world.graph.shortest_path(self.pos[q], self._target(q))
-        if len(path) == 0:
-            path = np.stack([self.pos[q], self._target(q)])
-        rings = np.arange(2, 25) * r
-        ang = np.linspace(0, 2 * np.pi, 32, endpoint=False)
-        cand = self.pos[y] + np.stack(
-            [np.outer(rings, np.cos(ang)).ravel(), np.outer(rings, np.sin(ang)).ravel()], 1
-        )
-        clear_graph = self.world.graph
-        ok = clear_graph.in_free(cand)
-        # Clear of q's path by a body width and of every other robot and goal.
-        d_path = _point_polyline_distance(cand, path)
-        ok &= d_path >= 3.0 * r
-        others = np.delete(np.arange(self.n), [y])
-        if len(others):
-            d_rob = norm2(cand[:, None, :] - self.pos[others][None]).min(axis=1)
-            d_goal = norm2(cand[:, None, :] - self.goals[others][None]).min(axis=1)
-            ok &= (d_rob >= 2.5 * r) & (d_goal >= 2.5 * r)
-        if not ok.any():
-            return
-        cand = cand[ok]
-        travel = self.world.graph.cost_to_go(self.pos[y]).query(cand)
-        # Prefer spots reached in a straight line clear of every teammate: a spot behind
-        # the robot it makes way for cannot be reached (that robot is in the way).
-        direct = self.world.graph.visible(self.pos[y][None], cand)[0]
-        if len(others):
-            gap = point_segment_distance(self.pos[others][None], self.pos[y], cand[:, None, :])
-            direct &= gap.min(axis=1) >= 2.0 * r * (1.0 + cfg.fitness.contact_margin)
-        if (direct & np.isfinite(travel)).any():
-            travel = np.where(direct, travel, np.inf)
-        k = int(np.argmin(travel))
-        if not np.isfinite(travel[k]):
-            return
-        rb = self.robots[y]
-        again = rb.mode == "yield" and rb.yield_to == q
-        rb.mode, rb.target, rb.yield_to = "yield", cand[k].copy(), q
-        # A fresh spot for the same teammate keeps the count: the other robot's patience
-        # runs out and the roles swap, rather than one robot re-yielding forever.
-        rb.yield_steps = rb.yield_steps if again else 0
-        rb.yield_min_dist = np.inf
-        rb.d_cache, rb.history = None, []
-        self.events.append(Event(self.step_index, y, "yield", q))
-
-    def _update_modes(self) -> None:
-        r = self.cfg.radius
-        for i, rb in enumerate(self.robots):
-            if rb.mode == "subgoal":
-                if norm2(self._subgoal(i) - rb.goal) < 1e-9:
-                    rb.mode = "normal"
-                    rb.history = []
-                    self.events.append(Event(self.step_index, i, "subgoal-done"))
-            elif rb.mode == "yield":
-                q = rb.yield_to
-                rb.yield_steps += 1
-                dq = float(norm2(self.pos[q] - rb.target))
-                rb.yield_min_dist = min(rb.yield_min_dist, dq)
-                passed = dq > rb.yield_min_dist + 2 * r and dq > 4 * r
-                q_done = bool(self.arrived()[q]) and self.robots[q].mode != "yield"
-                timeout = rb.yield_steps > 40
-                if passed or q_done or timeout:
-                    self._release(i)
-
-
-def _point_polyline_distance(p: NDArray, path: NDArray) -> NDArray:
-    if len(path) == 1:
-        return norm2(p - path[0])
-    a, b = path[:-1], path[1:]
-    return point_segment_distance(p[:, None, :], a[None], b[None]).min(axis=1)
 
 
 @dataclass

@@ -30,6 +30,7 @@ import numpy as np
 
 from khsim.body import BODY_RADIUS_MM
 from khsim.scenario import RobotSpec, Scenario, load_scenario
+from planner.deadlock import EventKind
 from planner.paper.metrics import run_metrics, shortest_paths
 from planner.step_planner import PlannerConfig, PlanningWorld, StepPlanner
 
@@ -175,8 +176,8 @@ def run_job(job: Job) -> dict:
         "mean_turns": _num(float(m.turns.mean())),
         "total_turns": int(m.turns.sum()),
         "auttd_px": _num(m.auttd * px),
-        "yields": kinds.count("yield"),
-        "subgoals": kinds.count("subgoal"),
+        "yields": kinds.count(EventKind.YIELD),
+        "subgoals": kinds.count(EventKind.SUBGOAL),
         "plan_seconds": _num(seconds),
         "path_px": json.dumps([round(float(x) * px, 3) for x in m.path_length]),
         "shortest_px": json.dumps([round(float(x) * px, 3) for x in sp.upper]),
