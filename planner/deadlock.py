@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planner.geometry import norm2, point_segment_distance
+from planner.names import Variant
 
 if TYPE_CHECKING:
     from planner.step_planner import PlannerConfig, PlanningWorld
@@ -137,7 +138,7 @@ class DeadlockResolution:
         rj = self.robots[j]
         patience = 3 * self.cfg.stuck_window
         if rj.mode == Mode.YIELD and rj.yield_to == i:
-            if rb.mode == Mode.NORMAL and self.cfg.variant == "paper":
+            if rb.mode == Mode.NORMAL and self.cfg.variant == Variant.PAPER:
                 # j makes way and i still stalls: the greedy goal term holds it against an
                 # obstacle (j only happened to be near), so i follows sub-goals.
                 rb.mode = Mode.SUBGOAL

@@ -35,23 +35,31 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from enum import StrEnum
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from planner.kernels import hybrid_move, update_bests
+from planner.names import OPTIMISERS, Algorithm
 
 BatchFitness = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 Fitness = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 
-ALGORITHMS = ("ipso-igsa", "ipso", "igsa", "pso", "gsa")
+
+class UpdateRule(StrEnum):
+    """Which velocity update a :class:`Params` runs."""
+
+    HYBRID = "hybrid"  # the IPSO-IGSA family (ipso and igsa switch one half off)
+    PSO = "pso"  # Shi & Eberhart's classic PSO
+    GSA = "gsa"  # Rashedi et al.'s GSA
 
 
 @dataclass(frozen=True)
 class Params:
     """Optimiser parameters; the defaults are the paper's hybrid IPSO–IGSA."""
 
-    kind: str = "hybrid"  # "hybrid" (IPSO–IGSA family), "pso" (classic), "gsa" (Rashedi)
+    kind: UpdateRule = UpdateRule.HYBRID
     n_particles: int = 50
     iterations: int = 30
     w_min: float = 0.4
@@ -72,24 +80,37 @@ class Params:
 
 
 def params_for(algorithm: str, **overrides: float | int | str | None) -> Params:
-    """Default parameters of ``algorithm`` (one of :data:`ALGORITHMS`), with overrides.
+    """Default parameters of ``algorithm`` (one of :data:`planner.names.OPTIMISERS`), with
+    overrides.
 
     ``pso`` is Shi & Eberhart's PSO (inertia 0.9 → 0.4, C1 = C2 = 2, vmax = 20 % of the box);
     ``gsa`` is Rashedi et al.'s GSA (G0 = 100, α = 20, Kbest to 2 %, native coordinates).
     """
     presets: dict[str, Params] = {
-        "ipso-igsa": Params(),
-        "ipso": Params(c4=0.0),
-        "igsa": Params(c3=0.0),
-        "pso": Params(
-            kind="pso", w_min=0.4, w_max=0.9, c1_i=2.0, c1_f=2.0, c2_i=2.0, c2_f=2.0, vmax_frac=0.2
+        Algorithm.IPSO_IGSA: Params(),
+        Algorithm.IPSO: Params(c4=0.0),
+        Algorithm.IGSA: Params(c3=0.0),
+        Algorithm.PSO: Params(
+            kind=UpdateRule.PSO,
+            w_min=0.4,
+            w_max=0.9,
+            c1_i=2.0,
+            c1_f=2.0,
+            c2_i=2.0,
+            c2_f=2.0,
+            vmax_frac=0.2,
         ),
-        "gsa": Params(
-            kind="gsa", g0=100.0, alpha_min=20.0, alpha_max=20.0, k_final=0.02, gsa_frame=None
+        Algorithm.GSA: Params(
+            kind=UpdateRule.GSA,
+            g0=100.0,
+            alpha_min=20.0,
+            alpha_max=20.0,
+            k_final=0.02,
+            gsa_frame=None,
         ),
     }
     if algorithm not in presets:
-        raise ValueError(f"unknown algorithm {algorithm!r}; choose one of {', '.join(ALGORITHMS)}")
+        raise ValueError(f"unknown algorithm {algorithm!r}; choose one of {', '.join(OPTIMISERS)}")
     return replace(presets[algorithm], **overrides)  # type: ignore[arg-type]
 
 
@@ -190,7 +211,7 @@ def minimise_batch(
     pbest_x, pbest_f = x.copy(), np.full((b, n), np.inf)
     gbest_x, gbest_f = x[:, 0].copy(), np.full(b, np.inf)
     history = np.empty((iters, b))
-    if jit and p.kind == "hybrid":
+    if jit and p.kind == UpdateRule.HYBRID:
         return _minimise_compiled(fitness, p, x, lo3, hi3, vmax, frame, rng)
     rows = np.arange(b)
     for t in range(iters):
@@ -286,11 +307,11 @@ def _velocity(
 ) -> NDArray:
     b, n, d = x.shape
     frac = t / iters
-    if p.kind == "pso":  # Shi & Eberhart: inertia falls linearly, fixed C1 = C2
+    if p.kind == UpdateRule.PSO:  # Shi & Eberhart: inertia falls linearly, fixed C1 = C2
         r = rng.random((2, b, n, d))
         w = p.w_max - (p.w_max - p.w_min) * frac
         return w * v + p.c1_i * r[0] * (pbest_x - x) + p.c2_i * r[1] * (gbest_x[:, None] - x)
-    if p.kind == "gsa":  # Rashedi: v = rand·v + a, G = G0 exp(−α t/T)
+    if p.kind == UpdateRule.GSA:  # Rashedi: v = rand·v + a, G = G0 exp(−α t/T)
         r = rng.random((b, n, d))
         a = _gsa(p, x, fit, t, iters, frame, rng, alpha=p.alpha_max)
         return r * v + a

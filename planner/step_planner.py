@@ -28,10 +28,10 @@ from khsim.body import BODY_RADIUS_MM
 from planner.deadlock import DeadlockResolution, Event, Mode, RobotState
 from planner.fitness import FitnessParams, StepFitness, StepProblem
 from planner.geometry import FAR, norm2, polygon_edges, swept_distance
+from planner.names import Algorithm, Variant
 from planner.optimizers import Params, minimise_batch, params_for
 from planner.visibility import CostToGo, LocalCostToGo, VisibilityGraph
 
-VARIANTS = ("paper", "geodesic")
 REDUCE_ABOVE = 1000  # estimated graph nodes above which the bitangent graph is used
 
 
@@ -39,8 +39,8 @@ REDUCE_ABOVE = 1000  # estimated graph nodes above which the bitangent graph is 
 class PlannerConfig:
     """How to plan. Lengths are in the scenario's units (mm)."""
 
-    algorithm: str = "ipso-igsa"
-    variant: str = "geodesic"
+    algorithm: Algorithm = Algorithm.IPSO_IGSA
+    variant: Variant = Variant.GEODESIC
     radius: float = BODY_RADIUS_MM  # robot radius (Khepera II)
     step: float = 2.0 * BODY_RADIUS_MM  # step length v: one body diameter per step
     goal_tol: float | None = None  # ε; default 2 % of a step
@@ -103,8 +103,9 @@ class StepPlanner(DeadlockResolution):
         world: PlanningWorld | None = None,
     ) -> None:
         self.cfg = config or PlannerConfig()
-        if self.cfg.variant not in VARIANTS:
-            raise ValueError(f"variant must be one of {VARIANTS}, not {self.cfg.variant!r}")
+        if self.cfg.variant not in tuple(Variant):
+            names = tuple(v.value for v in Variant)
+            raise ValueError(f"variant must be one of {names}, not {self.cfg.variant!r}")
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         self.opt = self.cfg.optimizer or params_for(self.cfg.algorithm)
         self.world = world or PlanningWorld(scenario, self.cfg.radius, self.cfg.plan_quad_segs)
@@ -225,7 +226,7 @@ class StepPlanner(DeadlockResolution):
         """Remaining distance for priorities and progress: exact, except in the paper
         variant's plain mode, which knows only the straight line."""
         rb = self.robots[i]
-        if self.cfg.variant == "paper" and rb.mode == Mode.NORMAL:
+        if self.cfg.variant == Variant.PAPER and rb.mode == Mode.NORMAL:
             return float(norm2(self.pos[i] - rb.goal))
         return self._distance(i)[0]
 
@@ -254,7 +255,7 @@ class StepPlanner(DeadlockResolution):
                 goals.append(wp)
                 aims.append(wp)
                 geo_rows.append(False)
-            elif cfg.variant == "geodesic" or rb.mode == Mode.YIELD:
+            elif cfg.variant == Variant.GEODESIC or rb.mode == Mode.YIELD:
                 goals.append(self._target(i))
                 aims.append(self._target(i))
                 geo_rows.append(True)

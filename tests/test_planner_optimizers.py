@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from planner.names import OPTIMISERS
 from planner.optimizers import (
-    ALGORITHMS,
     Params,
     gsa_acceleration,
     minimise,
@@ -57,7 +57,7 @@ def run(alg: str, name: str, dim: int, iters: int, seed: int = 1) -> float:
 TOL_2D = {"sphere": 1e-3, "rastrigin": 1e-2, "rosenbrock": 0.1, "ackley": 0.05}
 
 
-@pytest.mark.parametrize("alg", ALGORITHMS)
+@pytest.mark.parametrize("alg", OPTIMISERS)
 @pytest.mark.parametrize("name", list(FUNCTIONS))
 def test_2d_converges_to_the_known_optimum(alg: str, name: str) -> None:
     tol = 1.0 if (alg, name) == ("ipso", "rosenbrock") else TOL_2D[name]  # IPSO stalls early
@@ -77,7 +77,7 @@ TOL_30D = {
 }
 
 
-@pytest.mark.parametrize("alg", ALGORITHMS)
+@pytest.mark.parametrize("alg", OPTIMISERS)
 @pytest.mark.parametrize("name", list(FUNCTIONS))
 def test_30d_converges(alg: str, name: str) -> None:
     assert run(alg, name, 30, 1000) < TOL_30D[alg][name]
@@ -88,7 +88,7 @@ def test_30d_sphere_start_is_far_from_the_optimum() -> None:
     assert run("ipso-igsa", "sphere", 30, 1) > 1e4
 
 
-@pytest.mark.parametrize("alg", ALGORITHMS)
+@pytest.mark.parametrize("alg", OPTIMISERS)
 def test_bounds_respected_and_best_never_worsens(alg: str) -> None:
     lo, hi = np.array([2.0, -1.0, 0.0]), np.array([3.0, 4.0, 0.5])
     seen: list[np.ndarray] = []
@@ -106,7 +106,7 @@ def test_bounds_respected_and_best_never_worsens(alg: str) -> None:
     assert len(res.history) == params_for(alg).iterations
 
 
-@pytest.mark.parametrize("alg", ALGORITHMS)
+@pytest.mark.parametrize("alg", OPTIMISERS)
 def test_seed_reproducibility(alg: str) -> None:
     f, b = FUNCTIONS["rastrigin"]
     a = minimise(f, [(-b, b)] * 5, np.random.default_rng(42), params_for(alg))
@@ -117,7 +117,7 @@ def test_seed_reproducibility(alg: str) -> None:
     assert not np.array_equal(a.best_x, d.best_x)
 
 
-@pytest.mark.parametrize("alg", ALGORITHMS)
+@pytest.mark.parametrize("alg", OPTIMISERS)
 def test_all_equal_fitness_is_finite_and_stays_in_bounds(alg: str) -> None:
     res = minimise(
         lambda x: np.zeros(len(x)), [(-1, 1), (-1, 1)], np.random.default_rng(0), params_for(alg)
@@ -126,7 +126,7 @@ def test_all_equal_fitness_is_finite_and_stays_in_bounds(alg: str) -> None:
     assert np.all(np.isfinite(res.best_x)) and np.all(np.abs(res.best_x) <= 1)
 
 
-@pytest.mark.parametrize("alg", ALGORITHMS)
+@pytest.mark.parametrize("alg", OPTIMISERS)
 def test_infinite_and_nan_fitness_are_survivable(alg: str) -> None:
     def f(x: np.ndarray) -> np.ndarray:
         out = sphere(x)

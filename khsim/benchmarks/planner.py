@@ -37,6 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from khsim.body import BODY_RADIUS_MM
     from khsim.scenario import load_scenario
+    from planner.names import Variant
     from planner.paper.experiments import STEP_MM
     from planner.step_planner import PlannerConfig, PlanningWorld, StepPlanner
 
@@ -53,23 +54,23 @@ def main(args: argparse.Namespace) -> int:
         run_s = time.perf_counter() - t0
         return run_s / max(res.steps, 1), run_s
 
-    first = timed_run("geodesic", True)[1]
-    warm = timed_run("geodesic", True)[1]
+    first = timed_run(Variant.GEODESIC, True)[1]
+    warm = timed_run(Variant.GEODESIC, True)[1]
     rows.append(("jit-load", max(first - warm, 0.0), None))
     step_time = {}
-    for variant in ("geodesic", "paper"):
+    for variant in (Variant.GEODESIC, Variant.PAPER):
         step_time[variant], run_s = timed_run(variant, True)
         rows.append((f"step-{variant}", step_time[variant], None))
         rows.append((f"run-{variant}", run_s, None))
         numpy_step = timed_run(variant, False)[0]
         rows.append((f"step-{variant}-numpy", numpy_step, numpy_step / step_time[variant]))
-    cfg = PlannerConfig(variant="geodesic", radius=BODY_RADIUS_MM, step=STEP_MM)
+    cfg = PlannerConfig(variant=Variant.GEODESIC, radius=BODY_RADIUS_MM, step=STEP_MM)
     pl = StepPlanner(sc, cfg, rng=args.seed, world=world)
     base = 0.0
     for _ in range(args.baseline_steps):
         base += _baseline_step(pl)
     base /= args.baseline_steps
-    rows.append(("baseline-step", base, base / step_time["geodesic"]))
+    rows.append(("baseline-step", base, base / step_time[Variant.GEODESIC]))
     for case, seconds, ratio in rows:
         if args.json:
             print(json.dumps({"case": case, "seconds": seconds, "ratio": ratio}))

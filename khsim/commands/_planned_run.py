@@ -9,9 +9,10 @@ import contextlib
 from collections.abc import Iterator
 from typing import Any
 
-from khsim.commands._planner_options import ALGORITHMS, add_planner_arguments
+from khsim.commands._planner_options import add_planner_arguments, names
 from khsim.commands._record_options import recording_for
 from khsim.commands._run_report import StepPrinter, print_summary
+from planner.names import DRIVE_ALGORITHMS
 
 
 def add_planned_arguments(parser: argparse.ArgumentParser) -> None:
@@ -19,7 +20,7 @@ def add_planned_arguments(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("planned run (instead of wandering)")
     group.add_argument(
         "--planner",
-        choices=ALGORITHMS,
+        choices=names(DRIVE_ALGORITHMS),
         default=None,
         help="plan with this optimiser and drive the robots over emulated serial links",
     )

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from enum import StrEnum
 from typing import Any
 
 from khsim import argtypes
+from planner.names import DRIVE_ALGORITHMS, Algorithm, Variant
 
-ALGORITHMS = ("ipso-igsa", "ipso", "igsa", "straight")
-VARIANTS = ("geodesic", "paper")
+
+def names(members: Iterable[StrEnum]) -> list[str]:
+    """``choices=`` for argparse: the plain strings (its errors print them with repr)."""
+    return [m.value for m in members]
 
 
 def add_planner_arguments(parser: Any, flag: str = "--algorithm") -> None:
@@ -15,8 +20,8 @@ def add_planner_arguments(parser: Any, flag: str = "--algorithm") -> None:
     if flag == "--algorithm":
         parser.add_argument(
             "--algorithm",
-            choices=ALGORITHMS,
-            default="ipso-igsa",
+            choices=names(DRIVE_ALGORITHMS),
+            default=Algorithm.IPSO_IGSA.value,
             help="optimiser of the step planner (default ipso-igsa); straight: head for "
             "the goal ignoring everything (link bring-up, bumper tests)",
         )
@@ -25,8 +30,8 @@ def add_planner_arguments(parser: Any, flag: str = "--algorithm") -> None:
         )
     parser.add_argument(
         "--variant",
-        choices=VARIANTS,
-        default="geodesic",
+        choices=names(Variant),
+        default=Variant.GEODESIC.value,
         help="fitness variant: geodesic (cost-to-go on the visibility graph) or paper "
         "(straight-line goal term, as published); default geodesic",
     )

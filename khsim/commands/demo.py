@@ -23,6 +23,8 @@ from pathlib import Path
 from typing import Any
 
 from khsim import argtypes
+from khsim.commands._planner_options import names
+from planner.names import PAPER_ALGORITHMS, Algorithm, Variant
 
 HELP = "plan paper-table1 with IPSO-IGSA over emulated serial links; write MCAP, MP4, stills"
 
@@ -37,8 +39,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scenario", default="paper-table1", help="scenario (default paper-table1)"
     )
-    parser.add_argument("--algorithm", choices=("ipso-igsa", "ipso", "igsa"), default="ipso-igsa")
-    parser.add_argument("--variant", choices=("geodesic", "paper"), default="geodesic")
+    parser.add_argument(
+        "--algorithm", choices=names(PAPER_ALGORITHMS), default=Algorithm.IPSO_IGSA.value
+    )
+    parser.add_argument("--variant", choices=names(Variant), default=Variant.GEODESIC.value)
     parser.add_argument(
         "--seed", type=argtypes.seed, default=1, help="seed of world and planner (default 1)"
     )

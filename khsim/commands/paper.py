@@ -53,7 +53,7 @@ def main(args: argparse.Namespace) -> int:
     if args.runs < 1 or args.jobs < 1:
         raise KhsimError("--runs and --jobs must be at least 1")
     chosen = [e.strip() for e in args.experiments.split(",") if e.strip()]
-    unknown = sorted(set(chosen) - {"table1", "robots", "clutter"})
+    unknown = sorted(set(chosen) - set(ex.Experiment))
     if unknown:
         raise KhsimError(f"unknown experiment(s): {', '.join(unknown)}")
     runs = 1 if args.quick else args.runs
@@ -65,11 +65,11 @@ def main(args: argparse.Namespace) -> int:
     robots_runs = 1 if args.quick else (args.robots_runs or runs)
     clutter_runs = 1 if args.quick else (args.clutter_runs or runs)
     jobs = []
-    if "table1" in chosen:
+    if ex.Experiment.TABLE1 in chosen:
         jobs += ex.table1_jobs(runs)
-    if "robots" in chosen:
+    if ex.Experiment.ROBOTS in chosen:
         jobs += ex.robots_jobs(robots_runs, (1, 2) if args.quick else range(1, 11))
-    if "clutter" in chosen:
+    if ex.Experiment.CLUTTER in chosen:
         jobs += ex.clutter_jobs(clutter_runs, ((10, 5),) if args.quick else ex.TABLE8_GRID)
     try:
         os.makedirs(args.out, exist_ok=True)
@@ -110,5 +110,7 @@ def _job_key(j) -> tuple:
 
 
 def _key(r: dict) -> tuple:
-    n_obs = r["n_obstacles"] if r["experiment"] == "clutter" else 7
+    from planner.paper import experiments as ex
+
+    n_obs = r["n_obstacles"] if r["experiment"] == ex.Experiment.CLUTTER else 7
     return (r["experiment"], r["variant"], r["algorithm"], r["seed"], r["n_robots"], n_obs)

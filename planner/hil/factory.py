@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 
 from khsim.body import BODY_RADIUS_MM
 from planner.hil.executive import ExecutiveError, StepPlannerLike
+from planner.names import Algorithm, Variant
 
 
 def scenario_starts(scenario: Any) -> list[tuple[float, float, float]]:
@@ -83,8 +84,8 @@ class StepPlannerAdapter:
 
 def build_planner(
     scenario: Any,
-    algorithm: str = "ipso-igsa",
-    variant: str = "geodesic",
+    algorithm: str = Algorithm.IPSO_IGSA,
+    variant: str = Variant.GEODESIC,
     seed: int = 0,
     *,
     step_mm: float | None = None,
@@ -101,7 +102,7 @@ def build_planner(
     missing = [i for i, r in enumerate(scenario.robots) if r.goal is None]
     if missing:
         raise ExecutiveError(f"scenario {scenario.name!r}: robots {missing} have no goal")
-    if algorithm == "straight":
+    if algorithm == Algorithm.STRAIGHT:
         goals = [r.goal for r in scenario.robots]
         return StraightLinePlanner(goals, step_mm or 80.0, goal_tolerance_mm)
     from planner.step_planner import PlannerConfig, StepPlanner

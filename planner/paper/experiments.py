@@ -25,17 +25,17 @@ import time
 from collections.abc import Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, replace
+from enum import StrEnum
 
 import numpy as np
 
 from khsim.body import BODY_RADIUS_MM
 from khsim.scenario import RobotSpec, Scenario, load_scenario
 from planner.deadlock import EventKind
+from planner.names import PAPER_ALGORITHMS, Algorithm, Variant
 from planner.paper.metrics import run_metrics, shortest_paths
 from planner.step_planner import PlannerConfig, PlanningWorld, StepPlanner
 
-ALGORITHMS = ("ipso-igsa", "ipso", "igsa")
-VARIANTS = ("paper", "geodesic")
 PX_MM = BODY_RADIUS_MM / 6.0  # one paper pixel in mm (the paper's 6 px robot is a Khepera II)
 STEP_MM = 2.0 * BODY_RADIUS_MM  # one body diameter per planning step (≈ 12 px)
 EXTRA_SEED = 2016
@@ -70,11 +70,19 @@ FIELDS = [
 ]
 
 
+class Experiment(StrEnum):
+    """The three experiments (``khsim paper --experiments``); see the module doc."""
+
+    TABLE1 = "table1"
+    ROBOTS = "robots"
+    CLUTTER = "clutter"
+
+
 @dataclass(frozen=True)
 class Job:
-    experiment: str
-    variant: str
-    algorithm: str
+    experiment: Experiment
+    variant: Variant
+    algorithm: Algorithm
     seed: int
     n_robots: int = 6
     n_obstacles: int = 7
@@ -121,14 +129,14 @@ def _extra_robots(base: Scenario, count: int) -> Iterator[RobotSpec]:
 
 def _scenario(job: Job) -> tuple[Scenario, PlanningWorld, object]:
     key = f"{job.experiment}:{job.n_obstacles}:{job.n_robots}:{job.scenario}"
-    if job.experiment == "clutter":
+    if job.experiment == Experiment.CLUTTER:
         key += f":{job.seed}"
     if key not in _CACHE:
-        if job.experiment == "clutter":
+        if job.experiment == Experiment.CLUTTER:
             from khsim.clutter import random_clutter
 
             sc = random_clutter(job.n_obstacles, job.n_robots, job.seed)
-        elif job.experiment == "robots":
+        elif job.experiment == Experiment.ROBOTS:
             sc = paper_map_with(job.n_robots)
         else:
             sc = load_scenario(job.scenario)
@@ -194,24 +202,37 @@ def _num(x: float) -> float | str:
 
 # ----------------------------------------------------------------- job lists
 def table1_jobs(runs: int) -> list[Job]:
-    return [Job("table1", v, a, s) for v in VARIANTS for a in ALGORITHMS for s in range(runs)]
+    return [
+        Job(Experiment.TABLE1, v, a, s)
+        for v in Variant
+        for a in PAPER_ALGORITHMS
+        for s in range(runs)
+    ]
 
 
 def robots_jobs(runs: int, counts: Iterable[int] = range(1, 11)) -> list[Job]:
     return [
-        Job("robots", v, a, s, n_robots=n)
+        Job(Experiment.ROBOTS, v, a, s, n_robots=n)
         for n in counts
-        for v in VARIANTS
-        for a in ALGORITHMS
+        for v in Variant
+        for a in PAPER_ALGORITHMS
         for s in range(runs)
     ]
 
 
 def clutter_jobs(runs: int, grid: Iterable[tuple[int, int]] = TABLE8_GRID) -> list[Job]:
     return [
-        Job("clutter", v, "ipso-igsa", s, n_robots=r, n_obstacles=o, scenario="clutter")
+        Job(
+            Experiment.CLUTTER,
+            v,
+            Algorithm.IPSO_IGSA,
+            s,
+            n_robots=r,
+            n_obstacles=o,
+            scenario="clutter",
+        )
         for o, r in grid
-        for v in VARIANTS
+        for v in Variant
         for s in range(runs)
     ]
 

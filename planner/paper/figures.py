@@ -7,7 +7,9 @@ import os
 
 import numpy as np
 
-from planner.paper.summary import ALGS, VARIANTS, attpd_of, by_config, by_robot_count
+from planner.names import PAPER_ALGORITHMS, Variant
+from planner.paper.experiments import Experiment
+from planner.paper.summary import attpd_of, by_config, by_robot_count
 
 
 def make_figures(rows, out_dir: str) -> list[str]:
@@ -27,8 +29,8 @@ def make_figures(rows, out_dir: str) -> list[str]:
     g = by_robot_count(rows)
     if g:
         fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
-        for ax, v in zip(axes, VARIANTS, strict=True):
-            for a in ALGS:
+        for ax, v in zip(axes, Variant, strict=True):
+            for a in PAPER_ALGORITHMS:
                 ns = sorted({k[0] for k in g if k[1] == v and k[2] == a})
                 ax.plot(ns, [attpd_of(g[(n, v, a)]) for n in ns], marker="o", label=a)
             ax.set_title(f"ATTPD vs robots ({v})")
@@ -36,11 +38,11 @@ def make_figures(rows, out_dir: str) -> list[str]:
             ax.legend()
         axes[0].set_ylabel("ATTPD (px)")
         save(fig, "fig13_attpd_vs_robots")
-    t1 = by_config(rows, "table1")
+    t1 = by_config(rows, Experiment.TABLE1)
     if t1:
         fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
-        for ax, v in zip(axes, VARIANTS, strict=True):
-            for a in ALGS:
+        for ax, v in zip(axes, Variant, strict=True):
+            for a in PAPER_ALGORITHMS:
                 runs = t1.get((v, a), [])
                 if not runs:
                     continue
@@ -55,9 +57,9 @@ def make_figures(rows, out_dir: str) -> list[str]:
         axes[0].set_ylabel("Σ_k |g_k − c_k| (px)")
         save(fig, "fig14_uttd_per_step")
         fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
-        for ax, v in zip(axes, VARIANTS, strict=True):
+        for ax, v in zip(axes, Variant, strict=True):
             width = 0.27
-            for i, a in enumerate(ALGS):
+            for i, a in enumerate(PAPER_ALGORITHMS):
                 runs = t1.get((v, a), [])
                 if not runs:
                     continue

@@ -3,21 +3,23 @@ beside its own. Tables 3-6 as printed; Table 8 from the paper's raw text."""
 
 from __future__ import annotations
 
+from planner.names import Algorithm
+
 PAPER_T3 = {  # steps per robot 1-6, then all robots
-    "ipso-igsa": [21, 21, 21, 11, 21, 11, 21],
-    "ipso": [24, 25, 23, 14, 25, 13, 25],
-    "igsa": [23, 31, 27, 13, 25, 15, 31],
+    Algorithm.IPSO_IGSA: [21, 21, 21, 11, 21, 11, 21],
+    Algorithm.IPSO: [24, 25, 23, 14, 25, 13, 25],
+    Algorithm.IGSA: [23, 31, 27, 13, 25, 15, 31],
 }
 PAPER_T4 = {  # average trajectory distance travelled (px), time (s), robots 1-6
-    "ipso-igsa": (
+    Algorithm.IPSO_IGSA: (
         [329.665, 308.665, 291.006, 250.787, 293.626, 232.79],
         [15.234, 26.782, 45.362, 51.263, 58.234, 61.221],
     ),
-    "ipso": (
+    Algorithm.IPSO: (
         [359.267, 321.456, 308.665, 289.462, 267.556, 245.662],
         [17.432, 29.637, 48.538, 56.378, 62.469, 69.384],
     ),
-    "igsa": (
+    Algorithm.IGSA: (
         [387.873, 336.479, 321.483, 291.697, 272.463, 248.382],
         [24.347, 42.173, 52.467, 66.879, 78.467, 91.832],
     ),

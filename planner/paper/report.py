@@ -15,9 +15,11 @@ from collections import defaultdict
 
 import numpy as np
 
+from planner.names import PAPER_ALGORITHMS, Algorithm, Variant
+from planner.paper.experiments import Experiment
 from planner.paper.figures import make_figures
 from planner.paper.published import PAPER_T3, PAPER_T4, PAPER_T5, PAPER_T6, PAPER_T8
-from planner.paper.summary import ALGS, VARIANTS, attpd_of, by_config, by_robot_count, summarise
+from planner.paper.summary import attpd_of, by_config, by_robot_count, summarise
 
 
 def _ms(x) -> str:
@@ -74,7 +76,7 @@ def render_markdown(rows, summary, figures, command: str = "") -> str:
 
 
 def _headline(rows, summary) -> list[str]:
-    g = by_config(rows, "table1")
+    g = by_config(rows, Experiment.TABLE1)
     if not g:
         return []
     out = [
@@ -84,19 +86,21 @@ def _headline(rows, summary) -> list[str]:
         "path / shortest | p(ratio) | ATTPD (px) | turns/robot | min gap (px) | plan s |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for v in VARIANTS:
-        base = g.get((v, "ipso-igsa"), [])
-        for a in ALGS:
+    for v in Variant:
+        base = g.get((v, Algorithm.IPSO_IGSA), [])
+        for a in PAPER_ALGORITHMS:
             runs = g.get((v, a), [])
             if not runs:
                 continue
             s = summary[v][a]
             steps = [r["steps"] for r in runs]
             ratio = [r["mean_path_ratio"] for r in runs]
-            p1 = _pvalue([r["steps"] for r in base], steps) if a != "ipso-igsa" else math.nan
+            p1 = (
+                _pvalue([r["steps"] for r in base], steps) if a != Algorithm.IPSO_IGSA else math.nan
+            )
             p2 = (
                 _pvalue([r["mean_path_ratio"] for r in base], ratio)
-                if a != "ipso-igsa"
+                if a != Algorithm.IPSO_IGSA
                 else math.nan
             )
             out.append(
@@ -112,11 +116,11 @@ def _headline(rows, summary) -> list[str]:
 
 def _ordering(summary) -> list[str]:
     out = []
-    for v in VARIANTS:
+    for v in Variant:
         s = summary.get(v, {})
-        if not all(a in s for a in ALGS):
+        if not all(a in s for a in PAPER_ALGORITHMS):
             continue
-        m = [s[a]["mean_steps"] for a in ALGS]
+        m = [s[a]["mean_steps"] for a in PAPER_ALGORITHMS]
         holds = m[0] <= m[1] <= m[2]
         out.append(
             f"- `{v}`: mean steps {m[0]:.2f} / {m[1]:.2f} / {m[2]:.2f} — the paper's ordering "
@@ -130,21 +134,21 @@ def _p(p: float) -> str:
 
 
 def _table3(rows) -> list[str]:
-    g = by_config(rows, "table1")
+    g = by_config(rows, Experiment.TABLE1)
     if not g:
         return []
     out = ["## Table 3: steps to goal per robot (ours | paper)", ""]
-    for v in VARIANTS:
+    for v in Variant:
         out += [
             f"`{v}`:",
             "",
-            "| robot | " + " | ".join(f"{a} | paper" for a in ALGS) + " |",
-            "|---|" + "---|---|" * len(ALGS),
+            "| robot | " + " | ".join(f"{a} | paper" for a in PAPER_ALGORITHMS) + " |",
+            "|---|" + "---|---|" * len(PAPER_ALGORITHMS),
         ]
         n = len(next(iter(g.values()))[0]["arrival_step"])
         for k in range(n + 1):
             cells = []
-            for a in ALGS:
+            for a in PAPER_ALGORITHMS:
                 runs = g.get((v, a), [])
                 if k < n:
                     vals = [r["arrival_step"][k] for r in runs if r["arrival_step"][k] >= 0]
@@ -159,24 +163,26 @@ def _table3(rows) -> list[str]:
 
 
 def _table4(rows) -> list[str]:
-    g = by_config(rows, "table1")
+    g = by_config(rows, Experiment.TABLE1)
     if not g:
         return []
     out = [
         "## Table 4: average distance travelled (px) and arrival time (s, 1 s per step)",
         "",
     ]
-    for v in VARIANTS:
+    for v in Variant:
         out += [
             f"`{v}`:",
             "",
-            "| robot | " + " | ".join(f"{a} dist | paper | {a} time | paper" for a in ALGS) + " |",
-            "|---|" + "---|---|---|---|" * len(ALGS),
+            "| robot | "
+            + " | ".join(f"{a} dist | paper | {a} time | paper" for a in PAPER_ALGORITHMS)
+            + " |",
+            "|---|" + "---|---|---|---|" * len(PAPER_ALGORITHMS),
         ]
         n = len(next(iter(g.values()))[0]["path_px"])
         for k in range(n):
             cells = []
-            for a in ALGS:
+            for a in PAPER_ALGORITHMS:
                 runs = g.get((v, a), [])
                 d = [r["path_px"][k] for r in runs]
                 t = [r["arrival_step"][k] for r in runs if r["arrival_step"][k] >= 0]
@@ -188,7 +194,7 @@ def _table4(rows) -> list[str]:
 
 
 def _table5(rows) -> list[str]:
-    g = by_config(rows, "table1")
+    g = by_config(rows, Experiment.TABLE1)
     if not g:
         return []
     some = next(iter(g.values()))[0]
@@ -199,14 +205,14 @@ def _table5(rows) -> list[str]:
         "offset: an upper bound; the inscribed one gives the lower bound in brackets).",
         "",
         "| robot | shortest (ours) | paper 'actual' | "
-        + " | ".join(f"{v} travelled | ratio" for v in VARIANTS)
+        + " | ".join(f"{v} travelled | ratio" for v in Variant)
         + " | paper travelled ± std |",
-        "|---|---|---|" + "---|---|" * len(VARIANTS) + "---|",
+        "|---|---|---|" + "---|---|" * len(Variant) + "---|",
     ]
     for k in range(len(some["shortest_px"])):
         cells = []
-        for v in VARIANTS:
-            runs = g.get((v, "ipso-igsa"), [])
+        for v in Variant:
+            runs = g.get((v, Algorithm.IPSO_IGSA), [])
             d = np.array([r["path_px"][k] for r in runs])
             cells.append(f"{_ms(d)} | {_ms(d / some['shortest_px'][k])}")
         out.append(
@@ -224,23 +230,23 @@ def _table6(rows) -> list[str]:
         return []
     ns = sorted({k[0] for k in g})
     out = ["## Table 6 / Fig. 13: 1–10 robots on the paper map (ours | paper)", ""]
-    for v in VARIANTS:
+    for v in Variant:
         out += [
             f"`{v}`:",
             "",
             "| robots | "
-            + " | ".join(f"steps {a}" for a in ALGS)
+            + " | ".join(f"steps {a}" for a in PAPER_ALGORITHMS)
             + " | "
-            + " | ".join(f"ATTPT {a}" for a in ALGS)
+            + " | ".join(f"ATTPT {a}" for a in PAPER_ALGORITHMS)
             + " | "
-            + " | ".join(f"ATTPD {a}" for a in ALGS)
+            + " | ".join(f"ATTPD {a}" for a in PAPER_ALGORITHMS)
             + " | success |",
-            "|---|" + "---|" * (3 * len(ALGS) + 1),
+            "|---|" + "---|" * (3 * len(PAPER_ALGORITHMS) + 1),
         ]
         for n in ns:
             paper = PAPER_T6.get(n)
             st, at, ad, succ = [], [], [], []
-            for ai, a in enumerate(ALGS):
+            for ai, a in enumerate(PAPER_ALGORITHMS):
                 runs = g.get((n, v, a), [])
                 if not runs:
                     st.append("–"), at.append("–"), ad.append("–")
@@ -276,7 +282,7 @@ def _table6(rows) -> list[str]:
 def _table8(rows) -> list[str]:
     g = defaultdict(list)
     for r in rows:
-        if r["experiment"] == "clutter":
+        if r["experiment"] == Experiment.CLUTTER:
             g[(r["n_obstacles"], r["n_robots"], r["variant"])].append(r)
     if not g:
         return []

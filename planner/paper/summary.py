@@ -7,8 +7,8 @@ from collections import defaultdict
 
 import numpy as np
 
-ALGS = ("ipso-igsa", "ipso", "igsa")
-VARIANTS = ("paper", "geodesic")
+from planner.names import PAPER_ALGORITHMS, Variant
+from planner.paper.experiments import Experiment
 
 
 def by_config(rows, experiment):
@@ -27,11 +27,11 @@ def attpd_of(runs) -> float:
 
 def summarise(rows) -> dict:
     """``summary[variant][algorithm]`` on paper-table1 (the keys the issue names)."""
-    g = by_config(rows, "table1")
+    g = by_config(rows, Experiment.TABLE1)
     out: dict = {}
-    for v in VARIANTS:
+    for v in Variant:
         out[v] = {}
-        for a in ALGS:
+        for a in PAPER_ALGORITHMS:
             runs = g.get((v, a), [])
             if not runs:
                 continue
@@ -52,7 +52,7 @@ def summarise(rows) -> dict:
     return out
 
 
-def by_robot_count(rows, experiment="robots"):
+def by_robot_count(rows, experiment=Experiment.ROBOTS):
     g = defaultdict(list)
     for r in rows:
         if r["experiment"] == experiment:

@@ -1,0 +1,33 @@
+"""The names a planner is chosen by: its algorithm and its fitness variant.
+
+They are what the CLI's options take and what recordings and ``results.csv`` hold, so they
+are :class:`~enum.StrEnum` members: equal to (and printed, hashed and JSON-encoded as)
+their strings. No numpy or numba here: the CLI imports this module to build its options.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+
+
+class Algorithm(StrEnum):
+    """What chooses each robot's next move."""
+
+    IPSO_IGSA = "ipso-igsa"  # the paper's hybrid of improved PSO and improved GSA
+    IPSO = "ipso"  # the hybrid's PSO half alone (C4 = 0)
+    IGSA = "igsa"  # the hybrid's GSA half alone (C3 = 0)
+    PSO = "pso"  # Shi & Eberhart's classic PSO (a reference)
+    GSA = "gsa"  # Rashedi et al.'s GSA (a reference)
+    STRAIGHT = "straight"  # no optimiser: head for the goal (planner.hil.factory)
+
+
+OPTIMISERS = (Algorithm.IPSO_IGSA, Algorithm.IPSO, Algorithm.IGSA, Algorithm.PSO, Algorithm.GSA)
+PAPER_ALGORITHMS = (Algorithm.IPSO_IGSA, Algorithm.IPSO, Algorithm.IGSA)  # the paper compares
+DRIVE_ALGORITHMS = (*PAPER_ALGORITHMS, Algorithm.STRAIGHT)  # khsim drive, run --planner
+
+
+class Variant(StrEnum):
+    """The fitness's goal term."""
+
+    PAPER = "paper"  # straight-line distance to the goal, as published
+    GEODESIC = "geodesic"  # cost-to-go on the visibility graph (exact shortest distance)
