@@ -1,7 +1,7 @@
-"""``khsim paper``'s outputs from the result rows: summary.json, report.md and the figures
-(:mod:`planner.paper.summary`, this module's tables, :mod:`planner.paper.figures`).
+"""``khsim paper``'s outputs from the result rows: summary.json, report.md, figures.
 
-Our numbers sit beside the paper's (Das et al. 2016; :mod:`planner.paper.published`); means are ± one standard deviation over seeds; differences
+Our numbers sit beside the paper's (Das et al. 2016, restated in
+``docs/planner.md``); means are ± one standard deviation over seeds; differences
 between algorithms are tested with the two-sided Mann–Whitney U test (scipy), which
 assumes nothing about the distribution of steps or path ratios.
 """
