@@ -1,4 +1,5 @@
-"""The names a planner is chosen by: its algorithm and its fitness variant.
+"""The names a planner is chosen by (its algorithm, its fitness variant) and the paper
+harness's experiments.
 
 They are what the CLI's options take and what recordings and ``results.csv`` hold, so they
 are :class:`~enum.StrEnum` members: equal to (and printed, hashed and JSON-encoded as)
@@ -31,3 +32,11 @@ class Variant(StrEnum):
 
     PAPER = "paper"  # straight-line distance to the goal, as published
     GEODESIC = "geodesic"  # cost-to-go on the visibility graph (exact shortest distance)
+
+
+class Experiment(StrEnum):
+    """The paper harness's experiments (``khsim paper --experiments``; planner.paper)."""
+
+    TABLE1 = "table1"  # the paper's map, every variant x algorithm: Tables 3-5, Figs. 14-15
+    ROBOTS = "robots"  # the same map with 1-10 robots: Table 6, Fig. 13
+    CLUTTER = "clutter"  # random clutter maps, IPSO-IGSA: Table 8

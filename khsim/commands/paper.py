@@ -13,6 +13,7 @@ import shlex
 import sys
 
 from khsim.errors import KhsimError
+from planner.names import Experiment
 
 HELP = "reproduce the IPSO-IGSA paper's experiments and write a report"
 
@@ -23,8 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--jobs", type=int, default=1, help="parallel worker processes")
     parser.add_argument(
         "--experiments",
-        default="table1,robots,clutter",
-        help="comma-separated subset of table1, robots, clutter",
+        default=",".join(Experiment),
+        help=f"comma-separated subset of {', '.join(Experiment)}",
     )
     parser.add_argument(
         "--robots-runs",
@@ -53,7 +54,7 @@ def main(args: argparse.Namespace) -> int:
     if args.runs < 1 or args.jobs < 1:
         raise KhsimError("--runs and --jobs must be at least 1")
     chosen = [e.strip() for e in args.experiments.split(",") if e.strip()]
-    unknown = sorted(set(chosen) - set(ex.Experiment))
+    unknown = sorted(set(chosen) - set(Experiment))
     if unknown:
         raise KhsimError(f"unknown experiment(s): {', '.join(unknown)}")
     runs = 1 if args.quick else args.runs
@@ -65,11 +66,11 @@ def main(args: argparse.Namespace) -> int:
     robots_runs = 1 if args.quick else (args.robots_runs or runs)
     clutter_runs = 1 if args.quick else (args.clutter_runs or runs)
     jobs = []
-    if ex.Experiment.TABLE1 in chosen:
+    if Experiment.TABLE1 in chosen:
         jobs += ex.table1_jobs(runs)
-    if ex.Experiment.ROBOTS in chosen:
+    if Experiment.ROBOTS in chosen:
         jobs += ex.robots_jobs(robots_runs, (1, 2) if args.quick else range(1, 11))
-    if ex.Experiment.CLUTTER in chosen:
+    if Experiment.CLUTTER in chosen:
         jobs += ex.clutter_jobs(clutter_runs, ((10, 5),) if args.quick else ex.TABLE8_GRID)
     try:
         os.makedirs(args.out, exist_ok=True)
@@ -110,7 +111,5 @@ def _job_key(j) -> tuple:
 
 
 def _key(r: dict) -> tuple:
-    from planner.paper import experiments as ex
-
-    n_obs = r["n_obstacles"] if r["experiment"] == ex.Experiment.CLUTTER else 7
+    n_obs = r["n_obstacles"] if r["experiment"] == Experiment.CLUTTER else 7
     return (r["experiment"], r["variant"], r["algorithm"], r["seed"], r["n_robots"], n_obs)

@@ -25,14 +25,13 @@ import time
 from collections.abc import Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, replace
-from enum import StrEnum
 
 import numpy as np
 
 from khsim.body import BODY_RADIUS_MM
 from khsim.scenario import RobotSpec, Scenario, load_scenario
 from planner.deadlock import EventKind
-from planner.names import PAPER_ALGORITHMS, Algorithm, Variant
+from planner.names import PAPER_ALGORITHMS, Algorithm, Experiment, Variant
 from planner.paper.metrics import run_metrics, shortest_paths
 from planner.step_planner import PlannerConfig, PlanningWorld, StepPlanner
 
@@ -68,14 +67,6 @@ FIELDS = [
     "turns",
     "uttd_px",
 ]
-
-
-class Experiment(StrEnum):
-    """The three experiments (``khsim paper --experiments``); see the module doc."""
-
-    TABLE1 = "table1"
-    ROBOTS = "robots"
-    CLUTTER = "clutter"
 
 
 @dataclass(frozen=True)

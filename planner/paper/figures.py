@@ -7,8 +7,7 @@ import os
 
 import numpy as np
 
-from planner.names import PAPER_ALGORITHMS, Variant
-from planner.paper.experiments import Experiment
+from planner.names import PAPER_ALGORITHMS, Experiment, Variant
 from planner.paper.summary import attpd_of, by_config, by_robot_count
 
 

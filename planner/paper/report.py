@@ -15,8 +15,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from planner.names import PAPER_ALGORITHMS, Algorithm, Variant
-from planner.paper.experiments import Experiment
+from planner.names import PAPER_ALGORITHMS, Algorithm, Experiment, Variant
 from planner.paper.figures import make_figures
 from planner.paper.published import PAPER_T3, PAPER_T4, PAPER_T5, PAPER_T6, PAPER_T8
 from planner.paper.summary import attpd_of, by_config, by_robot_count, summarise

@@ -7,8 +7,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from planner.names import PAPER_ALGORITHMS, Variant
-from planner.paper.experiments import Experiment
+from planner.names import PAPER_ALGORITHMS, Experiment, Variant
 
 
 def by_config(rows, experiment):
