@@ -34,6 +34,10 @@ CLI = ("khsim.cli", "khsim.commands", "khsim.benchmarks")  # the top layer
 BASE = ("khsim.body", "khsim.errors", "khsim.geometry", "khsim.signals", "khsim.argtypes")
 PROTOCOL_FACTS = ("firmware_emu.decisions", "firmware_emu.pacing")  # shared with the HIL
 PLANNER_SIDES = ("planner.hil", "planner.paper")
+SIMULATOR = (
+    *("khsim.scenario", "khsim.clutter", "khsim.world", "khsim.robot", "khsim.calibration"),
+    *("khsim.sensors", "khsim.simulation", "khsim.wander", "khsim._pybullet"),
+)
 
 
 def _within(name: str, prefixes: tuple[str, ...]) -> bool:
@@ -242,3 +246,8 @@ def test_the_paper_harness_is_not_the_hil_client() -> None:
 
 def test_the_emulator_does_not_know_the_planner() -> None:
     assert _violations(_modules(("firmware_emu",)), ("planner",)) == []
+
+
+def test_the_simulator_knows_nothing_above_it() -> None:
+    """The world, robots and sensors import only each other and the base modules."""
+    assert _violations(_modules(SIMULATOR), PACKAGES, allowed=SIMULATOR + BASE) == []
