@@ -30,7 +30,7 @@ ALLOWED_CYCLES = {
     frozenset({"khsim.calibration", "khsim.sensors.ir"}),
 }
 
-CLI = ("khsim.cli", "khsim.commands", "khsim.benchmarks")  # the top layer
+CLI = ("khsim.cli", "khsim.__main__", "khsim.commands", "khsim.benchmarks")  # the top layer
 BASE = ("khsim.body", "khsim.errors", "khsim.geometry", "khsim.signals", "khsim.argtypes")
 PROTOCOL_FACTS = ("firmware_emu.decisions", "firmware_emu.pacing")  # shared with the HIL
 PLANNER_SIDES = ("planner.hil", "planner.paper")
