@@ -30,11 +30,11 @@ import numpy as np
 
 from khsim.body import BODY_RADIUS_MM
 from khsim.scenario import RobotSpec, Scenario, load_scenario
-from planner.metrics import run_metrics, shortest_paths
+from planner.deadlock import EventKind
+from planner.names import PAPER_ALGORITHMS, Algorithm, Experiment, Variant
+from planner.paper.metrics import run_metrics, shortest_paths
 from planner.step_planner import PlannerConfig, PlanningWorld, StepPlanner
 
-ALGORITHMS = ("ipso-igsa", "ipso", "igsa")
-VARIANTS = ("paper", "geodesic")
 PX_MM = BODY_RADIUS_MM / 6.0  # one paper pixel in mm (the paper's 6 px robot is a Khepera II)
 STEP_MM = 2.0 * BODY_RADIUS_MM  # one body diameter per planning step (≈ 12 px)
 EXTRA_SEED = 2016
@@ -71,9 +71,9 @@ FIELDS = [
 
 @dataclass(frozen=True)
 class Job:
-    experiment: str
-    variant: str
-    algorithm: str
+    experiment: Experiment
+    variant: Variant
+    algorithm: Algorithm
     seed: int
     n_robots: int = 6
     n_obstacles: int = 7
@@ -120,14 +120,14 @@ def _extra_robots(base: Scenario, count: int) -> Iterator[RobotSpec]:
 
 def _scenario(job: Job) -> tuple[Scenario, PlanningWorld, object]:
     key = f"{job.experiment}:{job.n_obstacles}:{job.n_robots}:{job.scenario}"
-    if job.experiment == "clutter":
+    if job.experiment == Experiment.CLUTTER:
         key += f":{job.seed}"
     if key not in _CACHE:
-        if job.experiment == "clutter":
+        if job.experiment == Experiment.CLUTTER:
             from khsim.clutter import random_clutter
 
             sc = random_clutter(job.n_obstacles, job.n_robots, job.seed)
-        elif job.experiment == "robots":
+        elif job.experiment == Experiment.ROBOTS:
             sc = paper_map_with(job.n_robots)
         else:
             sc = load_scenario(job.scenario)
@@ -175,8 +175,8 @@ def run_job(job: Job) -> dict:
         "mean_turns": _num(float(m.turns.mean())),
         "total_turns": int(m.turns.sum()),
         "auttd_px": _num(m.auttd * px),
-        "yields": kinds.count("yield"),
-        "subgoals": kinds.count("subgoal"),
+        "yields": kinds.count(EventKind.YIELD),
+        "subgoals": kinds.count(EventKind.SUBGOAL),
         "plan_seconds": _num(seconds),
         "path_px": json.dumps([round(float(x) * px, 3) for x in m.path_length]),
         "shortest_px": json.dumps([round(float(x) * px, 3) for x in sp.upper]),
@@ -193,24 +193,37 @@ def _num(x: float) -> float | str:
 
 # ----------------------------------------------------------------- job lists
 def table1_jobs(runs: int) -> list[Job]:
-    return [Job("table1", v, a, s) for v in VARIANTS for a in ALGORITHMS for s in range(runs)]
+    return [
+        Job(Experiment.TABLE1, v, a, s)
+        for v in Variant
+        for a in PAPER_ALGORITHMS
+        for s in range(runs)
+    ]
 
 
 def robots_jobs(runs: int, counts: Iterable[int] = range(1, 11)) -> list[Job]:
     return [
-        Job("robots", v, a, s, n_robots=n)
+        Job(Experiment.ROBOTS, v, a, s, n_robots=n)
         for n in counts
-        for v in VARIANTS
-        for a in ALGORITHMS
+        for v in Variant
+        for a in PAPER_ALGORITHMS
         for s in range(runs)
     ]
 
 
 def clutter_jobs(runs: int, grid: Iterable[tuple[int, int]] = TABLE8_GRID) -> list[Job]:
     return [
-        Job("clutter", v, "ipso-igsa", s, n_robots=r, n_obstacles=o, scenario="clutter")
+        Job(
+            Experiment.CLUTTER,
+            v,
+            Algorithm.IPSO_IGSA,
+            s,
+            n_robots=r,
+            n_obstacles=o,
+            scenario="clutter",
+        )
         for o, r in grid
-        for v in VARIANTS
+        for v in Variant
         for s in range(runs)
     ]
 
