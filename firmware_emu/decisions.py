@@ -1,8 +1,8 @@
 """Every choice the emulator makes where the sources disagree or are silent.
 
-KHEPERA2.md marks such points [L]; the issue asks for some more decisions. They all live
+The sources (kMatlab, KiKS, clients of real robots) disagree or say nothing. They all live
 here, one constant each, so that matching a different robot or client is a one-line
-change. The readme part (docs/readme-parts/firmware.md) explains each one.
+change. docs/serial-protocol.md explains each one for users.
 """
 
 from __future__ import annotations

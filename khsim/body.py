@@ -1,6 +1,6 @@
 """Khepera II body facts shared by the world, the firmware emulator and the planner.
 
-Sources and the project's decisions are in ``../shared/docs/KHEPERA2.md``.
+Sources and the project's decisions are in ``docs/serial-protocol.md``.
 """
 
 from __future__ import annotations

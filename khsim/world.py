@@ -12,7 +12,7 @@ against vertical walls and other robots are horizontal, so robots never climb ov
 other (measured: with Bullet's cylinder shape, robots driven into each other slid on top
 of one another), and capsule pairs, unlike sphere pairs, get speculative contacts, so fast
 robots stop at each other instead of sinking in for a tick. The visual shape is the real
-70 x 30 mm cylinder. ``docs/readme-parts/world.md`` has the measurements.
+70 x 30 mm cylinder. ``docs/world.md`` has the measurements.
 """
 
 from __future__ import annotations

@@ -59,7 +59,7 @@ from planner.known_map import bumper_sees
 from planner.odometry import Odometry, wrap_angle
 
 BITS_PER_CHAR = 11  # 8N2 serial line: start + 8 data + 2 stop bits
-J_ACC_UNIT_MM_S2 = 3.125  # one J acceleration unit (KHEPERA2.md)
+J_ACC_UNIT_MM_S2 = 3.125  # one J acceleration unit (docs/serial-protocol.md)
 CLOCKS = ("realtime", "virtual")
 # The bumper's envelope. Reach: the front sensors pass their threshold 20-25 mm from a
 # white wall (khsim's calibrated IR model, the real robot's data); 15 mm leaves a margin.

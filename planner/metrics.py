@@ -4,7 +4,7 @@ Per run: steps, per-robot path length, turns, arrival step/time, collisions, min
 separation and clearance, success. Across runs: ATTPN, ATTPD and ATTPT against the exact
 shortest collision-free path of each robot, and AUTTD per step.
 
-Definitions chosen where the paper is loose (documented in the README too):
+Definitions chosen where the paper is loose (documented in docs/planner.md too):
 
 * a *turn* is a heading change of more than ``turn_tol_deg`` (default 5°) between two
   successive non-zero moves (waits do not reset the heading);

@@ -1,7 +1,7 @@
 """``khsim paper``'s outputs from the result rows: summary.json, report.md, figures.
 
 Our numbers sit beside the paper's (Das et al. 2016, restated in
-``shared/docs/PAPER.md``); means are ± one standard deviation over seeds; differences
+``docs/planner.md``); means are ± one standard deviation over seeds; differences
 between algorithms are tested with the two-sided Mann–Whitney U test (scipy), which
 assumes nothing about the distribution of steps or path ratios.
 """
@@ -18,7 +18,7 @@ import numpy as np
 ALGS = ("ipso-igsa", "ipso", "igsa")
 VARIANTS = ("paper", "geodesic")
 
-# The paper's numbers (PAPER.md; Table 8 from the raw text).
+# The paper's numbers (its Tables 3-6 and 8; docs/planner.md cites the paper).
 PAPER_T3 = {  # steps per robot 1-6, then all robots
     "ipso-igsa": [21, 21, 21, 11, 21, 11, 21],
     "ipso": [24, 25, 23, 14, 25, 13, 25],

@@ -79,7 +79,7 @@ def test_response_matches_the_calibration_data_within_the_day_to_day_spread():
 def test_fit_error_is_below_the_day_to_day_spread_for_every_sensor():
     cal = calibration()
     assert np.all(cal.fit_rms < cal.day_std)
-    assert np.all(cal.fit_rms < 8.0)  # reading units; the README table states the values
+    assert np.all(cal.fit_rms < 8.0)  # reading units; docs/world.md states the values
     assert 2.0 < cal.noise_std < 15.0
     model = cal.wall_reading(np.arange(10) * 10.0)
     assert np.all(model <= 1020.0) and np.all(np.diff(model, axis=1) <= 0)  # falls with distance

@@ -12,7 +12,7 @@ is the same instant in nanoseconds, so recordings of a deterministic run are ide
 apart from the explicitly wall-clock fields (``t_wall``, the ``started_utc`` metadata).
 
 The topic table :data:`TOPICS` is the single source of truth for topic names, schema
-names and default rates; ``docs/readme-parts/recording.md`` documents it for users.
+names and default rates; ``docs/recording.md`` documents it for users.
 """
 
 from __future__ import annotations
@@ -300,7 +300,7 @@ class Topic:
 
     name: str
     schema: JSON
-    rate: str  # for the README: "50 Hz", "once at start", "per exchange", ...
+    rate: str  # for the docs: "50 Hz", "once at start", "per exchange", ...
 
     @property
     def schema_name(self) -> str:
