@@ -185,7 +185,9 @@ def test_silence_is_a_timeout_after_the_retries(scripted: Callable) -> None:
 )
 def test_garbled_replies_are_retried_then_raised(scripted: Callable, bad: bytes) -> None:
     robot = scripted(lambda line: bad)
-    with Khepera(robot.port, timeout=0.2, retries=2) as k, pytest.raises(KheperaGarbled):
+    # a garbled reply returns at once: the long timeout only keeps a starved robot thread
+    # (a loaded machine) from turning the garbled reply into a timeout
+    with Khepera(robot.port, timeout=5.0, retries=2) as k, pytest.raises(KheperaGarbled):
         k.read_position()
     assert bytes(robot.received).count(b"H\r") == 2
 
