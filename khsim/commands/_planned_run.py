@@ -11,7 +11,7 @@ from typing import Any
 
 from khsim.commands._planner_options import add_planner_arguments, names
 from khsim.commands._record_options import recording_for
-from khsim.commands._run_report import StepPrinter, print_summary
+from khsim.commands._run_report import StepPrinter, exit_status, print_summary
 from planner.names import DRIVE_ALGORITHMS
 
 
@@ -70,6 +70,4 @@ def main(args: argparse.Namespace) -> int:
     print_summary(run.summary(), as_json, header=header)
     if sessions and sessions[0] is not None and not as_json:
         print(sessions[0].describe())
-    if run.result.interrupted:
-        return 130
-    return 0 if run.result.success else 1
+    return exit_status(run.result)

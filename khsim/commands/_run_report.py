@@ -83,3 +83,22 @@ def print_summary(summary: dict[str, Any], as_json: bool, header: str = "") -> N
 def _num(v: Any) -> float | None:
     f = float(v)
     return round(f, 4) if math.isfinite(f) else None
+
+
+EXIT_NOT_ALL_AT_GOAL = 1
+EXIT_LINK_LOST = 3
+EXIT_INTERRUPTED = 130
+
+
+def exit_status(result: Any) -> int:
+    """0 all robots at their goals; 1 not all (steps ran out, stalled); 3 a link was lost
+    or stopped answering (the others were sent ``D,0,0``); 130 interrupted."""
+    if result.interrupted:
+        return EXIT_INTERRUPTED
+    if result.link_lost is not None:
+        print(
+            f"khsim: error: {result.link_lost.describe()}; the other robots were sent D,0,0",
+            file=sys.stderr,
+        )
+        return EXIT_LINK_LOST
+    return 0 if result.success else EXIT_NOT_ALL_AT_GOAL

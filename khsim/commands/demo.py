@@ -67,7 +67,7 @@ def main(args: argparse.Namespace) -> int:
     from firmware_emu.pacing import check_baud
     from khsim.argtypes import parse_size
     from khsim.commands._record_options import free_path
-    from khsim.commands._run_report import print_summary
+    from khsim.commands._run_report import exit_status, print_summary
     from khsim.errors import KhsimError
     from khsim.planned_run import run_planned
     from khsim.recording.reader import open_recording
@@ -136,9 +136,7 @@ def main(args: argparse.Namespace) -> int:
     print_summary(summary, args.json, header=f"{scenario.name}: {run.sim_time:.1f} s simulated")
     if not args.json:
         print(f"recording: {mcap_path}\nvideo:     {video_path}\nstills:    {out / 'stills'}/")
-    if run.result.interrupted:
-        return 130
-    return 0 if run.result.success else 1
+    return exit_status(run.result)
 
 
 def check_demo_outputs(out: Path, scenario_name: str, overwrite: bool) -> list[Path]:

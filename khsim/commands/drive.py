@@ -7,8 +7,10 @@ there) and the goals; ports map to the scenario's robots in order.
 
 Prints one short line per planning step and a summary (``--json``: one JSON object per
 line, ``{"event": "step", ...}`` then ``{"event": "summary", ...}``). Exit status 0 when
-every robot reached its goal, 1 when not, 130 when interrupted (Ctrl-C stops every robot
-with ``D,0,0`` first).
+every robot reached its goal, 1 when not, 3 when a robot's link was lost or stopped
+answering (the other robots are sent ``D,0,0``, the recording is finalised with status
+``link lost: ...``, and one ``khsim: error:`` line names the robot and its port), 130 when
+interrupted (Ctrl-C stops every robot with ``D,0,0`` first).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from typing import Any
 
 from khsim import argtypes
 from khsim.commands._planner_options import add_planner_arguments
-from khsim.commands._run_report import StepPrinter, print_summary
+from khsim.commands._run_report import StepPrinter, exit_status, print_summary
 from khsim.errors import KhsimError
 
 HELP = "plan with IPSO-IGSA and drive robots to their goals over serial links"
@@ -107,10 +109,10 @@ def main(args: argparse.Namespace) -> int:
         result = executive.run()
         if hook is not None:
             hook.finish(result.summary())
+            if result.link_lost is not None:
+                hook.recorder.close(f"link lost: {result.link_lost.describe()}")
     print_summary(result.summary(), args.json, header=f"{scenario.name}, {args.algorithm}")
-    if result.interrupted:
-        return 130
-    return 0 if result.success else 1
+    return exit_status(result)
 
 
 @contextlib.contextmanager

@@ -56,10 +56,11 @@ from khsim.body import (
 from khsim.errors import KhsimError
 from khsim.signals import deferred_interrupts
 from planner.geometry import swept_distance
+from planner.hil.khepera import KheperaLinkFailure
 from planner.hil.known_map import bumper_sees
 from planner.hil.motion import bumper_speed, profile_seconds, synchronised_profiles
 from planner.hil.odometry import Odometry, wrap_angle
-from planner.hil.result import ExecutionResult, RobotReport
+from planner.hil.result import ExecutionResult, LinkLoss, RobotReport
 
 CLOCKS = ("realtime", "virtual")
 
@@ -215,6 +216,10 @@ class Executive:
         except KeyboardInterrupt:
             self.stop_all()
             return self.result(interrupted=True)
+        except KheperaLinkFailure as err:  # a robot vanished or went mute: stop the others
+            lost = self._robot_of(err)
+            self.stop_all(skip=lost)
+            return self.result(link_lost=LinkLoss(lost, err.port, str(err)))
         except BaseException:
             self.stop_all()  # a link or planner failure: leave no robot driving
             raise
@@ -233,7 +238,14 @@ class Executive:
             report.path_length_mm += float(np.hypot(*(b - a)))
         self.trajectory.append(after)
 
-    def result(self, interrupted: bool = False) -> ExecutionResult:
+    def _robot_of(self, err: KheperaLinkFailure) -> int | None:
+        """Which robot's link failed (by the port the driver names)."""
+        ports = [getattr(r, "port_name", None) for r in self.robots]
+        return ports.index(err.port) if err.port in ports else None
+
+    def result(
+        self, interrupted: bool = False, link_lost: LinkLoss | None = None
+    ) -> ExecutionResult:
         """The run so far as an :class:`ExecutionResult`."""
         positions = self.positions()
         at_goal = [bool(b) for b in np.asarray(self.planner.at_goal(positions))]
@@ -241,7 +253,7 @@ class Executive:
             report.final_pose = odo.pose
         return ExecutionResult(
             steps=self.steps,
-            success=all(at_goal) and not interrupted,
+            success=all(at_goal) and not interrupted and link_lost is None,
             at_goal=at_goal,
             robots=self.reports,
             trajectory=list(self.trajectory),
@@ -251,11 +263,14 @@ class Executive:
             line_time_s=self.pacer.line_time,
             interrupted=interrupted,
             stalled=self.stalled,
+            link_lost=link_lost,
         )
 
-    def stop_all(self) -> None:
-        """``D,0,0`` to every robot, ignoring robots that do not answer."""
+    def stop_all(self, skip: int | None = None) -> None:
+        """``D,0,0`` to every robot (but ``skip``), ignoring robots that do not answer."""
         for i in range(len(self.robots)):
+            if i == skip:
+                continue
             with contextlib.suppress(Exception):  # stopping the others matters more
                 self._stop(i)
 

@@ -24,6 +24,8 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
+from serial import SerialException
+
 from firmware_emu import decisions as bios  # the BIOS's argument ranges: one source
 from khsim.body import MM_PER_PULSE, SPEED_UNIT_MM_S
 from khsim.errors import KhsimError
@@ -46,8 +48,26 @@ class KheperaErrorReply(KheperaError):
         super().__init__(f"robot refused {command!r}: {reply!r}")
 
 
-class KheperaTimeout(KheperaError):
-    """No complete reply line in time, after every retry."""
+class KheperaLinkFailure(KheperaError):
+    """The link to a robot is gone or mute; ``port`` names it."""
+
+    port: str = ""
+
+
+class KheperaTimeout(KheperaLinkFailure):
+    """No complete reply line in time, after every retry: the link stopped answering."""
+
+    def __init__(self, message: str, port: str = "") -> None:
+        super().__init__(message)
+        self.port = port
+
+
+class KheperaLinkLost(KheperaLinkFailure):
+    """The port itself failed (the far end vanished, the USB adapter was pulled)."""
+
+    def __init__(self, port: str, err: BaseException) -> None:
+        super().__init__(f"lost the link to {port}: {err}")
+        self.port = port
 
 
 class KheperaGarbled(KheperaError):
@@ -158,6 +178,12 @@ class Khepera:
     # -- plumbing ------------------------------------------------------------------------
     def flush_line(self) -> None:
         """End any half line left in the robot by a bare CR, and discard its answer."""
+        try:
+            self._flush_line()
+        except (OSError, SerialException) as err:
+            raise KheperaLinkLost(self.port_name, err) from None
+
+    def _flush_line(self) -> None:
         self._ser.write(EOL)
         deadline = time.monotonic() + min(self.timeout, 0.1)
         saved = self._ser.timeout
@@ -174,18 +200,15 @@ class Khepera:
         """Send one command line, return the checked reply's fields (see ``parse_reply``)."""
         last: KheperaError | None = None
         for _ in range(self.retries):
-            self._ser.reset_input_buffer()
-            self._ser.write(command + EOL)
-            if self.on_exchange is not None:
-                self.on_exchange("rx", command + EOL, time.monotonic())
-            raw = self._ser.read_until(b"\n", MAX_REPLY_BYTES)
+            raw = self._send_and_read(command)
             if self.on_exchange is not None and raw:
                 self.on_exchange("tx", raw, time.monotonic())
             if not raw.endswith(b"\n"):
                 self.failures += 1
                 last = KheperaTimeout(
                     f"no reply to {command!r} from {self.port_name} within {self.timeout} s"
-                    + (f" (got {raw!r})" if raw else "")
+                    + (f" (got {raw!r})" if raw else ""),
+                    self.port_name,
                 )
                 continue
             try:
@@ -198,6 +221,18 @@ class Khepera:
             return values
         assert last is not None
         raise last
+
+    def _send_and_read(self, command: bytes) -> bytes:
+        """One attempt: clear stale input, send the line, read one reply line (or what
+        came before the timeout); a failing port raises :class:`KheperaLinkLost`."""
+        try:
+            self._ser.reset_input_buffer()
+            self._ser.write(command + EOL)
+            if self.on_exchange is not None:
+                self.on_exchange("rx", command + EOL, time.monotonic())
+            return self._ser.read_until(b"\n", MAX_REPLY_BYTES)
+        except (OSError, SerialException) as err:
+            raise KheperaLinkLost(self.port_name, err) from None
 
     def _cmd(self, letter: str, *args: int, fields: int = 0) -> list[int]:
         return self.exchange(encode_command(letter, *args), fields)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,6 +31,18 @@ class RobotReport:
         return math.hypot(self.final_pose[0] - self.goal[0], self.final_pose[1] - self.goal[1])
 
 
+class LinkLoss(NamedTuple):
+    """Why a run ended early: robot ``robot``'s link (``port``) failed; ``reason`` says how."""
+
+    robot: int | None
+    port: str
+    reason: str
+
+    def describe(self) -> str:
+        who = "a robot" if self.robot is None else f"robot {self.robot}"
+        return f"{who} ({self.port}): {self.reason}"
+
+
 @dataclass
 class ExecutionResult:
     """What a run did: steps, success, per-robot reports, and the link's cost."""
@@ -46,6 +58,7 @@ class ExecutionResult:
     line_time_s: float = 0.0  # summed wire time of every exchange (8N2 at config.baud)
     interrupted: bool = False
     stalled: bool = False  # ended early: no robot moved for ``max_idle_steps`` steps
+    link_lost: LinkLoss | None = None  # ended early: a link failed; the others were stopped
 
     @property
     def safety_stops(self) -> int:
@@ -58,6 +71,7 @@ class ExecutionResult:
             "success": self.success,
             "interrupted": self.interrupted,
             "stalled": self.stalled,
+            "link_lost": None if self.link_lost is None else self.link_lost.describe(),
             "at_goal": self.at_goal,
             "final_positions": [
                 [round(r.final_pose[0], 2), round(r.final_pose[1], 2)] for r in self.robots
