@@ -4,9 +4,11 @@ An event is a log record on the ``khsim.events`` logger (INFO and above pass) ca
 ``event`` (its kind), ``robot`` and optionally ``t_sim``. A running publisher
 (:mod:`khsim.recording.publisher`) turns each into a ``/log`` line named
 ``khsim.event.<kind>`` — in the MCAP file and in every live view alike; with no publisher
-an event costs one logging call. Kinds used: ``goal_reached``, ``yield``, ``sub_goal``,
-``safety_stop``, ``client_connected``, ``client_disconnected``, ``protocol_error``,
-``paused``, ``resumed``, ``stepped``, ``speedup``, ``teleport``, ``drive``.
+an event costs one logging call. Kinds used: from the executive ``goal_reached``,
+``safety_stop``; from the planner's deadlock rules ``yield``, ``release``, ``subgoal``,
+``subgoal-done``, ``final``; from the emulator server ``client_connected``,
+``client_disconnected``, ``protocol_error``, ``paused``, ``resumed``, ``stepped``,
+``speedup``, ``teleport``, ``drive``.
 """
 
 from __future__ import annotations

@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from khsim import events
 from planner.geometry import norm2, point_segment_distance
 from planner.names import Variant
 
@@ -57,6 +58,15 @@ class EventKind(StrEnum):
     SUBGOAL = "subgoal"
     SUBGOAL_DONE = "subgoal-done"  # the goal is in plain sight again
     FINAL = "final"
+
+
+_EVENT_TEXT = {
+    EventKind.YIELD: "makes way for robot {other}",
+    EventKind.RELEASE: "stops making way for robot {other}",
+    EventKind.SUBGOAL: "follows sub-goals",
+    EventKind.SUBGOAL_DONE: "sees its goal again",
+    EventKind.FINAL: "takes the final step",
+}
 
 
 @dataclass
@@ -127,13 +137,13 @@ class DeadlockResolution:
             # Stalled within a step of the goal (F2 holds back a robot whose goal is a few
             # mm from an obstacle): from now on it takes the step onto the goal when feasible.
             rb.mode = Mode.FINAL
-            self.events.append(Event(self.step_index, i, EventKind.FINAL))
+            self._note(Event(self.step_index, i, EventKind.FINAL))
             return
         j = self._blocker(i)
         if j < 0:
             if rb.mode == Mode.NORMAL:
                 rb.mode = Mode.SUBGOAL
-                self.events.append(Event(self.step_index, i, EventKind.SUBGOAL))
+                self._note(Event(self.step_index, i, EventKind.SUBGOAL))
             return
         rj = self.robots[j]
         patience = 3 * self.cfg.stuck_window
@@ -142,7 +152,7 @@ class DeadlockResolution:
                 # j makes way and i still stalls: the greedy goal term holds it against an
                 # obstacle (j only happened to be near), so i follows sub-goals.
                 rb.mode = Mode.SUBGOAL
-                self.events.append(Event(self.step_index, i, EventKind.SUBGOAL))
+                self._note(Event(self.step_index, i, EventKind.SUBGOAL))
                 return
             if rj.yield_steps < patience:
                 return  # j is already making way
@@ -159,12 +169,19 @@ class DeadlockResolution:
         else:
             self._start_yield(i, j)
 
+    def _note(self, event: Event) -> None:
+        """Keep ``event`` (``PlanResult.events``) and report it (``khsim.events``)."""
+        self.events.append(event)
+        text = _EVENT_TEXT[event.kind].format(other=event.other)
+        text += f" at planning step {event.step}"
+        events.emit(str(event.kind), text, robot=event.robot)
+
     def _release(self, i: int) -> None:
         rb = self.robots[i]
         q = rb.yield_to
         rb.mode, rb.target, rb.yield_to = Mode.NORMAL, None, -1
         rb.d_cache, rb.history = None, []
-        self.events.append(Event(self.step_index, i, EventKind.RELEASE, q))
+        self._note(Event(self.step_index, i, EventKind.RELEASE, q))
 
     def _start_yield(self, y: int, q: int) -> None:
         """Robot y makes way for robot q: go to the nearest point off q's shortest path."""
@@ -211,7 +228,7 @@ class DeadlockResolution:
         rb.yield_steps = rb.yield_steps if again else 0
         rb.yield_min_dist = np.inf
         rb.d_cache, rb.history = None, []
-        self.events.append(Event(self.step_index, y, EventKind.YIELD, q))
+        self._note(Event(self.step_index, y, EventKind.YIELD, q))
 
     def _update_modes(self) -> None:
         r = self.cfg.radius
@@ -220,7 +237,7 @@ class DeadlockResolution:
                 if norm2(self._subgoal(i) - rb.goal) < 1e-9:
                     rb.mode = Mode.NORMAL
                     rb.history = []
-                    self.events.append(Event(self.step_index, i, EventKind.SUBGOAL_DONE))
+                    self._note(Event(self.step_index, i, EventKind.SUBGOAL_DONE))
             elif rb.mode == Mode.YIELD:
                 q = rb.yield_to
                 rb.yield_steps += 1

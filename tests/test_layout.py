@@ -31,7 +31,14 @@ ALLOWED_CYCLES = {
 }
 
 CLI = ("khsim.cli", "khsim.__main__", "khsim.commands", "khsim.benchmarks")  # the top layer
-BASE = ("khsim.body", "khsim.errors", "khsim.geometry", "khsim.signals", "khsim.argtypes")
+BASE = (
+    "khsim.body",
+    "khsim.errors",
+    "khsim.events",
+    "khsim.geometry",
+    "khsim.signals",
+    "khsim.argtypes",
+)
 PROTOCOL_FACTS = ("firmware_emu.decisions", "firmware_emu.pacing")  # shared with the HIL
 PLANNER_SIDES = ("planner.hil", "planner.paper")
 SIMULATOR = (

@@ -57,6 +57,15 @@ def test_run_planner_fast_records_serial_steps_and_metrics(
     metrics = [r.data for r in open_recording(out).messages(["/metrics"])]
     assert metrics[0]["summary"]["success"] is True
     assert metrics[0]["summary"]["true_robot_contacts"] == 0
+    events = [
+        (m.data["name"], m.data["message"], m.t)
+        for m in open_recording(out).messages(["/log"])
+        if m.data["name"].startswith("khsim.event.")
+    ]
+    arrivals = sorted(msg.split(":")[0] for name, msg, _ in events if name.endswith("goal_reached"))
+    assert arrivals == ["robot 0", "robot 1"]  # each robot once, as it reaches its goal
+    assert [n for n, _, _ in events][:2] == ["khsim.event.client_connected"] * 2
+    assert all(t > 0 for n, _, t in events if n.endswith("goal_reached"))
 
 
 def test_drive_record_holds_both_directions_of_every_link(

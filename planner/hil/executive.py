@@ -48,6 +48,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from firmware_emu.pacing import wire_time
+from khsim import events
 from khsim.body import (
     MM_PER_PULSE,
     SENSE_DT,
@@ -191,6 +192,7 @@ class Executive:
         self.min_separation = math.inf
         self.steps = 0
         self.stalled = False  # the run ended because nothing moved for max_idle_steps
+        self._arrived: set[int] = set()  # robots reported at their goal (events)
 
     # -- the run ---------------------------------------------------------------------------
     def run(self) -> ExecutionResult:
@@ -200,7 +202,9 @@ class Executive:
             self._setup()
             for step in range(1, self.config.max_steps + 1):
                 positions = self.positions()
-                if bool(np.all(self.planner.at_goal(positions))):
+                at_goal = np.asarray(self.planner.at_goal(positions), dtype=bool)
+                self._report_arrivals(at_goal)
+                if bool(np.all(at_goal)):
                     break
                 self.steps = step
                 with deferred_interrupts():  # Ctrl-C lands between steps, not in a kernel
@@ -238,6 +242,13 @@ class Executive:
             report.path_length_mm += float(np.hypot(*(b - a)))
         self.trajectory.append(after)
 
+    def _report_arrivals(self, at_goal: NDArray[np.bool_]) -> None:
+        """A ``goal_reached`` event for each robot at its goal for the first time."""
+        for i in np.flatnonzero(at_goal):
+            if int(i) not in self._arrived:
+                self._arrived.add(int(i))
+                events.emit("goal_reached", f"reached its goal after {self.steps} steps", int(i))
+
     def _robot_of(self, err: KheperaLinkFailure) -> int | None:
         """Which robot's link failed (by the port the driver names)."""
         ports = [getattr(r, "port_name", None) for r in self.robots]
@@ -249,6 +260,7 @@ class Executive:
         """The run so far as an :class:`ExecutionResult`."""
         positions = self.positions()
         at_goal = [bool(b) for b in np.asarray(self.planner.at_goal(positions))]
+        self._report_arrivals(np.asarray(at_goal, dtype=bool))
         for report, odo in zip(self.reports, self.odometry, strict=True):
             report.final_pose = odo.pose
         return ExecutionResult(
@@ -429,6 +441,7 @@ class Executive:
                     if self._blocked(i):
                         self._stop(i)
                         self.reports[i].safety_stops += 1
+                        events.emit("safety_stop", "stopped: something unmapped ahead", i)
                         self.reports[i].blocked = True
                         m.stopping = True
                         continue
