@@ -5,8 +5,9 @@ Cases (paper-table1, 6 robots, 9600 baud, virtual clock, IPSO-IGSA geodesic, see
 * ``inproc``: ``khsim run --planner --fast``: world + emulators + executive in one
   process, in-process links;
 * ``pty``: the same over real ptys;
-* ``serve-threads``: ``khsim serve --clock virtual`` in a subprocess, one pyserial client
-  thread per robot in this process, each looping ``D`` / ``N`` / ``H`` (a wander).
+* ``serve-threads``: ``khsim serve --clock virtual`` in a subprocess, one client thread
+  per robot in this process (the project's pyserial driver, ``planner.hil.Khepera``), each
+  looping ``D`` / ``N`` / ``H`` (a wander).
 
 For each: ``wall_s`` (the run, process start-up and imports excluded), ``realtime_factor``
 (simulated / wall seconds), ``compute_s`` (the same run's work done alone: a fresh world
@@ -174,7 +175,7 @@ def _serve_case(seed: int, rounds: int) -> dict:
 
 def _serve_run(seed: int, rounds: int, record: Path | None) -> tuple[float, float, int]:
     """(wall s, simulated s, exchanges) of a ``khsim serve`` driven by one thread per robot."""
-    import serial
+    from planner.hil import Khepera
 
     cmd = [sys.executable, "-m", "khsim.cli", "serve", SCENARIO, "--clock", "virtual"]
     cmd += ["--baud", str(BAUD), "--seed", str(seed), "--json"]
@@ -183,7 +184,7 @@ def _serve_run(seed: int, rounds: int, record: Path | None) -> tuple[float, floa
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         ports = _ports(proc)
-        links = [serial.Serial(p, BAUD, timeout=10) for p in ports]
+        links = [Khepera(p, baud=BAUD, timeout=10.0) for p in ports]
         threads = [
             threading.Thread(target=_wander, args=(link, i, rounds)) for i, link in enumerate(links)
         ]
@@ -220,22 +221,17 @@ def _ports(proc: subprocess.Popen) -> list[str]:
             return ports
 
 
-def _wander(link: Any, robot: int, rounds: int) -> None:
+def _wander(robot: Any, index: int, rounds: int) -> None:
     """A fixed client loop: every 10th round new wheel speeds, else read IR and counters."""
     for r in range(rounds):
         if r % 10 == 0:
-            turn = ((r // 10 + robot) % 5 - 2) * 2
-            _ask(link, f"D,{8 + turn},{8 - turn}")
-        _ask(link, "N" if r % 2 else "H")
-    _ask(link, "D,0,0")
-
-
-def _ask(link: Any, command: str) -> bytes:
-    link.write(command.encode() + b"\r")
-    reply = link.readline()
-    if not reply.endswith(b"\r\n"):
-        raise RuntimeError(f"no reply to {command!r} (got {reply!r})")
-    return reply
+            turn = ((r // 10 + index) % 5 - 2) * 2
+            robot.set_speed(8 + turn, 8 - turn)
+        if r % 2:
+            robot.read_proximity()
+        else:
+            robot.read_position()
+    robot.set_speed(0, 0)
 
 
 def _recorded_rx(rec: Any) -> list[tuple[float, int, bytes]]:

@@ -230,9 +230,26 @@ class Khepera:
             self._ser.write(command + EOL)
             if self.on_exchange is not None:
                 self.on_exchange("rx", command + EOL, time.monotonic())
-            return self._ser.read_until(b"\n", MAX_REPLY_BYTES)
+            return self._read_line()
         except (OSError, SerialException) as err:
             raise KheperaLinkLost(self.port_name, err) from None
+
+    def _read_line(self) -> bytes:
+        """One reply line, read in as few calls as the port allows: the first byte (waiting
+        up to the timeout), then whatever has arrived, until LF (pyserial's ``read_until``
+        reads a byte per call: two system calls per byte). Bytes after the LF are stale by
+        the next command, which clears the input anyway."""
+        ser = self._ser
+        buf = ser.read(1)
+        deadline = time.monotonic() + (self.timeout or 0.0)
+        while buf and not buf.endswith(b"\n") and len(buf) < MAX_REPLY_BYTES:
+            more = ser.read(min(max(1, ser.in_waiting), MAX_REPLY_BYTES - len(buf)))
+            if not more or (b"\n" not in more and time.monotonic() > deadline):
+                buf += more
+                break
+            buf += more
+        end = buf.find(b"\n")
+        return buf if end < 0 else buf[: end + 1]
 
     def _cmd(self, letter: str, *args: int, fields: int = 0) -> list[int]:
         return self.exchange(encode_command(letter, *args), fields)
