@@ -31,19 +31,33 @@ import time
 from pathlib import Path
 from typing import Any
 
+from khsim import argtypes
+
 HELP = "virtual-clock HIL runs (in-process, ptys, khsim serve) against their own compute"
 SCENARIO = "paper-table1"
 BAUD = 9600
 
 
+CASES = ("inproc", "pty", "serve-threads")
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--rounds", type=int, default=300, help="serve-threads: rounds per robot")
+    parser.add_argument("--seed", type=argtypes.seed, default=1)
+    parser.add_argument(
+        "--rounds", type=argtypes.positive_int, default=300, help="serve-threads: rounds per robot"
+    )
+    parser.add_argument(
+        "--cases", nargs="+", choices=CASES, default=list(CASES), help="cases to run (all)"
+    )
 
 
 def main(args: argparse.Namespace) -> int:
-    rows = [_planned_case("inproc", args.seed), _planned_case("pty", args.seed)]
-    rows.append(_serve_case(args.seed, args.rounds))
+    rows = []
+    for case in args.cases:
+        if case == "serve-threads":
+            rows.append(_serve_case(args.seed, args.rounds))
+        else:
+            rows.append(_planned_case(case, args.seed))
     for row in rows:
         if args.json:
             print(json.dumps(row))
