@@ -1,0 +1,131 @@
+"""Where scenarios come from: files, built-in names, random-clutter names and dicts.
+
+:func:`load_scenario` resolves a source, reads it, and runs it through
+:mod:`khsim.scenario.parse` (keys and values), :mod:`khsim.scenario.validate`
+(geometry) and :func:`khsim.scenario.parse.apply_scale` (to millimetres).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import tomllib
+from collections.abc import Mapping
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from khsim.errors import ScenarioError
+from khsim.scenario.clutter import random_clutter
+from khsim.scenario.model import Scenario
+from khsim.scenario.parse import apply_scale, parse_mapping
+from khsim.scenario.validate import validate
+from khsim.scenario.write import scenario_to_toml
+
+CLUTTER_NAME = re.compile(r"^clutter-(\d+)x(\d+)(?:-s(\d+))?$")
+CLUTTER_PATTERN = "clutter-<OBSTACLES>x<ROBOTS>[-s<SEED>]"
+MAX_CLUTTER_OBSTACLES = 2000  # by name; placement slows down steeply beyond this
+MAX_CLUTTER_ROBOTS = 20000
+
+
+def load_scenario(source: str | os.PathLike | Mapping[str, Any]) -> Scenario:
+    """Load and validate a scenario.
+
+    ``source`` is a path to a ``.toml`` file, a built-in name (see
+    :func:`list_builtin_scenarios`; random clutter is ``clutter-<O>x<R>[-s<SEED>]``, e.g.
+    ``clutter-20x10-s3`` = 20 obstacles, 10 robots, seed 3), or a dict shaped like the
+    TOML. Raises :class:`ScenarioError` (``file: field: reason``) for any problem.
+    """
+    if isinstance(source, Mapping):
+        scenario = parse_scenario(source, "<dict>", default_name="scenario")
+        return dataclasses.replace(scenario, text=scenario_to_toml(scenario))
+    if isinstance(source, os.PathLike) or os.path.exists(str(source)):
+        return _load_file(Path(source), str(source))
+    name = str(source)
+    match = CLUTTER_NAME.match(name)
+    if match:
+        return _clutter(name, int(match[1]), int(match[2]), int(match[3] or 0))
+    builtin = _builtin_files().get(name)
+    if builtin is not None:
+        return _load_text(builtin.read_text(encoding="utf-8"), f"builtin:{name}", name)
+    if name.endswith(".toml") or os.sep in name or "/" in name:
+        raise ScenarioError(name, "file", "no such file")
+    known = ", ".join([n for n, _ in list_builtin_scenarios()])
+    raise ScenarioError(name, "name", f"not a file or a built-in scenario (built-ins: {known})")
+
+
+def list_builtin_scenarios() -> list[tuple[str, str]]:
+    """``(name, one-line description)`` of every built-in, the clutter pattern last."""
+    out = []
+    for name, path in sorted(_builtin_files().items()):
+        try:
+            desc = str(tomllib.loads(path.read_text(encoding="utf-8")).get("description", ""))
+        except (OSError, tomllib.TOMLDecodeError):
+            desc = "(unreadable)"
+        out.append((name, desc))
+    out.append(
+        (
+            CLUTTER_PATTERN,
+            "seeded random clutter: e.g. clutter-20x10-s3 = 20 convex/concave obstacles, "
+            "10 robots, seed 3; feasible starts and goals, arena sized for the robot count",
+        )
+    )
+    return out
+
+
+def parse_scenario(
+    raw: Mapping[str, Any], source: str, default_name: str = "scenario", text: str | None = None
+) -> Scenario:
+    """Check a TOML-shaped mapping, validate it and return it in millimetres."""
+    unscaled = parse_mapping(raw, source, default_name)
+    validate(unscaled, source, mm_per_unit=unscaled.scale)
+    return dataclasses.replace(apply_scale(unscaled), source=source, text=text)
+
+
+def _clutter(name: str, n_obstacles: int, n_robots: int, seed: int) -> Scenario:
+    if n_obstacles > MAX_CLUTTER_OBSTACLES or n_robots > MAX_CLUTTER_ROBOTS:
+        raise ScenarioError(
+            name,
+            "name",
+            f"at most {MAX_CLUTTER_OBSTACLES} obstacles and {MAX_CLUTTER_ROBOTS} robots "
+            "in random clutter",
+        )
+    return random_clutter(n_obstacles, n_robots, seed)
+
+
+def _builtin_files() -> dict[str, Any]:
+    folder = resources.files("khsim") / "scenarios"
+    return {
+        p.name[: -len(".toml")]: p
+        for p in folder.iterdir()
+        if p.name.endswith(".toml") and p.is_file()
+    }
+
+
+def _load_file(path: Path, label: str) -> Scenario:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(label, "file", "no such file") from None
+    except IsADirectoryError:
+        raise ScenarioError(label, "file", "is a directory, not a TOML file") from None
+    except UnicodeDecodeError as err:
+        raise ScenarioError(label, "file", f"not UTF-8 text ({err.reason})") from None
+    except OSError as err:
+        raise ScenarioError(label, "file", err.strerror or str(err)) from None
+    return _load_text(text, label, path.stem)
+
+
+def _load_text(text: str, label: str, default_name: str) -> Scenario:
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        msg = str(err)
+        m = re.search(r"\(at line (\d+), column (\d+)\)", msg)
+        where = f"line {m[1]}" if m else "end of file" if "end of document" in msg else "toml"
+        reason = re.sub(r"\s*\(at (line \d+, column \d+|end of document)\)", "", msg)
+        if m:
+            reason += f" (column {m[2]})"
+        raise ScenarioError(label, where, f"TOML syntax error: {reason}") from None
+    return parse_scenario(raw, label, default_name, text=text)

@@ -1,0 +1,48 @@
+"""The scenario data model: the table, its obstacles, robots, goals and lights.
+
+All coordinates are millimetres (a file's ``scale`` has been applied by the loader),
+origin at the table's lower-left corner, x right, y up; ``heading_deg`` is degrees
+counter-clockwise from +x. These are plain frozen dataclasses: nothing here reads,
+writes or checks a file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+Point = tuple[float, float]
+
+DEFAULT_OBSTACLE_HEIGHT_MM = 50.0
+DEFAULT_LIGHT_HEIGHT_MM = 50.0
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    polygon: tuple[Point, ...]  # simple polygon, counter-clockwise, not closed (last != first)
+    height: float = DEFAULT_OBSTACLE_HEIGHT_MM  # mm
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    start: tuple[float, float, float]  # x_mm, y_mm, heading_deg
+    goal: Point | None = None
+
+
+@dataclass(frozen=True)
+class Light:
+    position: Point
+    height: float = DEFAULT_LIGHT_HEIGHT_MM  # mm above the table
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    width: float  # mm, x extent of the walled table
+    height: float  # mm, y extent
+    obstacles: tuple[Obstacle, ...] = ()
+    robots: tuple[RobotSpec, ...] = ()
+    lights: tuple[Light, ...] = ()
+    scale: float = 1.0  # the file's scale (already applied to every coordinate above)
+    source: str = "<dict>"  # path, "builtin:NAME" or "<dict>"
+    text: str | None = field(default=None, compare=False)  # original TOML text, if any
+    description: str = ""  # one line, from the file's optional `description`

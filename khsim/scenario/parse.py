@@ -1,0 +1,212 @@
+"""From a TOML-shaped mapping to a :class:`Scenario`: keys, types and per-value checks.
+
+:func:`parse_mapping` checks every key and value and builds the scenario in the file's
+own units (``scale`` not yet applied, except heights, already in mm so that a default
+height is not scaled); :func:`apply_scale` then converts it to millimetres. The
+geometric checks between values (robots inside the table, goals reachable) are in
+:mod:`khsim.scenario.validate`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import numbers
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from khsim import geometry
+from khsim.errors import ScenarioError
+from khsim.scenario.model import (
+    DEFAULT_LIGHT_HEIGHT_MM,
+    DEFAULT_OBSTACLE_HEIGHT_MM,
+    Light,
+    Obstacle,
+    RobotSpec,
+    Scenario,
+)
+from khsim.scenario.write import number_text
+
+TOP_KEYS = ("name", "description", "scale", "arena", "obstacle", "robot", "light")
+
+
+def parse_mapping(raw: Any, source: str, default_name: str = "scenario") -> Scenario:
+    """Check ``raw`` (a parsed TOML document or a dict shaped like one) key by key."""
+    return _Parser(source).scenario(raw, default_name)
+
+
+class _Parser:
+    """Type and key checks; every failure is a :class:`ScenarioError` naming the field."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, fld: str, reason: str) -> ScenarioError:
+        return ScenarioError(self.source, fld, reason)
+
+    def keys(self, table: Any, where: str, allowed: tuple[str, ...], required=()) -> None:
+        if not isinstance(table, Mapping):
+            raise self.fail(where or "file", f"expected a table, got {kind(table)}")
+        prefix = f"{where}." if where else ""
+        for key in table:
+            if key not in allowed:
+                raise self.fail(
+                    f"{prefix}{key}", f"unknown key (allowed here: {', '.join(allowed)})"
+                )
+        for key in required:
+            if key not in table:
+                raise self.fail(f"{prefix}{key}", "missing")
+
+    def number(self, value: Any, fld: str, positive: bool = False) -> float:
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise self.fail(fld, f"expected a number, got {kind(value)}")
+        v = float(value)
+        if not math.isfinite(v):
+            raise self.fail(fld, f"must be finite, got {v}")
+        if positive and v <= 0:
+            raise self.fail(fld, f"must be positive, got {number_text(v)}")
+        return v
+
+    def string(self, value: Any, fld: str) -> str:
+        if not isinstance(value, str):
+            raise self.fail(fld, f"expected a string, got {kind(value)}")
+        return value
+
+    def vector(self, value: Any, fld: str, sizes: tuple[int, ...]) -> tuple[float, ...]:
+        if hasattr(value, "tolist"):
+            value = value.tolist()
+        want = " or ".join(str(n) for n in sizes)
+        if not isinstance(value, list | tuple) or len(value) not in sizes:
+            got = f"{len(value)} values" if isinstance(value, list | tuple) else kind(value)
+            raise self.fail(
+                fld, f"expected [x, y{', heading_deg' * (3 in sizes)}] ({want} numbers), got {got}"
+            )
+        return tuple(self.number(v, f"{fld}[{i}]") for i, v in enumerate(value))
+
+    def array_of_tables(self, raw: Mapping[str, Any], key: str) -> list[Any]:
+        items = raw.get(key, [])
+        if hasattr(items, "tolist"):
+            items = items.tolist()
+        if not isinstance(items, list | tuple):
+            raise self.fail(key, f"expected an array of tables ([[{key}]]), got {kind(items)}")
+        return list(items)
+
+    def scenario(self, raw: Any, default_name: str) -> Scenario:
+        self.keys(raw, "", TOP_KEYS, required=("arena",))
+        name = self.string(raw.get("name", default_name), "name")
+        description = self.string(raw.get("description", ""), "description")
+        scale = self.number(raw.get("scale", 1.0), "scale", positive=True)
+        self.keys(raw["arena"], "arena", ("width", "height"), required=("width", "height"))
+        width = self.number(raw["arena"]["width"], "arena.width", positive=True)
+        height = self.number(raw["arena"]["height"], "arena.height", positive=True)
+        obstacles = tuple(
+            self.obstacle(o, f"obstacle[{i}]", scale)
+            for i, o in enumerate(self.array_of_tables(raw, "obstacle"))
+        )
+        robots = tuple(
+            self.robot(r, f"robot[{i}]") for i, r in enumerate(self.array_of_tables(raw, "robot"))
+        )
+        lights = tuple(
+            self.light(li, f"light[{i}]", scale)
+            for i, li in enumerate(self.array_of_tables(raw, "light"))
+        )
+        return Scenario(
+            name,
+            width,
+            height,
+            obstacles,
+            robots,
+            lights,
+            scale,
+            self.source,
+            description=description,
+        )
+
+    def obstacle(self, raw: Any, where: str, scale: float) -> Obstacle:
+        self.keys(raw, where, ("polygon", "height"), required=("polygon",))
+        fld = f"{where}.polygon"
+        verts = raw["polygon"]
+        if hasattr(verts, "tolist"):
+            verts = verts.tolist()
+        if not isinstance(verts, list | tuple):
+            raise self.fail(fld, f"expected an array of [x, y] vertices, got {kind(verts)}")
+        pts = [self.vector(v, f"{fld}[{i}]", (2,)) for i, v in enumerate(verts)]
+        if len(pts) > 1 and pts[0] == pts[-1]:
+            pts = pts[:-1]  # a closed ring: drop the repeated first vertex
+        if len(pts) < 3:
+            raise self.fail(fld, f"needs at least 3 distinct vertices, got {len(pts)}")
+        ring = np.asarray(pts, dtype=float)
+        if _collinear(ring):
+            raise self.fail(fld, "zero area (all vertices on one line)")
+        bad = geometry.self_intersection(ring)
+        if bad is not None:
+            raise self.fail(fld, f"self-intersecting at ({bad[0]:.1f}, {bad[1]:.1f})")
+        ring = geometry.ccw(ring)
+        polygon = tuple((float(x), float(y)) for x, y in ring)
+        return Obstacle(polygon, self.height(raw, where, scale, DEFAULT_OBSTACLE_HEIGHT_MM))
+
+    def robot(self, raw: Any, where: str) -> RobotSpec:
+        self.keys(raw, where, ("start", "goal"), required=("start",))
+        start = self.vector(raw["start"], f"{where}.start", (2, 3))
+        if len(start) == 2:
+            start = (*start, 0.0)
+        goal = raw.get("goal")
+        goal = None if goal is None else self.vector(goal, f"{where}.goal", (2,))
+        return RobotSpec(start, goal)
+
+    def light(self, raw: Any, where: str, scale: float) -> Light:
+        self.keys(raw, where, ("position", "height"), required=("position",))
+        pos = self.vector(raw["position"], f"{where}.position", (2,))
+        return Light(pos, self.height(raw, where, scale, DEFAULT_LIGHT_HEIGHT_MM))
+
+    def height(self, raw: Mapping[str, Any], where: str, scale: float, default: float) -> float:
+        """A height in mm: the file's value times ``scale``, or the default (not scaled)."""
+        if "height" not in raw:
+            return default
+        return self.number(raw["height"], f"{where}.height", positive=True) * scale
+
+
+def _collinear(ring: np.ndarray) -> bool:
+    centred = ring - ring.mean(axis=0)
+    sv = np.linalg.svd(centred, compute_uv=False)
+    return bool(sv[-1] <= 1e-9 * max(float(sv[0]), 1e-300))
+
+
+def kind(value: Any) -> str:
+    """What a TOML value is, for messages: ``a table``, ``a string ("x")``, ``int``..."""
+    if isinstance(value, Mapping):
+        return "a table"
+    if isinstance(value, list | tuple):
+        return "an array"
+    if isinstance(value, bool):
+        return f"a boolean ({str(value).lower()})"
+    if isinstance(value, str):
+        return f"a string ({json.dumps(value)})"
+    return type(value).__name__
+
+
+def apply_scale(s: Scenario) -> Scenario:
+    """``s`` with every coordinate and size multiplied by ``s.scale`` (heights excepted)."""
+    k = s.scale
+    if k == 1.0:
+        return s
+
+    def pt(p):
+        return tuple(float(v) * k for v in p)
+
+    return dataclasses.replace(
+        s,
+        width=s.width * k,
+        height=s.height * k,
+        obstacles=tuple(Obstacle(tuple(pt(p) for p in o.polygon), o.height) for o in s.obstacles),
+        robots=tuple(
+            RobotSpec(
+                (r.start[0] * k, r.start[1] * k, r.start[2]), None if r.goal is None else pt(r.goal)
+            )
+            for r in s.robots
+        ),
+        lights=tuple(Light(pt(li.position), li.height) for li in s.lights),
+    )

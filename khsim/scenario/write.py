@@ -1,0 +1,36 @@
+"""Writing a scenario as TOML (millimetres, ``scale`` = 1) that loads back to an equal one."""
+
+from __future__ import annotations
+
+import json
+
+from khsim.scenario.model import Scenario
+
+
+def number_text(v: float) -> str:
+    """``12`` for whole numbers, else Python's shortest round-tripping ``repr``."""
+    f = float(v)
+    return str(int(f)) if f.is_integer() and abs(f) < 1e15 else repr(f)
+
+
+def scenario_to_toml(s: Scenario) -> str:
+    """TOML text for ``s`` in millimetres (``scale`` = 1) that loads back to an equal scenario."""
+    num = number_text
+    lines = [f"name = {json.dumps(s.name)}"]
+    if s.description:
+        lines.append(f"description = {json.dumps(s.description)}")
+    if s.scale != 1.0:
+        lines.append(f"# written in millimetres; the original file had scale = {s.scale!r}")
+    lines += ["", "[arena]", f"width = {num(s.width)}", f"height = {num(s.height)}"]
+    for o in s.obstacles:
+        pts = ", ".join(f"[{num(x)}, {num(y)}]" for x, y in o.polygon)
+        lines += ["", "[[obstacle]]", f"polygon = [{pts}]", f"height = {num(o.height)}"]
+    for r in s.robots:
+        lines += ["", "[[robot]]", f"start = [{', '.join(num(v) for v in r.start)}]"]
+        if r.goal is not None:
+            lines.append(f"goal = [{num(r.goal[0])}, {num(r.goal[1])}]")
+    for light in s.lights:
+        x, y = light.position
+        lines += ["", "[[light]]", f"position = [{num(x)}, {num(y)}]"]
+        lines.append(f"height = {num(light.height)}")
+    return "\n".join(lines) + "\n"
