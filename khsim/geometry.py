@@ -8,6 +8,7 @@ Nothing here assumes convexity.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 
 import numpy as np
@@ -87,26 +88,14 @@ def segments_intersect(
     return proper | touch
 
 
-def _intersection_point(p1: NDArray, p2: NDArray, q1: NDArray, q2: NDArray) -> Point:
-    """A point common to two intersecting segments (the crossing, or a touching end)."""
-    r, s = p2 - p1, q2 - q1
-    denom = r[0] * s[1] - r[1] * s[0]
-    if abs(denom) > _eps(p1, p2, q1, q2):
-        t = ((q1[0] - p1[0]) * s[1] - (q1[1] - p1[1]) * s[0]) / denom
-        pt = p1 + t * r
-        return (float(pt[0]), float(pt[1]))
-    # Parallel (collinear overlap): report an endpoint that lies on the other segment.
-    for cand, a, b in ((p1, q1, q2), (p2, q1, q2), (q1, p1, p2), (q2, p1, p2)):
-        if _on_segment(cand, a, b):
-            return (float(cand[0]), float(cand[1]))
-    return (float(p1[0]), float(p1[1]))
-
-
 def self_intersection(polygon: ArrayLike) -> Point | None:
     """Where the ring crosses or touches itself, or ``None`` if it is simple.
 
     Catches proper crossings, a vertex touching another edge, repeated vertices and
-    spikes (an edge folding back along the previous one). Vectorised over edge pairs.
+    spikes (an edge folding back along the previous one). Repeated consecutive vertices
+    and spikes are found in one vectorised pass; crossings and touches by GEOS's
+    validity check (``shapely.is_valid_reason``, a monotone-chain sweep: about
+    O(n log n), a few milliseconds for 10,000 vertices), whose reason names the point.
     """
     p = as_ring(polygon)
     n = len(p)
@@ -128,17 +117,24 @@ def self_intersection(polygon: ArrayLike) -> Point | None:
     if spike.size:
         v = b[spike[0]]
         return (float(v[0]), float(v[1]))
-    # Non-adjacent edge pairs.
-    i, j = np.triu_indices(n, k=2)
-    keep = ~((i == 0) & (j == n - 1))
-    i, j = i[keep], j[keep]
-    if i.size == 0:
+    return _geos_self_intersection(p)
+
+
+_REASON_POINT = re.compile(r"\[([^\s\]]+)\s+([^\s\]]+)\]")  # "Self-intersection[5 5]"
+
+
+def _geos_self_intersection(p: NDArray[np.float64]) -> Point | None:
+    """The point GEOS names when the polygon on ring ``p`` is invalid, else ``None``."""
+    import shapely
+
+    reason = shapely.is_valid_reason(shapely.polygons(p))
+    if reason is None or reason.startswith("Valid"):
         return None
-    hit = segments_intersect(a[i], b[i], a[j], b[j], eps)
-    if not hit.any():
-        return None
-    k = int(np.flatnonzero(hit)[0])
-    return _intersection_point(a[i[k]], b[i[k]], a[j[k]], b[j[k]])
+    match = _REASON_POINT.search(reason)
+    try:
+        return (float(match[1]), float(match[2]))  # type: ignore[index]
+    except (TypeError, ValueError):  # no location given: the first vertex stands for it
+        return (float(p[0, 0]), float(p[0, 1]))
 
 
 def is_simple(polygon: ArrayLike) -> bool:
@@ -234,66 +230,68 @@ def segment_intersects_polygon(
 
 
 def _drop_collinear(p: NDArray) -> NDArray:
-    """Remove vertices lying on the line through their neighbours (shape unchanged)."""
+    """Remove vertices lying on the line through their neighbours (shape unchanged).
+
+    One vectorised pass removes them all (in a simple ring, dropping one never makes a
+    neighbour collinear); the loop only mops up what rounding leaves. O(n).
+    """
     eps = _eps(p)
     while len(p) > 3:
         cross = _orient(np.roll(p, 1, axis=0), p, np.roll(p, -1, axis=0))
-        flat = np.flatnonzero(np.abs(cross) <= eps)
-        if flat.size == 0:
+        flat = np.abs(cross) <= eps
+        if not flat.any():
             break
-        p = np.delete(p, flat[0], axis=0)
+        if np.count_nonzero(~flat) < 3:  # (almost) all on one line: drop one at a time
+            flat[np.flatnonzero(flat)[1:]] = False
+        p = p[~flat]
     return p
 
 
-def _triangulate_indices(p: NDArray) -> list[tuple[int, int, int]]:
-    """Ear clipping of a CCW simple ring; returns vertex-index triangles (CCW)."""
-    eps = _eps(p)
-    idx = list(range(len(p)))
-    tris: list[tuple[int, int, int]] = []
-    while len(idx) > 3:
-        m = len(idx)
-        ring = p[idx]
-        prev, nxt = np.roll(ring, 1, axis=0), np.roll(ring, -1, axis=0)
-        convex = _orient(prev, ring, nxt) > eps
-        ear = -1
-        for k in np.flatnonzero(convex):
-            a, b, c = prev[k], ring[k], nxt[k]
-            others = np.delete(ring, [(k - 1) % m, k, (k + 1) % m], axis=0)
-            # Ignore vertices coinciding with the ear's corners (self-touching rings).
-            same = np.zeros(len(others), dtype=bool)
-            for corner in (a, b, c):
-                same |= np.all(np.abs(others - corner) <= 0, axis=1)
-            others = others[~same]
-            inside = (
-                (_orient(a, b, others) >= -eps)
-                & (_orient(b, c, others) >= -eps)
-                & (_orient(c, a, others) >= -eps)
-            )
-            if not inside.any():
-                ear = int(k)
-                break
-        if ear < 0:
-            raise ValueError("polygon is not simple; cannot triangulate it")
-        tris.append((idx[(ear - 1) % m], idx[ear], idx[(ear + 1) % m]))
-        del idx[ear]
-    tris.append((idx[0], idx[1], idx[2]))
-    return tris
+def _triangulate_indices(p: NDArray) -> NDArray[np.int64]:
+    """Triangles ``(m, 3)`` of vertex indices (each CCW) of a CCW simple ring.
+
+    GEOS's constrained Delaunay triangulation (ear clipping on a spatial index, then
+    Delaunay flips: near O(n log n); no Steiner points, so every corner is a vertex).
+    """
+    import shapely
+
+    if len(p) == 3:
+        return np.array([[0, 1, 2]], dtype=np.int64)
+    tris = shapely.get_parts(shapely.constrained_delaunay_triangles(shapely.polygons(p)))
+    corners = shapely.get_coordinates(tris).reshape(-1, 4, 2)[:, :3].reshape(-1, 2)
+    index = {(float(x), float(y)): i for i, (x, y) in enumerate(p.tolist())}
+    try:
+        idx = np.array([index[(x, y)] for x, y in corners.tolist()], dtype=np.int64)
+    except KeyError:
+        raise ValueError("polygon is not simple; cannot triangulate it") from None
+    idx = idx.reshape(-1, 3)
+    if len(idx) != len(p) - 2:
+        raise ValueError("polygon is not simple; cannot triangulate it")
+    cw = _orient(p[idx[:, 0]], p[idx[:, 1]], p[idx[:, 2]]) < 0
+    idx[cw] = idx[cw][:, ::-1]
+    return idx
 
 
 def _pt(p: NDArray, i: int) -> Point:
     return (float(p[i, 0]), float(p[i, 1]))
 
 
-def triangulate(polygon: ArrayLike) -> list[Triangle]:
-    """Split a simple polygon (concave allowed, either orientation) into CCW triangles.
-
-    Ear clipping after dropping collinear vertices; the triangles' areas sum to the
-    polygon's. Raises ``ValueError`` for a ring that is not simple.
-    """
+def _prepared(polygon: ArrayLike) -> NDArray:
     p = _drop_collinear(ccw(polygon))
     if len(p) < 3 or abs(signed_area(p)) <= _eps(p):
         raise ValueError("polygon has fewer than 3 vertices or zero area")
-    return [(_pt(p, i), _pt(p, j), _pt(p, k)) for i, j, k in _triangulate_indices(p)]
+    return p
+
+
+def triangulate(polygon: ArrayLike) -> list[Triangle]:
+    """Split a simple polygon (concave allowed, either orientation) into CCW triangles.
+
+    Constrained Delaunay triangulation after dropping collinear vertices; the
+    triangles' areas sum to the polygon's. Raises ``ValueError`` for a ring that is not
+    simple.
+    """
+    p = _prepared(polygon)
+    return [(_pt(p, i), _pt(p, j), _pt(p, k)) for i, j, k in _triangulate_indices(p).tolist()]
 
 
 def _is_convex(p: NDArray, eps: float) -> bool:
@@ -301,48 +299,62 @@ def _is_convex(p: NDArray, eps: float) -> bool:
     return bool(np.all(cross >= -eps))
 
 
-def _merge(a: list[int], b: list[int], u: int, v: int) -> list[int]:
-    """Merge piece a (holding edge u->v) and piece b (holding v->u) across that edge."""
-    ia = a.index(v)
-    a_rot = a[ia:] + a[:ia]  # starts at v, ends at u
-    ib = b.index(u)
-    b_rot = b[ib:] + b[:ib]  # starts at u, ends at v
-    return a_rot + b_rot[1:-1]
-
-
 def convex_decompose(polygon: ArrayLike) -> list[tuple[Point, ...]]:
     """Split a simple polygon into convex CCW pieces (Hertel–Mehlhorn).
 
-    Starts from the ear-clipping triangulation and removes every diagonal whose removal
-    keeps both sides convex; at most 4x the optimal number of pieces, usually far fewer
-    than the triangles. A convex polygon comes back as one piece.
+    Starts from the triangulation and removes every diagonal whose removal keeps both
+    of its ends convex; at most 4x the optimal number of pieces (and at most twice the
+    number of reflex vertices plus one), usually far fewer than the triangles. A convex
+    polygon comes back as one piece. O(n) after the triangulation.
     """
-    p = _drop_collinear(ccw(polygon))
-    if len(p) < 3 or abs(signed_area(p)) <= _eps(p):
-        raise ValueError("polygon has fewer than 3 vertices or zero area")
-    eps = _eps(p)
-    if _is_convex(p, eps):
+    p = _prepared(polygon)
+    if _is_convex(p, _eps(p)):
         return [tuple(_pt(p, i) for i in range(len(p)))]
-    pieces: list[list[int] | None] = [list(t) for t in _triangulate_indices(p)]
-    merged = True
-    while merged:
-        merged = False
-        owner: dict[tuple[int, int], int] = {}
-        for n, piece in enumerate(pieces):
-            if piece is None:
-                continue
-            for k in range(len(piece)):
-                owner[(piece[k], piece[(k + 1) % len(piece)])] = n
-        for (u, v), na in owner.items():
-            nb = owner.get((v, u))
-            if nb is None or pieces[na] is None or pieces[nb] is None or na == nb:
-                continue
-            cand = _merge(pieces[na], pieces[nb], u, v)
-            if _is_convex(p[cand], eps):
-                pieces[na], pieces[nb] = cand, None
-                merged = True
-                break
-    return [tuple(_pt(p, i) for i in piece) for piece in pieces if piece is not None]
+    pieces = _hertel_mehlhorn(p, _triangulate_indices(p))
+    return [tuple(_pt(p, i) for i in piece) for piece in pieces]
+
+
+def _hertel_mehlhorn(p: NDArray, tris: NDArray[np.int64]) -> list[list[int]]:
+    """Merge triangles across every diagonal that leaves both its ends convex.
+
+    Half-edges: triangle t owns 3t (a->b), 3t+1 (b->c), 3t+2 (c->a). Removing the
+    diagonal u->v (half-edge h, twin g) splices the two boundary cycles; the merged
+    piece stays convex iff the turns at v (prev(g) -> next(h)) and at u
+    (prev(h) -> next(g)) are not right turns.
+    """
+    eps = _eps(p)
+    m = len(tris)
+    org = tris.reshape(-1).tolist()
+    nxt = [3 * (h // 3) + (h + 1) % 3 for h in range(3 * m)]
+    prv = [3 * (h // 3) + (h + 2) % 3 for h in range(3 * m)]
+    half = {(org[h], org[nxt[h]]): h for h in range(3 * m)}
+    xy = p.tolist()
+
+    def turn(a: int, b: int, c: int) -> float:
+        (ax, ay), (bx, by), (cx, cy) = xy[a], xy[b], xy[c]
+        return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+
+    alive = [True] * (3 * m)
+    for (u, v), h in half.items():
+        g = half.get((v, u))
+        if g is None or u > v:  # a polygon edge, or the diagonal's other half
+            continue
+        after_v, before_v = org[nxt[nxt[h]]], org[prv[g]]
+        after_u, before_u = org[nxt[nxt[g]]], org[prv[h]]
+        if turn(before_v, v, after_v) >= -eps and turn(before_u, u, after_u) >= -eps:
+            nxt[prv[g]], prv[nxt[h]] = nxt[h], prv[g]
+            nxt[prv[h]], prv[nxt[g]] = nxt[g], prv[h]
+            alive[h] = alive[g] = False
+    pieces = []
+    for h in range(3 * m):
+        if alive[h]:
+            piece, e = [], h
+            while alive[e]:
+                alive[e] = False
+                piece.append(org[e])
+                e = nxt[e]
+            pieces.append(piece)
+    return pieces
 
 
 def free_space_components(

@@ -20,6 +20,7 @@ import numpy as np
 
 from khsim import geometry
 from khsim.errors import ScenarioError
+from khsim.scenario.limits import MAX_POLYGON_VERTICES, MAX_TOTAL_VERTICES
 from khsim.scenario.model import (
     DEFAULT_LIGHT_HEIGHT_MM,
     DEFAULT_OBSTACLE_HEIGHT_MM,
@@ -30,6 +31,7 @@ from khsim.scenario.model import (
 )
 from khsim.scenario.write import number_text
 
+_REAL = (int, float)  # exact types (not bool) for the quick vertex pass
 TOP_KEYS = ("name", "description", "scale", "arena", "obstacle", "robot", "light")
 
 
@@ -86,6 +88,18 @@ class _Parser:
             )
         return tuple(self.number(v, f"{fld}[{i}]") for i, v in enumerate(value))
 
+    def vertices(self, verts: list | tuple, fld: str) -> list[tuple[float, ...]]:
+        """``[[x, y], ...]``: one quick pass when every vertex is two finite numbers
+        (thousands of vertices), else vertex by vertex for the message."""
+        if all(
+            type(v) in (list, tuple) and len(v) == 2 and type(v[0]) in _REAL and type(v[1]) in _REAL
+            for v in verts
+        ):
+            pts = [(float(x), float(y)) for x, y in verts]
+            if all(map(math.isfinite, (c for p in pts for c in p))):
+                return pts
+        return [self.vector(v, f"{fld}[{i}]", (2,)) for i, v in enumerate(verts)]
+
     def array_of_tables(self, raw: Mapping[str, Any], key: str) -> list[Any]:
         items = raw.get(key, [])
         if hasattr(items, "tolist"):
@@ -102,9 +116,10 @@ class _Parser:
         self.keys(raw["arena"], "arena", ("width", "height"), required=("width", "height"))
         width = self.number(raw["arena"]["width"], "arena.width", positive=True)
         height = self.number(raw["arena"]["height"], "arena.height", positive=True)
+        raw_obstacles = self.array_of_tables(raw, "obstacle")
+        self.vertex_total(raw_obstacles)
         obstacles = tuple(
-            self.obstacle(o, f"obstacle[{i}]", scale)
-            for i, o in enumerate(self.array_of_tables(raw, "obstacle"))
+            self.obstacle(o, f"obstacle[{i}]", scale) for i, o in enumerate(raw_obstacles)
         )
         robots = tuple(
             self.robot(r, f"robot[{i}]") for i, r in enumerate(self.array_of_tables(raw, "robot"))
@@ -125,6 +140,18 @@ class _Parser:
             description=description,
         )
 
+    def vertex_total(self, obstacles: list[Any]) -> None:
+        """All obstacles' vertices together within :data:`MAX_TOTAL_VERTICES`."""
+        total = sum(
+            len(o["polygon"])
+            for o in obstacles
+            if isinstance(o, Mapping) and isinstance(o.get("polygon"), list | tuple)
+        )
+        if total > MAX_TOTAL_VERTICES:
+            raise self.fail(
+                "obstacle", f"{total} vertices in all; at most {MAX_TOTAL_VERTICES} together"
+            )
+
     def obstacle(self, raw: Any, where: str, scale: float) -> Obstacle:
         self.keys(raw, where, ("polygon", "height"), required=("polygon",))
         fld = f"{where}.polygon"
@@ -133,7 +160,10 @@ class _Parser:
             verts = verts.tolist()
         if not isinstance(verts, list | tuple):
             raise self.fail(fld, f"expected an array of [x, y] vertices, got {kind(verts)}")
-        pts = [self.vector(v, f"{fld}[{i}]", (2,)) for i, v in enumerate(verts)]
+        n = len(verts) - (len(verts) > 1 and verts[0] == verts[-1])  # a closed ring's repeat
+        if n > MAX_POLYGON_VERTICES:
+            raise self.fail(fld, f"{n} vertices; at most {MAX_POLYGON_VERTICES} per obstacle")
+        pts = self.vertices(verts, fld)
         if len(pts) > 1 and pts[0] == pts[-1]:
             pts = pts[:-1]  # a closed ring: drop the repeated first vertex
         if len(pts) < 3:

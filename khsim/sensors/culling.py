@@ -28,6 +28,7 @@ CELL_MM = 10.0
 MARGIN_MM = 2.0
 BRUTE_FORCE_MAX = 256  # robots; above this, neighbours come from a k-d tree
 BRUTE_FORCE_PAIRS = 4096  # (ray, robot) pairs; above this, the per-ray test uses a k-d tree
+BUFFER_MAX_VERTICES = 64  # obstacles with more vertices: exact distances, not a buffer
 
 
 class NearbyFilter:
@@ -101,16 +102,35 @@ def obstacle_grid(scenario: Scenario, reach: float) -> NDArray[np.bool_] | None:
     from shapely.geometry import Polygon
 
     grow = reach + CELL_MM * np.sqrt(0.5)  # cell centre -> any point in the cell
-    zone = shapely.union_all(
-        [Polygon(o.polygon).buffer(grow, quad_segs=8) for o in scenario.obstacles]
-    )
     nx = int(np.ceil(scenario.width / CELL_MM)) + 1
     ny = int(np.ceil(scenario.height / CELL_MM)) + 1
     xs = (np.arange(nx) + 0.5) * CELL_MM
     ys = (np.arange(ny) + 0.5) * CELL_MM
     gx, gy = np.meshgrid(xs, ys, indexing="ij")
-    shapely.prepare(zone)
-    return shapely.contains_xy(zone, gx.ravel(), gy.ravel()).reshape(nx, ny)
+    grid = np.zeros((nx, ny), dtype=bool)
+    small = [o.polygon for o in scenario.obstacles if len(o.polygon) <= BUFFER_MAX_VERTICES]
+    if small:
+        zone = shapely.union_all([Polygon(p).buffer(grow, quad_segs=8) for p in small])
+        shapely.prepare(zone)
+        grid |= shapely.contains_xy(zone, gx.ravel(), gy.ravel()).reshape(nx, ny)
+    for o in scenario.obstacles:
+        if len(o.polygon) > BUFFER_MAX_VERTICES:
+            grid |= _within(o.polygon, grow, gx, gy)
+    return grid
+
+
+def _within(polygon, grow: float, gx: NDArray, gy: NDArray) -> NDArray[np.bool_]:
+    """Grid points within ``grow`` of a polygon of many vertices, by exact distances in
+    its bounding box (buffering thousands of concave vertices takes seconds)."""
+    import shapely
+
+    poly = shapely.polygons(polygon)
+    shapely.prepare(poly)
+    x0, y0, x1, y1 = shapely.bounds(poly)
+    box = (gx >= x0 - grow) & (gx <= x1 + grow) & (gy >= y0 - grow) & (gy <= y1 + grow)
+    out = np.zeros(gx.shape, dtype=bool)
+    out[box] = shapely.dwithin(poly, shapely.points(gx[box], gy[box]), grow)
+    return out
 
 
 def near_static(
