@@ -145,7 +145,7 @@ def test_damaged_recordings_give_one_line(capsys, recording: Path, tmp_path: Pat
 def test_stills_into_a_file_or_too_many(capsys, recording: Path, tmp_path: Path) -> None:
     fails(capsys, ["replay", str(recording), "--stills", str(recording)], "not a folder")
     fails(capsys, ["replay", str(recording), "--stills", str(tmp_path / "s"), "--stills-count",
-                   "5000"], "--stills-count must be 1..1000")  # fmt: skip
+                   "5000"], "--stills-count: must be at most 1000")  # fmt: skip
     assert not (tmp_path / "s").exists() or not any((tmp_path / "s").iterdir())
 
 
@@ -182,3 +182,59 @@ def test_sigterm_during_replay_video_leaves_a_playable_file(
     with av.open(str(video)) as container:
         frames = sum(1 for _ in container.decode(video=0))
     assert frames >= 1
+
+
+# Numbers that overflowed a conversion or ran until killed (issue 11, item 7).
+@pytest.mark.parametrize(
+    ("argv", "expect"),
+    [
+        (["run", "empty", "--seconds", "1e308"], "--seconds: must be at most 86400 s"),
+        (["run", "empty", "--seconds", "1e20"], "--seconds: must be at most 86400 s"),
+        (["serve", "empty", "--speedup", "1e308"], "--speedup: must be at most 1000"),
+        (["serve", "empty", "--speedup", "0"], "--speedup: must be a positive number"),
+        (["serve", "empty", "--tcp", "70000"], "--tcp: must be at most 65535"),
+        (["serve", "empty", "--window-ms", "1e300"], "--window-ms: must be at most 10000 ms"),
+        (["drive", "--scenario", "empty", "--step-mm", "1e308"], "--step-mm: must be at most"),
+        (["drive", "--scenario", "empty", "--max-steps", "9" * 30], "--max-steps: must be at"),
+        (["drive", "--scenario", "empty", "--timeout", "1e9"], "--timeout: must be at most"),
+        (["tap", "--device", "/dev/ptmx", "--seconds", "1e20"], "--seconds: must be at most"),
+        (["replay", "x.mcap", "--speed", "1e-300"], "--speed: must be at least 0.01"),
+        (["replay", "x.mcap", "--end", "1e300"], "--end: must be at most"),
+        (["paper", "--runs", "0"], "--runs: must be a positive integer"),
+        (["paper", "--jobs", "100000"], "--jobs: must be at most 256"),
+        (["bench", "planner", "--baseline-steps", "0"], "--baseline-steps: must be a positive"),
+        (["bench", "sim", "--robots", "1000000"], "--robots: must be at most"),
+        (["run", "--seed", "1" + "0" * 5000], "--seed: expected an integer"),
+    ],
+)
+def test_numbers_out_of_their_range_are_refused(
+    capsys: pytest.CaptureFixture[str], argv: list[str], expect: str
+) -> None:
+    fails(capsys, argv, expect)
+
+
+def _numeric_options(parser, prog=""):
+    """(command, option, action) for every option of every (nested) subcommand."""
+    import argparse
+
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from _numeric_options(sub, f"{prog} {name}".strip())
+        elif action.option_strings and action.type is not None:
+            yield prog, action.option_strings[-1], action
+
+
+def test_every_numeric_option_is_bounded_and_its_range_documented() -> None:
+    from khsim.argtypes import Bounded
+    from khsim.cli import build_parser
+
+    seen = 0
+    for prog, option, action in _numeric_options(build_parser()):
+        if action.type in (str,) or getattr(action.type, "__module__", "") == "pathlib":
+            continue
+        assert isinstance(action.type, Bounded), f"khsim {prog} {option}: unbounded number"
+        assert action.type.hi < float("inf")
+        assert "%(type)s" in (action.help or ""), f"khsim {prog} {option}: range not in --help"
+        seen += 1
+    assert seen >= 40  # run, serve, drive, tap, replay, demo, paper, bench ...

@@ -26,12 +26,19 @@ import time
 
 import numpy as np
 
+from khsim import argtypes
+
 HELP = "planning step and whole-run timings vs a plain-Python per-particle baseline"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--baseline-steps", type=int, default=1, help="steps of the slow loop")
+    parser.add_argument("--seed", type=argtypes.seed, default=0, help="seed, %(type)s")
+    parser.add_argument(
+        "--baseline-steps",
+        type=argtypes.int_in(1, 1000),
+        default=1,
+        help="steps of the slow loop, %(type)s",
+    )
 
 
 def main(args: argparse.Namespace) -> int:

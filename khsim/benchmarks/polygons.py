@@ -41,10 +41,10 @@ DEFAULT_VERTICES = (1_000, 2_000, 10_000)
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--vertices",
-        type=argtypes.positive_int,
+        type=argtypes.int_in(4, 10_000),
         nargs="+",
         default=list(DEFAULT_VERTICES),
-        help="vertex counts (default 1000 2000 10000)",
+        help="vertex counts, %(type)s (default 1000 2000 10000)",
     )
 
 

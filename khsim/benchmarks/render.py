@@ -41,16 +41,22 @@ PRESETS = ("ultrafast", "superfast", "veryfast")
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--frames", type=argtypes.positive_int, default=120, help="frames per render case"
+        "--frames",
+        type=argtypes.int_in(1, 100_000),
+        default=120,
+        help="frames per render case, %(type)s",
     )
     parser.add_argument(
-        "--encode-repeats", type=argtypes.positive_int, default=3, help="render+encode: best of"
+        "--encode-repeats",
+        type=argtypes.repeats,
+        default=3,
+        help="render+encode: best of, %(type)s",
     )
     parser.add_argument(
         "--pairs",
-        type=argtypes.positive_int,
+        type=argtypes.int_in(1, 10_000),
         default=30,
-        help="recording overhead: pairs of 1 s blocks (off/on)",
+        help="recording overhead: pairs of 1 s blocks (off/on), %(type)s",
     )
 
 

@@ -48,7 +48,10 @@ ROUNDS = 5  # baseline and emulator measured in alternating rounds
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--exchanges", type=argtypes.positive_int, default=2000, help="round trips per latency case"
+        "--exchanges",
+        type=argtypes.int_in(1, 1_000_000),
+        default=2000,
+        help="round trips per latency case, %(type)s",
     )
     parser.add_argument(
         "--no-pin",
@@ -58,15 +61,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--pacing",
-        type=argtypes.positive_int,
+        type=argtypes.int_in(1, 100_000),
         default=30,
-        help="exchanges at 9600 baud (6x that at 115200)",
+        help="exchanges at 9600 baud (6x that at 115200), %(type)s",
     )
     parser.add_argument(
         "--seconds",
-        type=argtypes.positive_float,
+        type=argtypes.float_in(0, 3600, positive=True, unit="s"),
         default=2.0,
-        help="duration of each throughput case",
+        help="duration of each throughput case, %(type)s",
     )
 
 

@@ -39,19 +39,22 @@ SEED = 1
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--robots",
-        type=argtypes.positive_int,
+        type=argtypes.int_in(1, 20_000),
         nargs="+",
         default=list(DEFAULT_ROBOTS),
-        help="robot counts (default 1 6 100 1000)",
+        help="robot counts, %(type)s (default 1 6 100 1000)",
     )
     parser.add_argument(
         "--seconds",
-        type=argtypes.positive_float,
+        type=argtypes.float_in(0, 3600, positive=True, unit="s"),
         default=None,
-        help="simulated seconds per run (default 10, 10, 3, 0.6 s by size)",
+        help="simulated seconds per run, %(type)s (default 10, 10, 3, 0.6 s by size)",
     )
     parser.add_argument(
-        "--repeat", type=argtypes.positive_int, default=2, help="timed runs per side (best counts)"
+        "--repeat",
+        type=argtypes.repeats,
+        default=2,
+        help="timed runs per side (best counts), %(type)s",
     )
 
 

@@ -40,16 +40,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--algorithm", choices=("ipso-igsa", "ipso", "igsa"), default="ipso-igsa")
     parser.add_argument("--variant", choices=("geodesic", "paper"), default="geodesic")
     parser.add_argument(
-        "--seed", type=argtypes.seed, default=1, help="seed of world and planner (default 1)"
+        "--seed", type=argtypes.seed, default=1, help="world and planner seed, %(type)s"
     )
-    parser.add_argument("--baud", type=int, default=9600, help="emulated line speed (default 9600)")
+    parser.add_argument(
+        "--baud", type=argtypes.baud, default=9600, help="emulated line speed, %(type)s"
+    )
     parser.add_argument("--fast", action="store_true", help="in-process links instead of ptys")
     parser.add_argument("--video-size", default="1280x720", metavar="WxH")
     parser.add_argument(
-        "--video-speed", type=argtypes.positive_float, default=2.0, help="speed-up (default 2)"
+        "--video-speed", type=argtypes.speed_up, default=2.0, help="speed-up, %(type)s"
     )
     parser.add_argument(
-        "--stills", type=argtypes.positive_int, default=5, help="number of stills (default 5)"
+        "--stills", type=argtypes.stills, default=5, help="number of stills, %(type)s"
     )
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument(

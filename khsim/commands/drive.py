@@ -40,7 +40,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="serial port or pyserial URL of the next scenario robot (repeat, in order)",
     )
     add_planner_arguments(parser)
-    parser.add_argument("--baud", type=int, default=9600, help="line speed (default 9600)")
+    parser.add_argument(
+        "--baud", type=argtypes.baud, default=9600, help="line speed, %(type)s (default 9600)"
+    )
     parser.add_argument(
         "--clock",
         choices=("realtime", "virtual"),
@@ -49,7 +51,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "virtual (khsim serve --clock virtual; time moves only with exchanges)",
     )
     parser.add_argument(
-        "--timeout", type=argtypes.positive_float, default=1.0, help="reply timeout, s (default 1)"
+        "--timeout",
+        type=argtypes.timeout_seconds,
+        default=1.0,
+        help="reply timeout, %(type)s (default 1)",
     )
     parser.add_argument("--json", action="store_true", help="one JSON object per line")
     parser.add_argument(
@@ -77,7 +82,7 @@ def add_planner_arguments(parser: Any, flag: str = "--algorithm") -> None:
             "the goal ignoring everything (link bring-up, bumper tests)",
         )
         parser.add_argument(
-            "--seed", type=argtypes.seed, default=0, help="planner seed (default 0)"
+            "--seed", type=argtypes.seed, default=0, help="planner seed, %(type)s (default 0)"
         )
     parser.add_argument(
         "--variant",
@@ -87,13 +92,16 @@ def add_planner_arguments(parser: Any, flag: str = "--algorithm") -> None:
         "(straight-line goal term, as published); default geodesic",
     )
     parser.add_argument(
-        "--max-steps", type=argtypes.positive_int, default=None, help="planning step limit"
+        "--max-steps",
+        type=argtypes.planner_steps,
+        default=None,
+        help="planning step limit, %(type)s",
     )
     parser.add_argument(
         "--step-mm",
-        type=float,
+        type=argtypes.step_mm,
         default=None,
-        help="planner step length, mm (default: the planner's table default)",
+        help="planner step length, %(type)s (default: the planner's table default)",
     )
 
 

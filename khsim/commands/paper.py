@@ -12,15 +12,20 @@ import os
 import shlex
 import sys
 
+from khsim import argtypes
 from khsim.errors import KhsimError
 
 HELP = "reproduce the IPSO-IGSA paper's experiments and write a report"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--runs", type=int, default=30, help="seeds per configuration (30)")
+    parser.add_argument(
+        "--runs", type=argtypes.runs, default=30, help="seeds per configuration, %(type)s (30)"
+    )
     parser.add_argument("--out", default="paper-out", help="output directory")
-    parser.add_argument("--jobs", type=int, default=1, help="parallel worker processes")
+    parser.add_argument(
+        "--jobs", type=argtypes.jobs, default=1, help="parallel worker processes, %(type)s"
+    )
     parser.add_argument(
         "--experiments",
         default="table1,robots,clutter",
@@ -28,15 +33,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--robots-runs",
-        type=int,
+        type=argtypes.runs,
         default=None,
-        help="seeds per robot count of the 1-10 robots sweep (default --runs)",
+        help="seeds per robot count of the 1-10 robots sweep, %(type)s (default --runs)",
     )
     parser.add_argument(
         "--clutter-runs",
-        type=int,
+        type=argtypes.runs,
         default=None,
-        help="seeds per Table 8 cell (default --runs)",
+        help="seeds per Table 8 cell, %(type)s (default --runs)",
     )
     parser.add_argument(
         "--quick",

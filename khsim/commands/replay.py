@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from khsim.argtypes import frame_rate, non_negative_float, positive_float, positive_int
+from khsim.argtypes import frame_rate, speed_up, stills, time_point
 
 X264_PRESETS = (
     "ultrafast",
@@ -29,15 +29,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stills", metavar="DIR", help="write PNG stills into DIR")
     parser.add_argument(
         "--stills-count",
-        type=positive_int,
+        type=stills,
         default=3,
-        help="stills at evenly spaced instants: initial, intermediate, final (default 3)",
+        help="stills at evenly spaced instants: initial, intermediate, final; %(type)s (default 3)",
     )
     parser.add_argument(
-        "--start", type=non_negative_float, default=None, help="start of the time range, s"
+        "--start", type=time_point, default=None, help="start of the time range, %(type)s"
     )
     parser.add_argument(
-        "--end", type=non_negative_float, default=None, help="end of the time range, s"
+        "--end", type=time_point, default=None, help="end of the time range, %(type)s"
     )
     parser.add_argument(
         "--size",
@@ -46,10 +46,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="image size (default 1280x720 for video, 1920x1080 for stills; max 3840x2160)",
     )
     parser.add_argument(
-        "--fps", type=frame_rate, default=30.0, help="video frame rate (default 30)"
+        "--fps", type=frame_rate, default=30.0, help="video frame rate, %(type)s (default 30)"
     )
     parser.add_argument(
-        "--speed", type=positive_float, default=1.0, help="playback speed-up (default 1)"
+        "--speed", type=speed_up, default=1.0, help="playback speed-up, %(type)s (default 1)"
     )
     parser.add_argument("--view", choices=("2d", "3d"), default="2d", help="2d top-down or 3d view")
     parser.add_argument(

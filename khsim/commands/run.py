@@ -27,9 +27,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"built-in scenario name or TOML file (default {DEFAULT_SCENARIO})",
     )
     parser.add_argument(
-        "--seconds", type=float, default=10.0, help="simulated seconds (default 10)"
+        "--seconds",
+        type=argtypes.sim_seconds,
+        default=10.0,
+        help="simulated seconds, %(type)s (default 10)",
     )
-    parser.add_argument("--seed", type=argtypes.seed, default=0, help="random seed (default 0)")
+    parser.add_argument(
+        "--seed", type=argtypes.seed, default=0, help="random seed, %(type)s (default 0)"
+    )
     add_planned_arguments(parser)
     from khsim.recording.cli_options import add_record_arguments
 
@@ -50,7 +55,9 @@ def add_planned_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--fast", action="store_true", help="with --planner: in-process links instead of ptys"
     )
-    group.add_argument("--baud", type=int, default=9600, help="with --planner: line speed")
+    group.add_argument(
+        "--baud", type=argtypes.baud, default=9600, help="with --planner: line speed, %(type)s"
+    )
     group.add_argument("--json", action="store_true", help="with --planner: JSON lines")
     add_planner_arguments(group, flag="--planner")
 

@@ -26,10 +26,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", help="scenario file (.toml) or built-in name")
     parser.add_argument(
         "--baud",
-        type=int,
+        type=argtypes.baud,
         default=DEFAULT_BAUD,
         help=f"line speed for wire-time pacing, 8N2 (default {DEFAULT_BAUD}, as the real "
-        "robot; 0 = unlimited)",
+        "robot; %(type)s)",
     )
     parser.add_argument(
         "--clock",
@@ -39,7 +39,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "wire time of each exchange (deterministic); default realtime",
     )
     parser.add_argument(
-        "--speedup", type=float, default=1.0, help="realtime clock runs X times faster"
+        "--speedup",
+        type=argtypes.speed_up,
+        default=1.0,
+        help="realtime clock runs X times faster, %(type)s (default 1)",
     )
     parser.add_argument(
         "--link", metavar="PATTERN", help="stable symlink per robot, e.g. /tmp/khepera{i}"
@@ -47,22 +50,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--tcp",
         nargs="?",
-        type=int,
+        type=argtypes.tcp_port,
         const=0,
         default=None,
         metavar="BASE_PORT",
         help="serve on TCP (127.0.0.1) instead of ptys, for socket://127.0.0.1:PORT; robot i "
-        "on BASE_PORT+i (default: any free ports)",
+        "on BASE_PORT+i, %(type)s (default: any free ports)",
     )
     parser.add_argument("--host", default="127.0.0.1", help="TCP address to listen on")
     parser.add_argument(
         "--window-ms",
-        type=argtypes.non_negative_float,
+        type=argtypes.window_ms,
         default=DEFAULT_WINDOW_S * 1000,
-        help="virtual clock: commands arriving within this many ms count as overlapping",
+        help="virtual clock: commands arriving within this many ms count as overlapping, %(type)s",
     )
     parser.add_argument(
-        "--seed", type=argtypes.seed, default=0, help="world seed (sensor noise, spread)"
+        "--seed", type=argtypes.seed, default=0, help="world seed (sensor noise), %(type)s"
     )
     parser.add_argument("--json", action="store_true", help="one JSON object per line")
     add_record_arguments(parser)

@@ -15,7 +15,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--device", required=True, help="the robot's device, e.g. /dev/ttyUSB0 (or a pyserial URL)"
     )
-    parser.add_argument("--baud", type=int, default=9600, help="baud rate (default 9600)")
+    parser.add_argument(
+        "--baud", type=argtypes.baud, default=9600, help="baud rate, %(type)s (default 9600)"
+    )
     parser.add_argument("--link", default=None, help="also make this symlink to the tap's pty")
     parser.add_argument(
         "--record",
@@ -32,10 +34,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="attach this scenario (lets `replay --resimulate` compare with the simulator)",
     )
     parser.add_argument(
-        "--robot-id", type=argtypes.seed, default=0, help="robot id recorded for this link"
+        "--robot-id",
+        type=argtypes.robot_id,
+        default=0,
+        help="robot id recorded for this link, %(type)s",
     )
     parser.add_argument(
-        "--seconds", type=argtypes.positive_float, default=None, help="stop after this many seconds"
+        "--seconds",
+        type=argtypes.wall_seconds,
+        default=None,
+        help="stop after this many seconds, %(type)s",
     )
 
 

@@ -22,7 +22,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from khsim.argtypes import frame_rate, positive_float
+from khsim.argtypes import frame_rate, speed_up
 from khsim.errors import KhsimError
 from khsim.recording.session import RunSession, record_run
 from khsim.recording.writer import RecordingError, default_recording_path
@@ -113,10 +113,13 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
         help="video size (default 1280x720, up to 3840x2160)",
     )
     parser.add_argument(
-        "--video-fps", type=frame_rate, default=30.0, help="video frame rate (default 30)"
+        "--video-fps",
+        type=frame_rate,
+        default=30.0,
+        help="video frame rate, %(type)s (default 30)",
     )
     parser.add_argument(
-        "--video-speed", type=positive_float, default=1.0, help="video speed-up (default 1)"
+        "--video-speed", type=speed_up, default=1.0, help="video speed-up, %(type)s (default 1)"
     )
     add_overwrite_argument(parser)
 
