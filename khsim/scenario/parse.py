@@ -10,7 +10,6 @@ geometric checks between values (robots inside the table, goals reachable) are i
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import numbers
 from collections.abc import Mapping
@@ -20,7 +19,14 @@ import numpy as np
 
 from khsim import geometry
 from khsim.errors import ScenarioError
-from khsim.scenario.limits import MAX_POLYGON_VERTICES, MAX_TOTAL_VERTICES
+from khsim.scenario.limits import (
+    MAX_HEADING_DEG,
+    MAX_HEIGHT_MM,
+    MAX_POLYGON_VERTICES,
+    MAX_SCALE,
+    MAX_TOTAL_VERTICES,
+    MIN_SCALE,
+)
 from khsim.scenario.model import (
     DEFAULT_LIGHT_HEIGHT_MM,
     DEFAULT_OBSTACLE_HEIGHT_MM,
@@ -29,7 +35,7 @@ from khsim.scenario.model import (
     RobotSpec,
     Scenario,
 )
-from khsim.scenario.write import number_text
+from khsim.scenario.text import kind, limit_text, mm_text, number_text
 
 _REAL = (int, float)  # exact types (not bool) for the quick vertex pass
 TOP_KEYS = ("name", "description", "scale", "arena", "obstacle", "robot", "light")
@@ -72,6 +78,16 @@ class _Parser:
             raise self.fail(fld, f"must be positive, got {number_text(v)}")
         return v
 
+    def scale(self, value: Any) -> float:
+        scale = self.number(value, "scale", positive=True)
+        if not MIN_SCALE <= scale <= MAX_SCALE:
+            raise self.fail(
+                "scale",
+                f"must be from {MIN_SCALE:g} to {MAX_SCALE:g} (millimetres per file unit), "
+                f"got {number_text(scale)}: beyond that the physics loses precision",
+            )
+        return scale
+
     def string(self, value: Any, fld: str) -> str:
         if not isinstance(value, str):
             raise self.fail(fld, f"expected a string, got {kind(value)}")
@@ -112,7 +128,7 @@ class _Parser:
         self.keys(raw, "", TOP_KEYS, required=("arena",))
         name = self.string(raw.get("name", default_name), "name")
         description = self.string(raw.get("description", ""), "description")
-        scale = self.number(raw.get("scale", 1.0), "scale", positive=True)
+        scale = self.scale(raw.get("scale", 1.0))
         self.keys(raw["arena"], "arena", ("width", "height"), required=("width", "height"))
         width = self.number(raw["arena"]["width"], "arena.width", positive=True)
         height = self.number(raw["arena"]["height"], "arena.height", positive=True)
@@ -183,6 +199,12 @@ class _Parser:
         start = self.vector(raw["start"], f"{where}.start", (2, 3))
         if len(start) == 2:
             start = (*start, 0.0)
+        if abs(start[2]) > MAX_HEADING_DEG:
+            raise self.fail(
+                f"{where}.start[2]",
+                f"heading must be from {-MAX_HEADING_DEG:g} to {MAX_HEADING_DEG:g} degrees, "
+                f"got {number_text(start[2])}",
+            )
         goal = raw.get("goal")
         goal = None if goal is None else self.vector(goal, f"{where}.goal", (2,))
         return RobotSpec(start, goal)
@@ -196,26 +218,19 @@ class _Parser:
         """A height in mm: the file's value times ``scale``, or the default (not scaled)."""
         if "height" not in raw:
             return default
-        return self.number(raw["height"], f"{where}.height", positive=True) * scale
+        fld = f"{where}.height"
+        mm = self.number(raw["height"], fld, positive=True) * scale
+        if mm > MAX_HEIGHT_MM:
+            raise self.fail(
+                fld, f"{mm_text(raw['height'], scale)} is more than {limit_text(MAX_HEIGHT_MM)}"
+            )
+        return mm
 
 
 def _collinear(ring: np.ndarray) -> bool:
     centred = ring - ring.mean(axis=0)
     sv = np.linalg.svd(centred, compute_uv=False)
     return bool(sv[-1] <= 1e-9 * max(float(sv[0]), 1e-300))
-
-
-def kind(value: Any) -> str:
-    """What a TOML value is, for messages: ``a table``, ``a string ("x")``, ``int``..."""
-    if isinstance(value, Mapping):
-        return "a table"
-    if isinstance(value, list | tuple):
-        return "an array"
-    if isinstance(value, bool):
-        return f"a boolean ({str(value).lower()})"
-    if isinstance(value, str):
-        return f"a string ({json.dumps(value)})"
-    return type(value).__name__
 
 
 def apply_scale(s: Scenario) -> Scenario:

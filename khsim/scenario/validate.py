@@ -15,7 +15,9 @@ import numpy as np
 from khsim import geometry
 from khsim.body import BODY_RADIUS_MM
 from khsim.errors import ScenarioError
+from khsim.scenario.limits import GOAL_SPACING_MM, MAX_TABLE_SIDE_MM, MIN_TABLE_SIDE_MM
 from khsim.scenario.model import Scenario
+from khsim.scenario.text import limit_text, mm_text
 
 
 def validate_scenario(scenario: Scenario) -> None:
@@ -26,6 +28,7 @@ def validate_scenario(scenario: Scenario) -> None:
 def validate(s: Scenario, source: str, mm_per_unit: float) -> None:
     """Geometric checks on a scenario in file units; the robot radius is converted."""
     radius = BODY_RADIUS_MM / mm_per_unit
+    _check_table_size(s, source, mm_per_unit)
     _check_obstacles_in_arena(s, source)
     polygons = [np.asarray(o.polygon) for o in s.obstacles]
     _check_starts(s, source, polygons, radius, mm_per_unit)
@@ -40,6 +43,24 @@ def validate(s: Scenario, source: str, mm_per_unit: float) -> None:
 
 def _arena(s: Scenario) -> str:
     return f" (0..{s.width:g} x 0..{s.height:g})"
+
+
+def _check_table_size(s: Scenario, source: str, mm: float) -> None:
+    for fld, side in (("arena.width", s.width), ("arena.height", s.height)):
+        if side * mm > MAX_TABLE_SIDE_MM:
+            raise ScenarioError(
+                source,
+                fld,
+                f"{mm_text(side, mm)} is more than {limit_text(MAX_TABLE_SIDE_MM)}, the largest "
+                "table side: beyond it the physics loses precision",
+            )
+        if side * mm < MIN_TABLE_SIDE_MM:
+            raise ScenarioError(
+                source,
+                fld,
+                f"{mm_text(side, mm)} is less than {limit_text(MIN_TABLE_SIDE_MM)}, the "
+                "smallest table side",
+            )
 
 
 def _check_obstacles_in_arena(s: Scenario, source: str) -> None:
@@ -145,6 +166,7 @@ def _check_goals(s, source, polygons, radius, mm) -> None:
                 f"unreachable for a robot of radius "
                 f"{BODY_RADIUS_MM:g} mm: {d * mm:.1f} mm from obstacle[{k}]",
             )
+    _check_goal_spacing(source, idx, goals, mm)
     comps = geometry.free_space_components(s.width, s.height, polygons, radius)
     starts = np.array([s.robots[i].start[:2] for i in idx], dtype=float)
     c_start = geometry.component_index(comps, starts)
@@ -157,6 +179,26 @@ def _check_goals(s, source, polygons, radius, mm) -> None:
             f"unreachable from robot[{i}].start for a robot of radius "
             f"{BODY_RADIUS_MM:g} mm (obstacles and walls close every way)",
         )
+
+
+def _check_goal_spacing(source: str, idx: list[int], goals: np.ndarray, mm: float) -> None:
+    """No two goals closer than :data:`GOAL_SPACING_MM`: both robots could not stand there."""
+    if len(goals) < 2:
+        return
+    from scipy.spatial import cKDTree
+
+    reach = np.nextafter(GOAL_SPACING_MM / mm, 0.0)  # strictly closer than the spacing
+    pairs = cKDTree(goals).query_pairs(reach, output_type="ndarray")
+    if not len(pairs):
+        return
+    pairs = np.sort(pairs, axis=1)
+    a, b = pairs[np.lexsort((pairs[:, 0], pairs[:, 1]))[0]]
+    gap = float(np.hypot(*(goals[a] - goals[b]))) * mm
+    raise ScenarioError(
+        source,
+        f"robot[{idx[b]}].goal",
+        f"within {GOAL_SPACING_MM:g} mm of robot[{idx[a]}].goal ({gap:.1f} mm apart)",
+    )
 
 
 def _pair(p) -> str:

@@ -5,12 +5,7 @@ from __future__ import annotations
 import json
 
 from khsim.scenario.model import Scenario
-
-
-def number_text(v: float) -> str:
-    """``12`` for whole numbers, else Python's shortest round-tripping ``repr``."""
-    f = float(v)
-    return str(int(f)) if f.is_integer() and abs(f) < 1e15 else repr(f)
+from khsim.scenario.text import number_text
 
 
 def scenario_to_toml(s: Scenario) -> str:
