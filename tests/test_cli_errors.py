@@ -238,3 +238,34 @@ def test_every_numeric_option_is_bounded_and_its_range_documented() -> None:
         assert "%(type)s" in (action.help or ""), f"khsim {prog} {option}: range not in --help"
         seen += 1
     assert seen >= 40  # run, serve, drive, tap, replay, demo, paper, bench ...
+
+
+def test_replay_of_a_device_or_fifo_says_what_it_is(capsys, tmp_path: Path) -> None:
+    fails(capsys, ["replay", "/dev/zero"], "/dev/zero: not a regular file (a character device)")
+    fifo = tmp_path / "pipe.mcap"
+    os.mkfifo(fifo)  # opening it for reading would block until a writer came
+    fails(capsys, ["replay", str(fifo)], f"{fifo}: not a regular file (a FIFO)")
+    fails(capsys, ["replay", str(tmp_path / "gone.mcap")], "gone.mcap: no such recording")
+
+
+def _first_chunk(data: bytes) -> int:
+    import struct
+
+    offset = 8  # after the magic
+    while data[offset] != 0x06:  # opcode of a chunk record
+        offset += 9 + struct.unpack_from("<Q", data, offset + 1)[0]
+    return offset
+
+
+def test_a_damaged_chunk_length_gives_a_reason(capsys, recording: Path, tmp_path: Path) -> None:
+    import struct
+
+    data = bytearray(recording.read_bytes())
+    chunk = _first_chunk(bytes(data))
+    # the chunk's records length (after 3 times, a size, a CRC and "zstd")
+    struct.pack_into("<Q", data, chunk + 45, 2**62)
+    bad = tmp_path / "long.mcap"
+    bad.write_bytes(bytes(data))
+    err = fails(capsys, ["replay", str(bad)], "damaged MCAP data (")
+    assert "damaged MCAP data ()" not in err
+    assert "claims more bytes than the file holds" in err

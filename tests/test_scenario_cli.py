@@ -65,3 +65,41 @@ def test_scenarios_lists_builtins(capsys):
     assert names[:3] == ["corridor", "empty", "paper-table1"]
     assert names[-1].startswith("clutter-")
     assert all(len(line.split(None, 1)) == 2 for line in lines)  # each has a description
+
+
+def test_check_reports_every_file_and_exits_2_if_any_failed(tmp_path, capsys):
+    good, bad = tmp_path / "good.toml", tmp_path / "bad.toml"
+    good.write_text(GOOD, encoding="utf-8")
+    bad.write_text(BAD, encoding="utf-8")
+    gone = tmp_path / "gone.toml"
+    assert main(["check", str(bad), str(good), str(gone), "empty"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out.splitlines() == [
+        f"{good}: ok (1 obstacles, 1 robots)",
+        "empty: ok (0 obstacles, 4 robots)",
+    ]
+    assert captured.err.splitlines() == [
+        f"khsim: error: {bad}: obstacle[0].polygon: self-intersecting at (50.0, 50.0)",
+        f"khsim: error: {gone}: file: no such file",
+        "khsim: 2 of 4 scenarios failed",
+    ]
+
+
+def test_check_refuses_devices_fifos_and_huge_files_without_reading_them(tmp_path, capsys):
+    import os
+
+    from khsim.scenario.limits import MAX_FILE_BYTES
+
+    fifo = tmp_path / "pipe.toml"
+    os.mkfifo(fifo)  # opening it for reading would block until a writer came
+    huge = tmp_path / "huge.toml"
+    with open(huge, "wb") as f:
+        f.truncate(MAX_FILE_BYTES + 1)  # sparse: no disk used
+    assert main(["check", "/dev/zero", str(fifo), str(huge)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err[0] == "khsim: error: /dev/zero: file: not a regular file (a character device)"
+    assert err[1] == f"khsim: error: {fifo}: file: not a regular file (a FIFO)"
+    assert err[2] == (
+        f"khsim: error: {huge}: file: {MAX_FILE_BYTES + 1} bytes; a scenario file may have "
+        f"at most {MAX_FILE_BYTES} ({MAX_FILE_BYTES // 2**20} MiB)"
+    )

@@ -1,16 +1,19 @@
-"""``khsim check FILE...``: validate scenario files (or built-in names).
+"""``khsim check SCENARIO...``: validate scenario files (or built-in names).
 
-Prints ``FILE: ok (N obstacles, M robots)`` for each valid one; the first invalid one
-stops with ``khsim: error: FILE: field: reason`` and exit status 2.
+Every scenario is checked: ``FILE: ok (N obstacles, M robots)`` on stdout for each valid
+one, ``khsim: error: FILE: field: reason`` on stderr for each invalid one; exit status 2
+if any failed (with several, a last line counts them), else 0.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 
+from khsim.errors import KhsimError
 from khsim.scenario import load_scenario
 
-HELP = "validate scenario files: FILE: ok, or FILE: field: reason and exit 2"
+HELP = "validate scenario files: FILE: ok, or FILE: field: reason (exit 2 if any failed)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -20,7 +23,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    failed = 0
     for source in args.scenarios:
-        s = load_scenario(source)  # raises ScenarioError -> "khsim: error: ..." and exit 2
-        print(f"{source}: ok ({len(s.obstacles)} obstacles, {len(s.robots)} robots)")
-    return 0
+        try:
+            s = load_scenario(source)
+        except KhsimError as err:
+            failed += 1
+            print(f"khsim: error: {err}", file=sys.stderr, flush=True)
+            continue
+        print(f"{source}: ok ({len(s.obstacles)} obstacles, {len(s.robots)} robots)", flush=True)
+    if failed and len(args.scenarios) > 1:
+        print(f"khsim: {failed} of {len(args.scenarios)} scenarios failed", file=sys.stderr)
+    return 2 if failed else 0

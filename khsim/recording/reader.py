@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import stat
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +23,7 @@ from mcap.stream_reader import StreamReader
 
 from khsim.body import CONTROL_DT
 from khsim.errors import KhsimError
+from khsim.files import NotRegularFile, check_regular
 from khsim.recording.writer import FINAL_METADATA, RUN_METADATA, SCENARIO_JSON, SCENARIO_TOML
 from khsim.scenario import Light, Obstacle, RobotSpec, Scenario
 
@@ -54,10 +56,18 @@ def is_finalised(path: str | Path) -> bool:
 
 
 def _check(path: Path) -> None:
-    if path.is_dir():
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        raise RecordingReadError(f"{path}: no such recording") from None
+    except OSError as err:
+        raise RecordingReadError(f"{path}: cannot read it: {err.strerror or err}") from None
+    if stat.S_ISDIR(mode):
         raise RecordingReadError(f"{path}: is a directory, not a recording")
-    if not path.is_file():
-        raise RecordingReadError(f"{path}: no such recording")
+    try:
+        check_regular(mode)  # a device reads forever, a FIFO waits for a writer
+    except NotRegularFile as err:
+        raise RecordingReadError(f"{path}: {err}, not a recording") from None
     with open(path, "rb") as f:
         if f.read(len(MAGIC)) != MAGIC:
             raise RecordingReadError(f"{path}: not an MCAP file (bad magic)")
@@ -114,7 +124,15 @@ def read_messages(
 
 
 def _corrupt(path: Path, err: object) -> RecordingReadError:
-    return RecordingReadError(f"{path}: damaged MCAP data ({err}); `mcap recover` may help")
+    reason = str(err) or _SILENT_ERRORS.get(type(err), type(err).__name__)
+    return RecordingReadError(f"{path}: damaged MCAP data ({reason}); `mcap recover` may help")
+
+
+# Exceptions the mcap package raises without a message, and what they mean there.
+_SILENT_ERRORS = {
+    MemoryError: "a record claims more bytes than the file holds",
+    EOFError: "the file ends inside a record",
+}
 
 
 def _decode(schema: Schema | None, channel: Channel, message: Message) -> RecordedMessage:

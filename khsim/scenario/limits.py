@@ -27,3 +27,7 @@ MAX_HEADING_DEG = 360.0  # a start's heading: -360 .. 360
 
 # Goals: two robots cannot both stand within one robot diameter of each other's goal.
 GOAL_SPACING_MM = 2 * BODY_RADIUS_MM
+
+# A scenario file: the largest legal content (100,000 vertices at about 24 bytes, 20,000
+# robots at about 40) is near 3 MB; tomllib parses about 1 MB/s.
+MAX_FILE_BYTES = 4 * 1024 * 1024

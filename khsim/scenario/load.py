@@ -17,7 +17,9 @@ from pathlib import Path
 from typing import Any
 
 from khsim.errors import ScenarioError
+from khsim.files import NotRegularFile, TooLarge, read_regular
 from khsim.scenario.clutter import random_clutter
+from khsim.scenario.limits import MAX_FILE_BYTES
 from khsim.scenario.model import Scenario
 from khsim.scenario.parse import apply_scale, parse_mapping
 from khsim.scenario.validate import validate
@@ -104,17 +106,34 @@ def _builtin_files() -> dict[str, Any]:
 
 
 def _load_file(path: Path, label: str) -> Scenario:
+    return _load_text(read_scenario_text(path, label), label, path.stem)
+
+
+def read_scenario_text(path: Path, label: str) -> str:
+    """The text of a scenario file: a regular file of at most :data:`MAX_FILE_BYTES`,
+    UTF-8; devices and FIFOs are refused without reading (or waiting for) them."""
     try:
-        text = path.read_text(encoding="utf-8")
+        data = read_regular(path, MAX_FILE_BYTES)
     except FileNotFoundError:
         raise ScenarioError(label, "file", "no such file") from None
-    except IsADirectoryError:
-        raise ScenarioError(label, "file", "is a directory, not a TOML file") from None
-    except UnicodeDecodeError as err:
-        raise ScenarioError(label, "file", f"not UTF-8 text ({err.reason})") from None
+    except NotRegularFile as err:
+        reason = str(err)
+        if "(a directory)" in reason:
+            reason = "is a directory, not a TOML file"
+        raise ScenarioError(label, "file", reason) from None
+    except TooLarge as err:
+        size = f"more than {err.cap}" if err.size is None else str(err.size)
+        raise ScenarioError(
+            label,
+            "file",
+            f"{size} bytes; a scenario file may have at most {err.cap} ({err.cap // 2**20} MiB)",
+        ) from None
     except OSError as err:
         raise ScenarioError(label, "file", err.strerror or str(err)) from None
-    return _load_text(text, label, path.stem)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ScenarioError(label, "file", f"not UTF-8 text ({err.reason})") from None
 
 
 def _load_text(text: str, label: str, default_name: str) -> Scenario:
