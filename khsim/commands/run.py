@@ -125,7 +125,7 @@ def main(args: argparse.Namespace) -> int:
     try:
         with recording_for(args, sim, clock_mode="free") as session:
             stats = run_loop(sim, args.seconds)
-        print_summary(sim, stats)
+            print_summary(sim, stats)  # before a failed recording is reported on close
         if session is not None:
             print(session.describe())
     finally:

@@ -121,13 +121,17 @@ class Recorder:
         self.closed = False
         self._writer: ChunkedWriter | None = None
         self._log_handler: _RecorderLogHandler | None = None
+        self.error: RecordingError | None = None  # a failed write, raised by close()
         if self.path is not None:
             self._open(self.path, chunk_size, overwrite)
-            self._write_run_metadata(seed, clock_mode, baud, command_line, extra_metadata or {})
-            if scenario is not None:
-                self._attach_scenario(scenario)
-                self.write("/scene", foxglove.scene_update(scenario), 0.0)
-            self._writer.flush()
+            try:
+                self._write_run_metadata(seed, clock_mode, baud, command_line, extra_metadata or {})
+                if scenario is not None:
+                    self._attach_scenario(scenario)
+                    self.write("/scene", foxglove.scene_update(scenario), 0.0)
+                self._writer.flush()
+            except OSError as err:
+                self._write_failed(err)
             if capture_logs:
                 self._log_handler = _RecorderLogHandler(self)
                 for name in _LOGGERS:
@@ -204,13 +208,28 @@ class Recorder:
     def _add(self, topic: str, message: JSON, t: float) -> None:
         data = orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY)
         ns = max(0, round(t * 1e9))  # foxglove.time_ns, inlined (hot path)
-        channel = self._channels.get(topic) or self._register(topic)
-        self._writer.add_message(channel, ns, data, ns)
-        self.message_count += 1
-        now = time.monotonic()
-        if now - self._last_flush >= self._flush_interval:
-            self._writer.flush()
-            self._last_flush = now
+        try:
+            channel = self._channels.get(topic) or self._register(topic)
+            self._writer.add_message(channel, ns, data, ns)
+            self.message_count += 1
+            now = time.monotonic()
+            if now - self._last_flush >= self._flush_interval:
+                self._writer.flush()
+                self._last_flush = now
+        except OSError as err:  # a full disk, a vanished mount, a file size limit
+            self._write_failed(err)
+
+    def _write_failed(self, err: OSError) -> None:
+        """Stop writing (the run goes on, sinks still get messages); keep the file as it
+        is on disk, readable up to its last whole chunk; :meth:`close` raises the error."""
+        reason = err.strerror or str(err) or type(err).__name__
+        self.error = RecordingError(
+            f"{self.path}: could not write the recording: {reason} "
+            f"(at {self.last_time:.2f} s of the run); the file keeps what reached the disk before"
+        )
+        self._writer = None
+        with contextlib.suppress(OSError):
+            self._file.close()  # flushing the rest fails again: nothing more is written
 
     def _register(self, topic: str) -> int:
         spec = TOPICS[topic]
@@ -282,25 +301,35 @@ class Recorder:
     # ------------------------------------------------------------ finishing
 
     def close(self, status: str = "complete") -> None:
-        """Write the final metadata, the summary and the footer; close the file. Idempotent."""
+        """Write the final metadata, the summary and the footer; close the file. Idempotent.
+
+        Raises :class:`RecordingError` (once) if a write failed during the run or now.
+        """
         with _GATE.closed(), self._lock:
             if self.closed:
                 return
             self.closed = True
-            if self._writer is None:
-                return
             if self._log_handler:
                 for name in _LOGGERS:
                     logging.getLogger(name).removeHandler(self._log_handler)
-            final = {
-                "status": status,
-                "duration_s": repr(self.last_time),
-                "messages": str(self.message_count),
-                "ended_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-            }
+            if self._writer is not None:
+                self._finish(status)
+        if self.error is not None:
+            raise self.error
+
+    def _finish(self, status: str) -> None:
+        final = {
+            "status": status,
+            "duration_s": repr(self.last_time),
+            "messages": str(self.message_count),
+            "ended_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        }
+        try:
             self._writer.add_metadata(FINAL_METADATA, final)
             self._writer.finish()
             self._file.close()
+        except OSError as err:
+            self._write_failed(err)
 
     def __enter__(self) -> Recorder:
         return self
