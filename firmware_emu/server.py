@@ -38,6 +38,7 @@ import math
 import os
 import re
 import select
+import signal
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -202,13 +203,28 @@ class Server:
         self._loop_thread_id = threading.get_ident()
         self.clock.start(time.monotonic())
         self.clock.note_clients(self._clients())
+        wakeup = self._wake_on_signals()
         try:
             while not self._stop:
                 self._iterate()
         finally:
+            if wakeup is not None:
+                signal.set_wakeup_fd(wakeup)
             self._loop_thread_id = None
             self._fail_calls()
             self._loop_done.set()
+
+    def _wake_on_signals(self) -> int | None:
+        """In the main thread, make every signal also wake the loop's select(): a stop
+        signal that lands just before select() starts (or in another thread) would
+        otherwise run its Python handler only when something else wakes the loop.
+        Returns the previous wake-up fd to restore, None if nothing was changed."""
+        if threading.current_thread() is not threading.main_thread():
+            return None
+        try:
+            return signal.set_wakeup_fd(self._wake_w, warn_on_full_buffer=False)
+        except ValueError:  # not the main interpreter thread after all
+            return None
 
     def request_stop(self) -> None:
         """Ask the loop to stop; safe from signal handlers and other threads."""

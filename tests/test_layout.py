@@ -24,8 +24,6 @@ PACKAGES = ("khsim", "firmware_emu", "planner")
 # Cycles that other branches are removing right now; the lead deletes each entry when the
 # fix is merged (a listed cycle that no longer exists fails test_allowed_cycles_still_exist).
 ALLOWED_CYCLES = {
-    # khsim.scenario builds random clutter, khsim.clutter builds scenarios (branch "hostile")
-    frozenset({"khsim.scenario", "khsim.clutter"}),
     # the IR model reads its calibration, the calibration fits the IR model (branch "world")
     frozenset({"khsim.calibration", "khsim.sensors.ir"}),
 }
@@ -35,9 +33,11 @@ BASE = (
     "khsim.body",
     "khsim.errors",
     "khsim.events",
+    "khsim.files",
     "khsim.geometry",
     "khsim.signals",
     "khsim.argtypes",
+    "firmware_emu.pacing",  # the serial line's facts (wire time, baud limits): argtypes checks bauds
 )
 PROTOCOL_FACTS = ("firmware_emu.decisions", "firmware_emu.pacing")  # shared with the HIL
 PLANNER_SIDES = ("planner.hil", "planner.paper")

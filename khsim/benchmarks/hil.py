@@ -42,9 +42,14 @@ CASES = ("inproc", "pty", "serve-threads")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--seed", type=argtypes.seed, default=1)
     parser.add_argument(
-        "--rounds", type=argtypes.positive_int, default=300, help="serve-threads: rounds per robot"
+        "--seed", type=argtypes.seed, default=1, help="world and planner seed, %(type)s"
+    )
+    parser.add_argument(
+        "--rounds",
+        type=argtypes.int_in(1, 100_000),
+        default=300,
+        help="serve-threads: rounds per robot, %(type)s",
     )
     parser.add_argument(
         "--cases", nargs="+", choices=CASES, default=list(CASES), help="cases to run (all)"

@@ -9,6 +9,7 @@ import contextlib
 from collections.abc import Iterator
 from typing import Any
 
+from khsim import argtypes
 from khsim.commands._planner_options import add_planner_arguments, names
 from khsim.commands._record_options import recording_for
 from khsim.commands._run_report import StepPrinter, exit_status, print_summary
@@ -27,7 +28,9 @@ def add_planned_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--fast", action="store_true", help="with --planner: in-process links instead of ptys"
     )
-    group.add_argument("--baud", type=int, default=9600, help="with --planner: line speed")
+    group.add_argument(
+        "--baud", type=argtypes.baud, default=9600, help="with --planner: line speed, %(type)s"
+    )
     group.add_argument("--json", action="store_true", help="with --planner: JSON lines")
     add_planner_arguments(group, flag="--planner")
 

@@ -26,7 +26,7 @@ def add_planner_arguments(parser: Any, flag: str = "--algorithm") -> None:
             "the goal ignoring everything (link bring-up, bumper tests)",
         )
         parser.add_argument(
-            "--seed", type=argtypes.seed, default=0, help="planner seed (default 0)"
+            "--seed", type=argtypes.seed, default=0, help="planner seed, %(type)s (default 0)"
         )
     parser.add_argument(
         "--variant",
@@ -36,11 +36,14 @@ def add_planner_arguments(parser: Any, flag: str = "--algorithm") -> None:
         "(straight-line goal term, as published); default geodesic",
     )
     parser.add_argument(
-        "--max-steps", type=argtypes.positive_int, default=None, help="planning step limit"
+        "--max-steps",
+        type=argtypes.planner_steps,
+        default=None,
+        help="planning step limit, %(type)s",
     )
     parser.add_argument(
         "--step-mm",
-        type=float,
+        type=argtypes.step_mm,
         default=None,
-        help="planner step length, mm (default: the planner's table default)",
+        help="planner step length, %(type)s (default: the planner's table default)",
     )

@@ -39,7 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="serial port or pyserial URL of the next scenario robot (repeat, in order)",
     )
     add_planner_arguments(parser)
-    parser.add_argument("--baud", type=int, default=9600, help="line speed (default 9600)")
+    parser.add_argument(
+        "--baud", type=argtypes.baud, default=9600, help="line speed, %(type)s (default 9600)"
+    )
     parser.add_argument(
         "--clock",
         choices=("realtime", "virtual"),
@@ -48,7 +50,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "virtual (khsim serve --clock virtual; time moves only with exchanges)",
     )
     parser.add_argument(
-        "--timeout", type=argtypes.positive_float, default=1.0, help="reply timeout, s (default 1)"
+        "--timeout",
+        type=argtypes.timeout_seconds,
+        default=1.0,
+        help="reply timeout, %(type)s (default 1)",
     )
     parser.add_argument("--json", action="store_true", help="one JSON object per line")
     parser.add_argument(

@@ -28,9 +28,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"built-in scenario name or TOML file (default {DEFAULT_SCENARIO})",
     )
     parser.add_argument(
-        "--seconds", type=float, default=10.0, help="simulated seconds (default 10)"
+        "--seconds",
+        type=argtypes.sim_seconds,
+        default=10.0,
+        help="simulated seconds, %(type)s (default 10)",
     )
-    parser.add_argument("--seed", type=argtypes.seed, default=0, help="random seed (default 0)")
+    parser.add_argument(
+        "--seed", type=argtypes.seed, default=0, help="random seed, %(type)s (default 0)"
+    )
     add_planned_arguments(parser)
     from khsim.commands._record_options import add_record_arguments
 
@@ -100,7 +105,7 @@ def main(args: argparse.Namespace) -> int:
     try:
         with recording_for(args, sim, clock_mode="free") as session:
             stats = run_loop(sim, args.seconds)
-        print_summary(sim, stats)
+            print_summary(sim, stats)  # before a failed recording is reported on close
         if session is not None:
             print(session.describe())
     finally:

@@ -14,6 +14,7 @@ flush reads back with :func:`khsim.recording.reader.read_messages`.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as dt
 import json
@@ -71,19 +72,45 @@ class McapSink(Sink):
         self._last_flush = time.monotonic()
         self._channels: dict[str, int] = {}
         self.message_count = 0
+        self.error: RecordingError | None = None  # a failed write, raised by close()
+        self._last_t = 0.0
         self._file = _create(self.path, overwrite)
-        self._writer = ChunkedWriter(self._file, chunk_size=chunk_size)
+        self._writer: ChunkedWriter | None = ChunkedWriter(self._file, chunk_size=chunk_size)
 
     def start(self, run: RunInfo) -> None:
-        self._writer.start(profile=PROFILE, library=f"khsim {__version__}")
-        self._writer.add_metadata(RUN_METADATA, run.metadata())
-        if run.scenario is not None:
-            self._attach_scenario(run.scenario)
+        try:
+            self._writer.start(profile=PROFILE, library=f"khsim {__version__}")
+            self._writer.add_metadata(RUN_METADATA, run.metadata())
+            if run.scenario is not None:
+                self._attach_scenario(run.scenario)
+        except OSError as err:
+            self._failed(err)
 
     def flush(self) -> None:
         """Close the open chunk and hand it to the OS (what a kill cannot take back)."""
-        self._writer.flush()
+        if self._writer is None:
+            return
+        try:
+            self._writer.flush()
+        except OSError as err:
+            self._failed(err)
         self._last_flush = time.monotonic()
+
+    def wants(self, topic: str) -> bool:
+        return self._writer is not None  # after a failed write: nothing more is written
+
+    def _failed(self, err: OSError) -> None:
+        """Stop writing (the run goes on; the other sinks still get messages); keep the
+        file as it is on disk, readable up to its last whole chunk; :meth:`close` raises
+        the error, once."""
+        reason = err.strerror or str(err) or type(err).__name__
+        self.error = RecordingError(
+            f"{self.path}: could not write the recording: {reason} "
+            f"(at {self._last_t:.2f} s of the run); the file keeps what reached the disk before"
+        )
+        self._writer = None
+        with contextlib.suppress(OSError):
+            self._file.close()  # flushing the rest fails again: nothing more is written
 
     def _attach_scenario(self, scenario: Scenario) -> None:
         if scenario.text is not None:
@@ -96,13 +123,17 @@ class McapSink(Sink):
 
     def write(self, topic: str, payload: bytes, t: float) -> None:
         ns = max(0, round(t * 1e9))  # foxglove.time_ns, inlined (hot path)
-        channel = self._channels.get(topic) or self._register(topic)
-        self._writer.add_message(channel, ns, payload, ns)
-        self.message_count += 1
-        now = time.monotonic()
-        if now - self._last_flush >= self._flush_interval:
-            self._writer.flush()
-            self._last_flush = now
+        self._last_t = t
+        try:
+            channel = self._channels.get(topic) or self._register(topic)
+            self._writer.add_message(channel, ns, payload, ns)
+            self.message_count += 1
+            now = time.monotonic()
+            if now - self._last_flush >= self._flush_interval:
+                self._writer.flush()
+                self._last_flush = now
+        except OSError as err:  # a full disk, a vanished mount, a file size limit
+            self._failed(err)
 
     def _register(self, topic: str) -> int:
         spec = TOPICS[topic]
@@ -114,17 +145,23 @@ class McapSink(Sink):
         return channel
 
     def close(self, status: str, duration_s: float, messages: int) -> None:
-        final = {
-            "status": status,
-            "duration_s": repr(duration_s),
-            "messages": str(self.message_count),
-            "ended_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-        }
-        try:
-            self._writer.add_metadata(FINAL_METADATA, final)
-            self._writer.finish()
-        finally:
-            self._file.close()
+        """Write the final metadata, the summary and the footer; close the file. Raises
+        :class:`RecordingError` if a write failed during the run or now."""
+        if self._writer is not None:
+            final = {
+                "status": status,
+                "duration_s": repr(duration_s),
+                "messages": str(self.message_count),
+                "ended_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+            }
+            try:
+                self._writer.add_metadata(FINAL_METADATA, final)
+                self._writer.finish()
+                self._file.close()
+            except OSError as err:
+                self._failed(err)
+        if self.error is not None:
+            raise self.error
 
 
 def _create(path: Path, overwrite: bool):  # noqa: ANN202 - a binary file object
