@@ -164,6 +164,12 @@ class StepPlanner:
         pos = self.pos if positions is None else np.asarray(positions, dtype=float)
         return norm2(pos - self.goals) <= self.cfg.eps
 
+    def set_goal(self, i: int, goal: ArrayLike) -> None:
+        """Robot ``i`` heads for ``goal`` from the next step on (its yield or sub-goal
+        mode ends; a teammate yielding to it goes on yielding)."""
+        self.goals[i] = np.asarray(goal, dtype=float).reshape(2)
+        self.robots[i] = _Robot(goal=self.goals[i], last_move=self.robots[i].last_move)
+
     def plan_step(self, positions: ArrayLike | None = None) -> NDArray[np.float64]:
         """Next position ``(R, 2)`` for every robot (its current one if it waits/arrived)."""
         if positions is not None:

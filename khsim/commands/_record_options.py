@@ -34,7 +34,7 @@ OVERWRITE_HELP = "replace existing --record/--video files"
 # ``open_sinks(args, *, scenario, server) -> ContextManager[list[Sink]]`` (an empty list
 # when their options are not given). ``add_live_arguments`` adds their options to a
 # command; ``recording_for`` opens their sinks on the run's one publish path.
-SINK_PROVIDERS: tuple[str, ...] = ()
+SINK_PROVIDERS: tuple[str, ...] = ("khsim.view.options",)
 
 
 def _providers() -> list[Any]:
@@ -50,13 +50,21 @@ def add_live_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 @contextlib.contextmanager
-def live_sinks(args: argparse.Namespace, *, scenario: Any, server: Any = None) -> Iterator[list]:
-    """Open the live sinks ``args`` ask for (closed when the block ends)."""
+def live_sinks(
+    args: argparse.Namespace, *, scenario: Any, server: Any = None, sim: Any = None
+) -> Iterator[list]:
+    """Open the live sinks ``args`` ask for (closed when the block ends). ``sim`` (the
+    simulation, when no server runs it) goes to providers whose ``open_sinks`` takes it."""
+    import inspect
+
     with contextlib.ExitStack() as stack:
         sinks: list = []
         for provider in _providers():
+            extra = (
+                {"sim": sim} if "sim" in inspect.signature(provider.open_sinks).parameters else {}
+            )
             sinks += stack.enter_context(
-                provider.open_sinks(args, scenario=scenario, server=server)
+                provider.open_sinks(args, scenario=scenario, server=server, **extra)
             )
         yield sinks
 
@@ -171,7 +179,7 @@ def recording_for(
     with contextlib.ExitStack() as stack:
         sinks = [
             *sinks,
-            *stack.enter_context(live_sinks(args, scenario=sim.scenario, server=server)),
+            *stack.enter_context(live_sinks(args, scenario=sim.scenario, server=server, sim=sim)),
         ]
         if record is None and video is None and not sinks:
             yield None

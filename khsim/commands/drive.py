@@ -61,6 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--overwrite", action="store_true", help="replace an existing --record file"
     )
+    from khsim.commands._record_options import add_live_arguments
+
+    add_live_arguments(parser)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -85,6 +88,9 @@ def main(args: argparse.Namespace) -> int:
     # an existing --record file is refused before any port is opened or file made
     path = record_path(args.record, scenario.name, args.overwrite)
     planner = build_planner(scenario, args.algorithm, args.variant, args.seed, step_mm=args.step_mm)
+    from khsim.view.options import steered
+
+    planner = steered(args, planner, scenario)  # --view: pause between steps, new goals
     config = ExecutiveConfig(clock=args.clock, baud=args.baud)
     if args.max_steps is not None:
         config.max_steps = args.max_steps
@@ -101,9 +107,12 @@ def main(args: argparse.Namespace) -> int:
             goals=[r.goal for r in scenario.robots],
             known_map=KnownMap.from_scenario(scenario),
         )
+        from khsim.commands._record_options import live_sinks
+
+        sinks = stack.enter_context(live_sinks(args, scenario=scenario))
         hook = None
-        if path is not None:
-            hook = stack.enter_context(record_drive(args, path, scenario, executive, robots))
+        if path is not None or sinks:
+            hook = stack.enter_context(record_drive(args, path, scenario, executive, robots, sinks))
         result = executive.run()
         if hook is not None:
             hook.finish(result.summary())
@@ -115,10 +124,15 @@ def main(args: argparse.Namespace) -> int:
 
 @contextlib.contextmanager
 def record_drive(
-    args: argparse.Namespace, path: Any, scenario: Any, executive: Any, robots: list[Any]
+    args: argparse.Namespace,
+    path: Any,
+    scenario: Any,
+    executive: Any,
+    robots: list[Any],
+    sinks: Any = (),
 ) -> Iterator[Any]:
-    """Record a drive into ``path``: raw traffic of every link, planner steps, odometry
-    poses, metrics.
+    """Record a drive into ``path`` (None: no file, only the live ``sinks``): raw traffic
+    of every link, planner steps, odometry poses, metrics.
 
     Time is the executive's own clock (summed wire time with ``--clock virtual``, wall
     time since the start with ``--clock realtime``): the driver cannot see a simulator.
@@ -139,6 +153,7 @@ def record_drive(
             command_line=sys.argv,
             extra_metadata={"ports": ",".join(args.port), "algorithm": args.algorithm},
             overwrite=args.overwrite,
+            sinks=sinks,
         ) as recorder,
     ):
         for i, robot in enumerate(robots):
@@ -151,7 +166,7 @@ def record_drive(
         finally:
             for robot in robots:
                 robot.on_exchange = None
-    if not args.json:
+    if not args.json and path is not None:
         print(f"recording: {path}")
 
 

@@ -32,9 +32,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=argtypes.seed, default=0, help="random seed (default 0)")
     add_planned_arguments(parser)
-    from khsim.commands._record_options import add_record_arguments
+    from khsim.commands._record_options import add_live_arguments, add_record_arguments
 
     add_record_arguments(parser)
+    add_live_arguments(parser)
 
 
 def build_simulation(args: argparse.Namespace):

@@ -37,6 +37,10 @@ class StraightLinePlanner:
     def at_goal(self, positions: NDArray[np.float64]) -> NDArray[np.bool_]:
         return np.hypot(*(np.asarray(positions) - self.goals).T) <= self.tolerance_mm
 
+    def set_goal(self, i: int, goal: tuple[float, float]) -> None:
+        """Robot ``i`` heads for ``goal`` from the next step on."""
+        self.goals[i] = goal
+
     def next_waypoints(self, positions: NDArray[np.float64]) -> NDArray[np.float64]:
         p = np.asarray(positions, dtype=float)
         d = self.goals - p
@@ -79,6 +83,10 @@ class StepPlannerAdapter:
 
     def at_goal(self, positions: NDArray[np.float64]) -> NDArray[np.bool_]:
         return np.asarray(self.planner.arrived(positions), dtype=bool)
+
+    def set_goal(self, i: int, goal: tuple[float, float]) -> None:
+        """Robot ``i`` heads for ``goal`` from the next step on."""
+        self.planner.set_goal(i, goal)
 
 
 def build_planner(

@@ -1,0 +1,138 @@
+"""``--view [PORT]`` for ``serve``, ``run`` and ``drive``: the browser view as a live sink
+of the run's one publish path (a provider of
+:data:`khsim.commands._record_options.SINK_PROVIDERS`).
+
+::
+
+    add_arguments(parser)                          # --view [PORT]
+    planner = steered(args, planner, scenario)     # planned runs: pause, goals
+    with open_sinks(args, scenario=sc, server=srv, sim=sim) as sinks:
+        ...                                        # [] when --view is not given
+
+The URL is printed when the server is up (``view: URL``, or ``{"url": URL}`` with
+``--json``), before anything else the command prints about the run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+from collections.abc import Iterator
+from typing import Any
+
+from khsim.view import DEFAULT_PORT
+
+# (the server, aiohttp and the controls are imported only when --view is given: every
+# khsim command line builds this option)
+
+DEFAULT_HOST = "127.0.0.1"
+
+
+def port_number(text: str) -> int:
+    """argparse type: a TCP port, 0..65535 (0 picks a free one)."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"port must be 0..65535 (0 picks a free one), not {port}")
+    return port
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--view [PORT]``."""
+    parser.add_argument(
+        "--view",
+        nargs="?",
+        type=port_number,
+        const=DEFAULT_PORT,
+        default=None,
+        metavar="PORT",
+        help=f"show the run in a browser at http://127.0.0.1:PORT/ (default {DEFAULT_PORT}; "
+        "0 picks a free port)",
+    )
+
+
+def steered(args: argparse.Namespace, planner: Any, scenario: Any) -> Any:
+    """With ``--view``: ``planner`` wrapped so that the page can pause a planned run
+    between steps and give robots new goals (:class:`khsim.view.control.Steering`;
+    :func:`open_sinks` hands it to the page's controls). Without: ``planner`` itself."""
+    if getattr(args, "view", None) is None:
+        return planner
+    from khsim.view.control import Steering
+
+    steering = Steering(planner, scenario)
+    args.view_steering = steering
+    return steering
+
+
+class LiveView:
+    """A running view of one run: its state, controls, server and sink."""
+
+    def __init__(
+        self,
+        scenario: Any,
+        *,
+        server: Any = None,
+        sim: Any = None,
+        steering: Any = None,
+        host: str = DEFAULT_HOST,
+        port: int = DEFAULT_PORT,
+        speed: float | None = 1.0,
+    ) -> None:
+        from khsim.view.control import Controls, ServerControls, SimControls
+        from khsim.view.server import ViewServer
+        from khsim.view.sink import ViewSink
+        from khsim.view.state import LiveState
+
+        self.state = LiveState(scenario)
+        if server is not None:
+            controls: Controls = ServerControls(server, scenario, steering, speed)
+        elif sim is not None:
+            controls = SimControls(sim, scenario, speed)
+        else:
+            controls = Controls(scenario, steering)
+        self.controls = controls
+        self.server = ViewServer("live", state=self.state, controls=controls, host=host, port=port)
+        self.sink = ViewSink(self.state, self.server.notify, self.server.run_ended)
+
+    def start(self) -> str:
+        try:
+            return self.server.start()
+        except BaseException:
+            self.controls.close()
+            raise
+
+    def close(self) -> None:
+        self.controls.close()
+        self.server.close()
+
+
+@contextlib.contextmanager
+def open_sinks(
+    args: argparse.Namespace, *, scenario: Any, server: Any = None, sim: Any = None
+) -> Iterator[list[Any]]:
+    """The view's sink when ``--view`` is given (else none), served while the block runs."""
+    port = getattr(args, "view", None)
+    if port is None:
+        yield []
+        return
+    view = LiveView(
+        scenario,
+        server=server,
+        sim=sim,
+        steering=getattr(args, "view_steering", None),
+        host=getattr(args, "view_host", DEFAULT_HOST),
+        port=port,
+    )
+    announce(view.start(), bool(getattr(args, "json", False)))
+    try:
+        yield [view.sink]
+    finally:
+        view.close()
+
+
+def announce(url: str, as_json: bool) -> None:
+    """Print where the page is (first, before what the command prints of its run)."""
+    print(json.dumps({"url": url}) if as_json else f"view: {url}", flush=True)
