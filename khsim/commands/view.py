@@ -22,7 +22,7 @@ from khsim.commands._serving import add_server_arguments, serve_world
 from khsim.errors import KhsimError
 from khsim.signals import call_on_signals
 from khsim.view import DEFAULT_PORT
-from khsim.view.options import DEFAULT_HOST, announce, port_number
+from khsim.view.options import DEFAULT_HOST, add_speed_argument, announce, port_number
 
 HELP = "the tabletop in a browser: watch and steer a scenario, play back a recording, edit"
 
@@ -45,6 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--host", default=DEFAULT_HOST, help=f"the page's address (default {DEFAULT_HOST})"
     )
+    add_speed_argument(parser)
     add_server_arguments(parser, tcp_host_flag="--tcp-host")
     add_record_arguments(parser)
 

@@ -17,8 +17,9 @@ endian, every array aligned to its item size::
     ..      float32[n,2]  wheel speeds, mm/s
     ..      uint8[n]      1 where a client holds the robot's serial link
 
-24 + 61 n bytes: 390 bytes for 6 robots, 6.1 kB for 100; the same state as compact JSON
-is about 4-5 times larger and slower to build (``khsim bench view`` measures both).
+24 + 61 n bytes: 390 bytes for 6 robots, 6.1 kB for 100. The same state as compact JSON
+is about twice as large and 5-10 times slower to build, and the page would parse it
+instead of viewing the bytes as typed arrays (``khsim bench view`` measures both).
 Everything else (the scene, events, serial lines, planner waypoints, replies) is JSON
 text, ``{"type": ..., ...}``.
 """

@@ -40,8 +40,34 @@ def port_number(text: str) -> int:
     return port
 
 
+def view_speed(text: str) -> float | None:
+    """argparse type: ``max`` (None: as fast as it goes) or X times real time."""
+    if text.strip().lower() == "max":
+        return None
+    try:
+        speed = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or 'max', got {text!r}") from None
+    if not 0.05 <= speed <= 1000:
+        raise argparse.ArgumentTypeError(f"must be 0.05..1000 (or 'max'), not {text}")
+    return speed
+
+
+def add_speed_argument(parser: argparse.ArgumentParser) -> None:
+    """``--view-speed X|max``: the pace of a viewed run that has no clock of its own."""
+    parser.add_argument(
+        "--view-speed",
+        type=view_speed,
+        default=1.0,
+        metavar="X|max",
+        help="with a page: pace a run without a wall clock of its own (khsim run, the "
+        "virtual clock) at X times real time, or 'max' (default 1; + and - change it)",
+    )
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--view [PORT]``."""
+    """``--view [PORT]`` and ``--view-speed``."""
+    add_speed_argument(parser)
     parser.add_argument(
         "--view",
         nargs="?",
@@ -125,6 +151,7 @@ def open_sinks(
         steering=getattr(args, "view_steering", None),
         host=getattr(args, "view_host", DEFAULT_HOST),
         port=port,
+        speed=getattr(args, "view_speed", 1.0),
     )
     announce(view.start(), bool(getattr(args, "json", False)))
     try:

@@ -59,7 +59,8 @@ class Timeline:
     @property
     def duration(self) -> float:
         ends = [float(a[-1]) for k, a in self.arrays.items() if k.endswith("_t") and len(a)]
-        ends += [e["t"] for e in self.events[-1:]]
+        ends += [e["t"] for e in self.events] + [s[0] for s in self.serial[-1:]]
+        ends += [s[0] for s in self.steps[-1:]]
         return max(ends, default=0.0)
 
     def header(self) -> JSON:

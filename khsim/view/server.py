@@ -65,6 +65,7 @@ class _Tab:
     serial_at: float = 0.0
     status: JSON | None = None
     malformed: int = 0
+    frames_sent: int = 0
 
 
 class ViewServer:
@@ -368,6 +369,7 @@ class ViewServer:
         for item in out:
             if isinstance(item, bytes):
                 await tab.ws.send_bytes(item)
+                tab.frames_sent += 1
             else:
                 await tab.ws.send_str(item)
 

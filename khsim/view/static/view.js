@@ -266,11 +266,11 @@
     const t1 = performance.now();
     stats.frames++;
     stats.drawMs.push(t1 - t0);
-    if (stats.drawMs.length > 600) stats.drawMs.shift();
+    if (stats.drawMs.length > 5000) stats.drawMs.shift();
     if (V.seq !== V.drawnSeq && V.mode === "live") {
       stats.states++;
       stats.latencyMs.push((performance.timeOrigin + t1) - V.stamp * 1000);
-      if (stats.latencyMs.length > 600) stats.latencyMs.shift();
+      if (stats.latencyMs.length > 5000) stats.latencyMs.shift();
       V.drawnSeq = V.seq;
     }
     V.dirty = false;
@@ -1021,6 +1021,8 @@
     }),
     pixel: (px, py) => Array.from(ctx.getImageData(Math.round(px * G.dpr), Math.round(py * G.dpr), 1, 1).data),
     redraw: () => { V.dirty = true; return stats.frames; },
+    resetStats: () => { stats.frames = 0; stats.states = 0; stats.drawMs = []; stats.latencyMs = []; stats.since = performance.now(); },
+    readStats: () => ({ ...stats, seconds: (performance.now() - stats.since) / 1000 }),
     draft: () => E.draft,
     editBusy: () => E.busy,
     seek,
