@@ -49,9 +49,9 @@ def frame_size(n: int) -> int:
 def pack_frame(state: LiveState, held: np.ndarray | None = None, paused: bool = False) -> bytes:
     """The state's moving parts as one binary frame (call with ``state.lock`` held)."""
     n = state.n
-    held_bytes = (
-        np.zeros(n, np.uint8) if held is None else np.asarray(held, dtype=np.uint8)
-    ).tobytes()
+    if held is None or len(held) != n:  # (no links, or the server already closed them)
+        held = np.zeros(n, np.uint8)
+    held_bytes = np.asarray(held, dtype=np.uint8).tobytes()
     flags = PAUSED if paused else 0
     header = HEADER.pack(FRAME_KIND, flags, n, state.seq & 0xFFFFFFFF, state.t, state.stamp)
     return b"".join(
