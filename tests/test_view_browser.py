@@ -277,6 +277,12 @@ def test_right_click_sets_the_selected_robots_goal_as_an_event(tab: Tab, tmp_pat
         toast.wait_for(state="visible")
         assert "robot[0].goal" in toast.inner_text() and "inside obstacle[0]" in toast.inner_text()
         assert len(_events(world, "goal")) == 1
+        tab.page.keyboard.press("e")  # edit a copy of the table while the run goes on
+        tab.page.wait_for_function(
+            "() => document.querySelector('#ed-status').textContent.startsWith('valid: 2 obstacles, 3 robots')"
+        )
+        tab.page.keyboard.press("e")
+        tab.wait("!s.editing")
     assert tab.errors == []
 
 
