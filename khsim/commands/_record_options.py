@@ -34,7 +34,7 @@ OVERWRITE_HELP = "replace existing --record/--video files"
 # ``open_sinks(args, *, scenario, server) -> ContextManager[list[Sink]]`` (an empty list
 # when their options are not given). ``add_live_arguments`` adds their options to a
 # command; ``recording_for`` opens their sinks on the run's one publish path.
-SINK_PROVIDERS: tuple[str, ...] = ()
+SINK_PROVIDERS: tuple[str, ...] = ("khsim.live.options",)
 
 
 def _providers() -> list[Any]:

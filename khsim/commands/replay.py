@@ -25,7 +25,10 @@ X264_PRESETS = (
     "veryslow",
 )
 
-HELP = "summarise a recording; render it to video or stills; resimulate its serial commands"
+HELP = (
+    "summarise a recording; render it to video or stills; resimulate its serial commands; "
+    "serve it to Foxglove (--live)"
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -74,12 +77,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --video file")
+    from khsim.live.options import add_playback_argument
+
+    add_playback_argument(parser)
 
 
 def main(args: argparse.Namespace) -> int:
     from khsim import replay
     from khsim.recording.reader import open_recording
 
+    if args.live is not None:
+        from khsim.live.options import serve_playback
+
+        return serve_playback(args)
     rec = open_recording(args.recording)
     summary = rec.summary()
     out: dict = {"summary": summary}

@@ -32,9 +32,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=argtypes.seed, default=0, help="random seed (default 0)")
     add_planned_arguments(parser)
-    from khsim.commands._record_options import add_record_arguments
+    from khsim.commands._record_options import add_live_arguments, add_record_arguments
 
     add_record_arguments(parser)
+    add_live_arguments(parser)
 
 
 def build_simulation(args: argparse.Namespace):
@@ -51,18 +52,22 @@ def build_simulation(args: argparse.Namespace):
     return sim
 
 
-def run_loop(sim, seconds: float) -> dict:
-    """Step ``sim`` for ``seconds`` in 0.1 s slices; returns travel statistics."""
+def run_loop(sim, seconds: float, control=None) -> dict:
+    """Step ``sim`` for ``seconds`` in 0.1 s slices; returns travel statistics.
+    ``control`` (a ``khsim.live.loop_control.LoopControl``) may pause, pace and step it."""
     start_poses = sim.poses()
     last = start_poses[:, :2].copy()
     travelled = np.zeros(len(last))
     wall0 = time.perf_counter()
     ticks = round(seconds / 0.01)
     while sim.ticks < ticks:
-        sim.step(min(0.1, (ticks - sim.ticks) * 0.01))
+        n = min(10, ticks - sim.ticks)
+        sim.step((control.take(n) if control is not None else n) * 0.01)
         xy = sim.poses()[:, :2]
         travelled += np.hypot(*(xy - last).T)
         last = xy
+    if control is not None:
+        control.done()
     return {"wall_s": time.perf_counter() - wall0, "start": start_poses, "travelled": travelled}
 
 
@@ -95,11 +100,13 @@ def main(args: argparse.Namespace) -> int:
 
         return planned_main(args)
     from khsim.commands._record_options import recording_for
+    from khsim.live.options import loop_control
 
     sim = build_simulation(args)
+    control = loop_control(args, sim)  # --live: paced at real time, pausable from Foxglove
     try:
-        with recording_for(args, sim, clock_mode="free") as session:
-            stats = run_loop(sim, args.seconds)
+        with recording_for(args, sim, clock_mode="free", server=control) as session:
+            stats = run_loop(sim, args.seconds, control)
         print_summary(sim, stats)
         if session is not None:
             print(session.describe())

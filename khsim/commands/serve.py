@@ -15,7 +15,12 @@ from typing import Any
 from firmware_emu.clock import CLOCK_MODES, DEFAULT_WINDOW_S, make_clock
 from firmware_emu.pacing import DEFAULT_BAUD, check_baud
 from khsim import argtypes
-from khsim.commands._record_options import add_record_arguments, check_output_paths, recording_for
+from khsim.commands._record_options import (
+    add_live_arguments,
+    add_record_arguments,
+    check_output_paths,
+    recording_for,
+)
 from khsim.errors import KhsimError
 from khsim.signals import call_on_signals
 
@@ -66,6 +71,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--json", action="store_true", help="one JSON object per line")
     add_record_arguments(parser)
+    add_live_arguments(parser)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -121,7 +127,7 @@ def _announce(server: Any, args: argparse.Namespace, session: Any = None) -> Non
             _say(json.dumps(rec), args)
         else:
             _say(f"robot {i}: {port}" + (f" -> {link}" if link else ""), args)
-    if session is not None:
+    if session is not None and (session.path or session.video):  # (None: live only)
         files = {"recording": session.path, "video": session.video}
         files = {k: str(v) for k, v in files.items() if v is not None}
         _say(json.dumps(files) if args.json else session.describe(), args)

@@ -269,3 +269,126 @@ def waypoint_markers(t: float, robot_id: int, path_mm: list[tuple[float, float]]
         "deletions": [],
         "entities": [_entity(t, f"waypoints{robot_id}", lines=lines, spheres=spheres)],
     }
+
+
+# ---------------------------------------------------------------- IR rays
+
+IR_RAY_THICKNESS_M = 0.0015
+IR_RAY_COLOR = {"r": 0.85, "g": 0.15, "b": 0.10, "a": 0.9}
+IR_LEVELS = 256  # readings 0..1023 come in steps of 4: r >> 2 is the level
+
+
+@functools.cache
+def ir_ray_table_mm() -> Any:
+    """Ray length (mm, from the sensor) per sensor and reading level, ``(8, 256)``: the
+    calibrated response (:mod:`khsim.calibration`, nominal gain, a perpendicular white
+    wall) inverted, so a reading ``r`` gives the wall distance at which the sensor reads
+    ``r`` and a ray ends where the robot "sees" the obstacle; readings at or below the
+    floor (nothing seen) give the full reach (``khsim.sensors.ir.REACH_MM``), saturated
+    ones (touching) about 0."""
+    import numpy as np
+
+    from khsim.sensors.ir import REACH_MM, calibration
+
+    distance = np.linspace(0.0, REACH_MM, 2001)
+    wall = calibration().wall_reading(distance)  # (8, d), falling with distance
+    levels = np.arange(IR_LEVELS) * 4.0
+    return np.stack([np.interp(levels, w[::-1], distance[::-1]) for w in wall])
+
+
+def ir_ray_lengths_mm(readings: Any) -> Any:
+    """Ray lengths (mm) for readings ``(n, 8)`` (see :func:`ir_ray_table_mm`)."""
+    import numpy as np
+
+    r = np.clip(np.asarray(readings, dtype=np.int64), 0, 1023) >> 2
+    return ir_ray_table_mm()[np.arange(8), r]
+
+
+@functools.cache
+def _ir_ray_segments() -> list[list[Any]]:
+    """Per sensor and reading level, the ray's two robot-frame ``foxglove.Point3`` (the
+    sensor on the rim, the end), as one pre-encoded ``orjson.Fragment`` ``{start},{end}``:
+    built once for the 8 x 256 rays, so a message costs no float formatting."""
+    import numpy as np
+    import orjson
+
+    from khsim.body import IR_DIRECTION_DEG, IR_POLAR_DEG
+
+    polar = np.radians(IR_POLAR_DEG)
+    look = np.radians(IR_DIRECTION_DEG)
+    z = round(BODY_HEIGHT_MM / 2 * MM, 5)  # the rays' height (khsim.world.ROBOT_Z_MM)
+    start = BODY_RADIUS_MM * np.column_stack((np.cos(polar), np.sin(polar)))  # (8, 2)
+    look_dir = np.column_stack((np.cos(look), np.sin(look)))
+    ends = start[:, None] + ir_ray_table_mm()[..., None] * look_dir[:, None]  # (8, 256, 2)
+    table = []
+    for (sx, sy), row in zip(
+        (start * MM).round(5).tolist(), (ends * MM).round(5).tolist(), strict=True
+    ):
+        first = orjson.dumps({"x": sx, "y": sy, "z": z})
+        table.append(
+            [orjson.Fragment(first + b"," + orjson.dumps({"x": x, "y": y, "z": z})) for x, y in row]
+        )
+    return table
+
+
+def ir_rays(t: float, ids: list[int], readings: list[list[int]]) -> JSON:
+    """``foxglove.SceneUpdate`` drawing every robot's 8 IR rays: one ``LINE_LIST`` per
+    robot in its own frame (``frame_locked``, so the rays move with the body), each ray
+    from the sensor on the rim outwards, as long as :func:`ir_ray_table_mm` says for its
+    reading (short: something close; full reach: nothing seen). ``readings``: 0..1023.
+
+    On the recorder's hot path (every sensor sample), so every ray is pre-encoded: a
+    line's ``points`` holds 8 ``orjson.Fragment`` (each a start and an end point), which
+    ``orjson.dumps`` (the publisher's encoder) writes out as the 16 points; the published
+    bytes are ordinary JSON. Read the points from the encoded bytes, not from the dict."""
+    t0, t1, t2, t3, t4, t5, t6, t7 = _ir_ray_segments()
+    ts = stamp(t)
+    entities = []
+    for i, (r0, r1, r2, r3, r4, r5, r6, r7) in zip(ids, readings, strict=True):
+        points = [
+            t0[r0 >> 2], t1[r1 >> 2], t2[r2 >> 2], t3[r3 >> 2],
+            t4[r4 >> 2], t5[r5 >> 2], t6[r6 >> 2], t7[r7 >> 2],
+        ]  # fmt: skip
+        entities.append(
+            {
+                **_RAY_ENTITY,
+                "timestamp": ts,
+                "frame_id": _frame_name(i),
+                "id": _ray_entity(i),
+                "lines": [{**_RAY_LINE, "points": points}],
+            }
+        )
+    return {"deletions": [], "entities": entities}
+
+
+_RAY_ENTITY: JSON = {  # the key order of _entity (the schema's)
+    "timestamp": None,
+    "frame_id": None,
+    "id": None,
+    "lifetime": {"sec": 0, "nsec": 0},
+    "frame_locked": True,
+    "metadata": [],
+    "arrows": [],
+    "cubes": [],
+    "spheres": [],
+    "cylinders": [],
+    "lines": None,
+    "triangles": [],
+    "texts": [],
+    "models": [],
+}
+_RAY_LINE: JSON = {
+    "type": 2,  # LINE_LIST: the points pair up into segments
+    "pose": {"position": dict(_ORIGIN), "orientation": dict(_IDENTITY_Q)},
+    "thickness": IR_RAY_THICKNESS_M,
+    "scale_invariant": False,
+    "points": None,
+    "color": IR_RAY_COLOR,
+    "colors": [],
+    "indices": [],
+}
+
+
+@functools.cache
+def _ray_entity(robot_id: int) -> str:
+    return f"ir{robot_id}"

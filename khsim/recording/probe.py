@@ -1,7 +1,8 @@
 """Sampling a running simulation into recorded messages.
 
 A :class:`SimProbe` hooks the simulation's 10 ms control tick and, every ``k``-th tick,
-publishes the robots' poses (``/tf``), sensors and wheel state to its
+publishes the robots' poses (``/tf``), sensors (with the IR rays drawn for the 3D
+view, ``/robots/ir_rays``) and wheel state to its
 sinks (a :class:`~khsim.recording.writer.Recorder`, a live video renderer, ...). Rates
 are whole numbers of control ticks counted from t = 0, so the instants sampled are
 deterministic.
@@ -44,6 +45,7 @@ class SimProbe:
         pose_hz: float = 50.0,
         sensor_hz: float = 25.0,
         ambient_hz: float = 5.0,
+        ir_rays: bool = True,
     ) -> None:
         self.sim = sim
         self.robots = list(sim.robots)
@@ -54,6 +56,7 @@ class SimProbe:
         self._sensor_every = _every(sensor_hz) if sensing else 0
         self._ambient_every = _every(ambient_hz) if sensing else 0
         self.active = True
+        self.ir_rays = ir_rays  # /robots/ir_rays with every proximity sample
         self._sim_poses = getattr(sim, "poses", None)
         self._sim_prox = getattr(sim, "proximity_array", None)
         self._sim_amb = getattr(sim, "ambient_array", None)
@@ -131,7 +134,10 @@ class SimProbe:
 
     def _publish_sensors(self, t: float) -> None:
         stamp = foxglove.stamp(t)
-        self._publish("/robots/proximity", self._readings(t, self._proximity()), t)
+        proximity = self._proximity()
+        self._publish("/robots/proximity", self._readings(t, proximity), t)
+        if self.ir_rays:
+            self._publish("/robots/ir_rays", foxglove.ir_rays(t, self.ids, proximity), t)
         left, right = self._pairs("encoders_array", "encoders", int)
         message = {"timestamp": stamp, "robots": self.ids, "left": left, "right": right}
         self._publish("/robots/encoders", message, t)

@@ -319,6 +319,11 @@ PROX = Topic(
 AMB = Topic("/robots/ambient", AMBIENT, "ambient rate (default 5 Hz)")
 ENC = Topic("/robots/encoders", ENCODERS, "sensor rate (default 25 Hz)")
 WHEELS = Topic("/robots/wheel_speeds", WHEEL_SPEEDS, "sensor rate (default 25 Hz)")
+IR_RAYS = Topic(
+    "/robots/ir_rays",
+    SCENE_UPDATE,
+    "sensor rate (25 Hz): each robot's 8 IR rays, as long as the reading says",
+)
 SERIAL = Topic("/serial", SERIAL_EXCHANGE, "every exchange, each direction")
 LOGS = Topic("/log", LOG, "every log line (khsim, firmware_emu and planner loggers)")
 PLANNER = Topic("/planner/steps", PLANNER_STEP, "every planner step of every robot")
@@ -327,7 +332,7 @@ METRICS_TOPIC = Topic("/metrics", METRICS, "once, at the end of the run")
 
 TOPICS: dict[str, Topic] = {
     t.name: t
-    for t in (SCENE, TF, PROX, AMB, ENC, WHEELS, SERIAL, LOGS, PLANNER, PLAN_MARKERS)
+    for t in (SCENE, TF, PROX, IR_RAYS, AMB, ENC, WHEELS, SERIAL, LOGS, PLANNER, PLAN_MARKERS)
     + (METRICS_TOPIC,)
 }
 

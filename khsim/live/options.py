@@ -1,0 +1,157 @@
+"""``--live [HOST:]PORT`` and ``--live-wait``: the live Foxglove server as a sink provider
+(see ``SINK_PROVIDERS`` in :mod:`khsim.commands._record_options`).
+
+``--live`` alone serves on 127.0.0.1:8765 (Foxglove's default connection); ``--live 0``
+picks a free port; ``--live 0.0.0.0:9000`` listens on every interface. The address is
+printed before anything else the command prints (``--json``: ``{"live": "ws://..."}``).
+``--live-wait`` holds the run until a viewer subscribes, so a short run is not over
+before Foxglove has connected.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import sys
+import time
+from collections.abc import Iterator
+from typing import Any
+
+from khsim.live.server import DEFAULT_HOST, DEFAULT_PORT, LiveError
+
+WAIT_POLL_S = 0.1
+
+
+def live_address(text: str) -> tuple[str, int]:
+    """``[HOST:]PORT`` -> ``(host, port)`` (an argparse type)."""
+    host, sep, port_text = text.rpartition(":")
+    host = host.strip("[]") if sep else DEFAULT_HOST
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not [HOST:]PORT (e.g. 8765, 0 for any free port, 0.0.0.0:8765)"
+            + ("; put --live after the scenario" if not sep else "")
+        ) from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"port {port} is not 0..65535")
+    if sep and not host:
+        raise argparse.ArgumentTypeError(f"{text!r}: no host before ':'")
+    return host, port
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--live`` and ``--live-wait``."""
+    parser.add_argument(
+        "--live",
+        nargs="?",
+        type=live_address,
+        const=(DEFAULT_HOST, DEFAULT_PORT),
+        default=None,
+        metavar="[HOST:]PORT",
+        help="serve the run live to Foxglove over WebSocket (default 127.0.0.1:8765; "
+        "0 picks a free port); see docs/live.md",
+    )
+    parser.add_argument(
+        "--live-wait",
+        action="store_true",
+        help="with --live: start the run only once a Foxglove viewer has subscribed",
+    )
+
+
+def add_playback_argument(parser: argparse.ArgumentParser) -> None:
+    """``khsim replay``'s ``--live [HOST:]PORT``."""
+    parser.add_argument(
+        "--live",
+        nargs="?",
+        type=live_address,
+        const=(DEFAULT_HOST, DEFAULT_PORT),
+        default=None,
+        metavar="[HOST:]PORT",
+        help="serve the recording to Foxglove with playback controls (play, pause, seek, "
+        "speed) until Ctrl-C (default 127.0.0.1:8765; 0 picks a free port)",
+    )
+
+
+def serve_playback(args: argparse.Namespace) -> int:
+    """``khsim replay RUN.mcap --live``: serve until a stop signal; exit status 0."""
+    from khsim.live.playback import Player
+    from khsim.signals import call_on_signals
+
+    player = Player(args.recording, *args.live)
+    announce(player.url, args)
+    if getattr(args, "json", False):
+        ready = {"ready": True, "messages": player.index.count, "duration_s": player.duration_s}
+        print(json.dumps(ready), flush=True)
+    else:
+        print(
+            f"serving {args.recording}: {player.index.count} messages, "
+            f"{player.duration_s:.2f} s (Ctrl-C or SIGTERM to stop)",
+            flush=True,
+        )
+    with call_on_signals(player.stop):
+        player.serve()
+    if getattr(args, "json", False):
+        print(json.dumps({"stopped": True, "sent": player.sent}), flush=True)
+    else:
+        print(f"stopped: {player.sent} messages sent", flush=True)
+    return 0
+
+
+def loop_control(args: argparse.Namespace, sim: Any) -> Any:
+    """A :class:`~khsim.live.loop_control.LoopControl` for a loop stepping ``sim`` itself
+    (``khsim run``) when ``--live`` is given (paced at real time, so it can be watched),
+    else None (the loop runs as fast as it goes)."""
+    if getattr(args, "live", None) is None:
+        return None
+    from khsim.live.loop_control import LoopControl
+
+    return LoopControl(sim, speedup=1.0)
+
+
+def controllable(server: Any) -> bool:
+    """Whether ``server`` takes the control calls (a firmware Server or a LoopControl)."""
+    return all(hasattr(server, name) for name in ("pause", "resume", "step_ticks", "teleport"))
+
+
+@contextlib.contextmanager
+def open_sinks(args: argparse.Namespace, *, scenario: Any, server: Any = None) -> Iterator[list]:
+    """``[FoxgloveSink]`` when ``--live`` was given, else ``[]``; the server stops (its
+    viewers disconnected) when the block ends."""
+    address = getattr(args, "live", None)
+    if address is None:
+        yield []
+        return
+    from khsim.live.controls import Controls
+    from khsim.live.server import FoxgloveSink, LiveServer
+
+    controls = None
+    if server is not None and controllable(server):
+        controls = Controls(server, robots=len(scenario.robots) if scenario else 0)
+    name = f"khsim {scenario.name}" if scenario is not None else "khsim"
+    with LiveServer(*address, name=name, controls=controls) as live:
+        announce(live.url, args)
+        sink = FoxgloveSink(live)
+        if getattr(args, "live_wait", False):
+            wait_for_viewer(live, args)
+        yield [sink]
+
+
+def announce(url: str, args: argparse.Namespace) -> None:
+    """Say where the live server is (one JSON line with ``--json``)."""
+    if getattr(args, "json", False):
+        print(json.dumps({"live": url}), flush=True)
+    else:
+        print(f"live: {url} (Foxglove: Open connection, Foxglove WebSocket)", flush=True)
+
+
+def wait_for_viewer(live: Any, args: argparse.Namespace | None = None) -> None:
+    """Block until a viewer subscribes to something (Ctrl-C / SIGTERM still stop)."""
+    if args is None or not getattr(args, "json", False):
+        print("live: waiting for a viewer to subscribe...", file=sys.stderr, flush=True)
+    while not live.subscriptions:
+        time.sleep(WAIT_POLL_S)
+
+
+__all__ = ["LiveError", "add_arguments", "live_address", "open_sinks"]
