@@ -57,6 +57,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="replace an earlier demo's recording, video and stills in --out",
     )
+    from khsim.commands._record_options import add_live_arguments
+
+    add_live_arguments(parser)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -88,21 +91,27 @@ def main(args: argparse.Namespace) -> int:
     except OSError as err:
         raise KhsimError(f"{out}: cannot create folder: {err.strerror}") from None
 
+    from khsim.commands._record_options import live_sinks
+
     @contextlib.contextmanager
     def record(sim: Any, server: Any) -> Iterator[Any]:
-        with record_run(
-            sim,
-            mcap_path,
-            seed=args.seed,
-            clock_mode="virtual",
-            baud=args.baud,
-            server=server,
-            video=video_path,
-            video_size=video_size,
-            speed=args.video_speed,
-            command_line=sys.argv,
-            extra_metadata={"algorithm": args.algorithm, "variant": args.variant},
-        ) as session:
+        with (
+            live_sinks(args, scenario=sim.scenario, server=server) as sinks,
+            record_run(
+                sim,
+                mcap_path,
+                seed=args.seed,
+                clock_mode="virtual",
+                baud=args.baud,
+                server=server,
+                video=video_path,
+                video_size=video_size,
+                speed=args.video_speed,
+                command_line=sys.argv,
+                extra_metadata={"algorithm": args.algorithm, "variant": args.variant},
+                sinks=sinks,
+            ) as session,
+        ):
             yield session
 
     planner = build_planner(scenario, args.algorithm, args.variant, args.seed)

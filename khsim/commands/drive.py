@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 from khsim import argtypes
@@ -61,6 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--overwrite", action="store_true", help="replace an existing --record file"
     )
+    from khsim.commands._record_options import add_live_arguments
+
+    add_live_arguments(parser)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -88,8 +91,11 @@ def main(args: argparse.Namespace) -> int:
     config = ExecutiveConfig(clock=args.clock, baud=args.baud)
     if args.max_steps is not None:
         config.max_steps = args.max_steps
-    robots = open_robots(args.port, args.baud, args.timeout)
     with contextlib.ExitStack() as stack:
+        from khsim.commands._record_options import live_sinks
+
+        sinks = stack.enter_context(live_sinks(args, scenario=scenario))  # before any port
+        robots = open_robots(args.port, args.baud, args.timeout)
         for robot in robots:
             stack.callback(robot.close)
         executive = Executive(
@@ -102,8 +108,8 @@ def main(args: argparse.Namespace) -> int:
             known_map=KnownMap.from_scenario(scenario),
         )
         hook = None
-        if path is not None:
-            hook = stack.enter_context(record_drive(args, path, scenario, executive, robots))
+        if path is not None or sinks:
+            hook = stack.enter_context(record_drive(args, path, scenario, executive, robots, sinks))
         result = executive.run()
         if hook is not None:
             hook.finish(result.summary())
@@ -115,10 +121,15 @@ def main(args: argparse.Namespace) -> int:
 
 @contextlib.contextmanager
 def record_drive(
-    args: argparse.Namespace, path: Any, scenario: Any, executive: Any, robots: list[Any]
+    args: argparse.Namespace,
+    path: Any,
+    scenario: Any,
+    executive: Any,
+    robots: list[Any],
+    sinks: Sequence[Any] = (),
 ) -> Iterator[Any]:
-    """Record a drive into ``path``: raw traffic of every link, planner steps, odometry
-    poses, metrics.
+    """Record a drive into ``path`` (None: no file) and publish it to ``sinks`` (a live
+    view): raw traffic of every link, planner steps, odometry poses, metrics.
 
     Time is the executive's own clock (summed wire time with ``--clock virtual``, wall
     time since the start with ``--clock realtime``): the driver cannot see a simulator.
@@ -139,6 +150,7 @@ def record_drive(
             command_line=sys.argv,
             extra_metadata={"ports": ",".join(args.port), "algorithm": args.algorithm},
             overwrite=args.overwrite,
+            sinks=sinks,
         ) as recorder,
     ):
         for i, robot in enumerate(robots):
@@ -151,7 +163,7 @@ def record_drive(
         finally:
             for robot in robots:
                 robot.on_exchange = None
-    if not args.json:
+    if not args.json and path is not None:
         print(f"recording: {path}")
 
 

@@ -16,6 +16,7 @@ status lines and playback states are kept too::
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import struct
@@ -61,7 +62,10 @@ class FoxgloveClient:
 
         self.timeout = timeout
         self.keep = keep
-        self.ws = connect(url, subprotocols=[SUBPROTOCOL], max_size=None, open_timeout=timeout)
+        self._stack = contextlib.ExitStack()
+        self.ws = self._stack.enter_context(
+            connect(url, subprotocols=[SUBPROTOCOL], max_size=None, open_timeout=timeout)
+        )
         self.info: JSON = {}
         self.channels: dict[str, JSON] = {}  # topic -> advertised channel
         self.services: dict[str, JSON] = {}
@@ -231,7 +235,7 @@ class FoxgloveClient:
         return next(p for p in self.playback if p["request_id"] == rid)
 
     def close(self) -> None:
-        self.ws.close()
+        self._stack.close()
         self._reader.join(timeout=5)
 
     def __enter__(self) -> FoxgloveClient:
