@@ -44,6 +44,12 @@ class LoopControl:
         self._calls: deque[tuple[Callable[[Any], Any], Future]] = deque()
         self._loop_thread: int | None = None
         self._anchor: tuple[float, int] | None = None  # (wall, ticks) the pacing counts from
+        self._hold: Callable[[], bool] | None = None
+
+    def hold_until(self, ready: Callable[[], bool]) -> None:
+        """Make the first :meth:`take` wait until ``ready()`` (e.g. a viewer subscribed):
+        the run starts once everything is set up, recording hooks included."""
+        self._hold = ready
 
     # ------------------------------------------------------------ the loop's side
 
@@ -56,6 +62,11 @@ class LoopControl:
             with self._cond:
                 if self._calls:
                     continue
+                if self._hold is not None:
+                    if not self._hold():
+                        self._cond.wait(WAIT_S)
+                        continue
+                    self._hold = None
                 if self._paused:
                     self._anchor = None
                     self._cond.wait(WAIT_S)

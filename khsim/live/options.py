@@ -134,7 +134,11 @@ def open_sinks(args: argparse.Namespace, *, scenario: Any, server: Any = None) -
         announce(live.url, args)
         sink = FoxgloveSink(live)
         if getattr(args, "live_wait", False):
-            wait_for_viewer(live, args)
+            if hasattr(server, "hold_until"):  # the loop waits, once the run is set up
+                _say_waiting(args)
+                server.hold_until(lambda: live.subscriptions > 0)
+            else:
+                wait_for_viewer(live, args)
         yield [sink]
 
 
@@ -146,10 +150,14 @@ def announce(url: str, args: argparse.Namespace) -> None:
         print(f"live: {url} (Foxglove: Open connection, Foxglove WebSocket)", flush=True)
 
 
-def wait_for_viewer(live: Any, args: argparse.Namespace | None = None) -> None:
-    """Block until a viewer subscribes to something (Ctrl-C / SIGTERM still stop)."""
+def _say_waiting(args: argparse.Namespace | None) -> None:
     if args is None or not getattr(args, "json", False):
         print("live: waiting for a viewer to subscribe...", file=sys.stderr, flush=True)
+
+
+def wait_for_viewer(live: Any, args: argparse.Namespace | None = None) -> None:
+    """Block until a viewer subscribes to something (Ctrl-C / SIGTERM still stop)."""
+    _say_waiting(args)
     while not live.subscriptions:
         time.sleep(WAIT_POLL_S)
 
