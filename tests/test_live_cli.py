@@ -18,7 +18,7 @@ import pytest
 from recording_helpers import wander_run
 
 from khsim.live.client import FoxgloveClient
-from khsim.recording.reader import read_messages
+from khsim.recording.reader import open_recording, read_messages
 from khsim.recording.schemas import TOPICS
 
 KHSIM = [sys.executable, "-m", "khsim"]
@@ -125,7 +125,7 @@ def test_run_live_wait_starts_when_a_viewer_subscribes(tmp_path: Path) -> None:
     assert proc.returncode == 0, stderr
     assert "waiting for a viewer" in stderr
     assert "simulated 1.00 s" in stdout
-    assert got >= 40  # 1 s of poses at 50 Hz, watched live (the last one may be in flight)
+    assert got >= 45  # 1 s of poses at 50 Hz, watched live
     assert [m.data["name"] for m in read_messages(out, ["/log"])] == ["khsim.event.speedup"]
 
 
@@ -140,6 +140,7 @@ def test_replay_live_serves_the_recording_in_order_with_seek(tmp_path: Path) -> 
         with FoxgloveClient(url) as viewer:
             assert "playbackControl" in viewer.info["capabilities"]
             assert viewer.info["dataEndTime"] == {"sec": 3, "nsec": 0}
+            viewer.wait(lambda: len(viewer.channels) == 7, "the recording's channels")
             assert {t: c["schemaName"] for t, c in viewer.channels.items()} == {
                 m.topic: m.schema_name for m in recorded
             }
@@ -234,7 +235,7 @@ def test_docs_list_every_topic_and_service() -> None:
 
 
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="POSIX")
-def test_interrupting_a_live_wait_leaves_nothing(tmp_path: Path) -> None:
+def test_interrupting_a_live_wait_finalises_an_empty_recording(tmp_path: Path) -> None:
     out = tmp_path / "never.mcap"
     proc = _start("run", "--live", "0", "--live-wait", "--record", str(out))
     try:
@@ -244,4 +245,6 @@ def test_interrupting_a_live_wait_leaves_nothing(tmp_path: Path) -> None:
         _stdout, stderr = _stop(proc, signal.SIGINT)
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr
-    assert not out.exists()
+    summary = open_recording(out).summary()  # set up before the wait, finalised on Ctrl-C
+    assert summary["complete"] and summary["status"] == "interrupted"
+    assert summary["duration_s"] == 0.0

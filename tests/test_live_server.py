@@ -36,6 +36,7 @@ def _tf_rows(message: dict) -> np.ndarray:
 def test_server_info_and_channels_match_the_recording(tmp_path: Path) -> None:
     with live_run(tmp_path) as run, FoxgloveClient(run.url) as viewer:
         viewer.wait(lambda: set(TOPICS) <= set(viewer.channels), "every topic advertised")
+        viewer.wait(lambda: len(viewer.services) == 5, "the services advertised")
         capabilities = set(viewer.info["capabilities"])
         assert {"time", "services", "parameters"} <= capabilities
         services = set(viewer.services)

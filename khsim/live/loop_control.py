@@ -45,11 +45,16 @@ class LoopControl:
         self._loop_thread: int | None = None
         self._anchor: tuple[float, int] | None = None  # (wall, ticks) the pacing counts from
         self._hold: Callable[[], bool] | None = None
+        self._waiting: Callable[[], None] | None = None
 
-    def hold_until(self, ready: Callable[[], bool]) -> None:
+    def hold_until(
+        self, ready: Callable[[], bool], waiting: Callable[[], None] | None = None
+    ) -> None:
         """Make the first :meth:`take` wait until ``ready()`` (e.g. a viewer subscribed):
-        the run starts once everything is set up, recording hooks included."""
+        the run starts once everything is set up, recording hooks included. ``waiting()``
+        is called once, if the loop has to wait."""
         self._hold = ready
+        self._waiting = waiting
 
     # ------------------------------------------------------------ the loop's side
 
@@ -64,6 +69,9 @@ class LoopControl:
                     continue
                 if self._hold is not None:
                     if not self._hold():
+                        if self._waiting is not None:
+                            self._waiting, say = None, self._waiting
+                            say()
                         self._cond.wait(WAIT_S)
                         continue
                     self._hold = None

@@ -135,8 +135,7 @@ def open_sinks(args: argparse.Namespace, *, scenario: Any, server: Any = None) -
         sink = FoxgloveSink(live)
         if getattr(args, "live_wait", False):
             if hasattr(server, "hold_until"):  # the loop waits, once the run is set up
-                _say_waiting(args)
-                server.hold_until(lambda: live.subscriptions > 0)
+                server.hold_until(lambda: live.subscriptions > 0, lambda: _say_waiting(args))
             else:
                 wait_for_viewer(live, args)
         yield [sink]

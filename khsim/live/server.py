@@ -21,6 +21,7 @@ server's time (``Capability.Time``): it is broadcast before the messages it stam
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -37,7 +38,10 @@ DEFAULT_PORT = 8765
 SUBPROTOCOL = "foxglove.sdk.v1"
 STATE_TOPICS = ("/scene", "/tf")  # last message kept and sent to a viewer that subscribes
 TIME_STEP_NS = 10_000_000  # broadcast the time at most once per 10 ms control tick
+LINGER_S = 0.25  # a run that ends: the last messages' time to reach the viewers
 BACKLOG = 1024  # messages queued per viewer before the oldest are dropped
+BATCH_WALL_S = 0.04  # live messages go out in batches, 25 a second (wall time)
+BATCH_MAX = 512  # ... or as soon as this many are queued
 
 
 class LiveError(KhsimError):
@@ -180,7 +184,10 @@ class LiveServer:
             self.on_subscribe(topic)
 
     def close(self) -> None:
-        """Stop serving (every viewer is disconnected). Idempotent."""
+        """Stop serving (every viewer is disconnected) once what was sent has had
+        ``LINGER_S`` to reach the viewers. Idempotent."""
+        if self.channels and self.subscriptions:
+            time.sleep(LINGER_S)
         self.server.stop()
         for channel in self.channels.values():
             channel.close()
@@ -205,7 +212,15 @@ def _bind_error(host: str, port: int, err: Exception) -> str:
 
 
 class FoxgloveSink(Sink):
-    """The publisher's messages, live, on a :class:`LiveServer` (see the module doc)."""
+    """The publisher's messages, live, on a :class:`LiveServer` (see the module doc).
+
+    :meth:`write` only queues a message (the simulation's thread never waits on the
+    network); a flusher thread hands the queue to the server every ``BATCH_WALL_S`` of
+    wall time while there is something to send (the simulation's thread itself only when
+    ``BATCH_MAX`` messages pile up). The SDK's cost is per wake-up of its sending threads,
+    not per message (about 70 us against 1 us on this project's machines), so a batch
+    costs about what one message does, and a viewer gets 25 updates a second whatever the
+    speed of the run."""
 
     encoded = True
 
@@ -214,13 +229,20 @@ class FoxgloveSink(Sink):
         self._has = {topic: ch.base.has_sinks for topic, ch in live.channels.items()}
         self._log = {topic: ch.base.log for topic, ch in live.channels.items()}
         self._state: dict[str, tuple[bytes, int]] = {}
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # the state and the queue
+        self._send = threading.Lock()  # one batch at a time, in order
+        self._queue: list[tuple[str, bytes, int]] = []
         self._time_ns = -TIME_STEP_NS
+        self._wake = threading.Event()
+        self._closed = False
+        self._flusher: threading.Thread | None = None
         self.messages = 0  # handed to the server (a viewer subscribed to the topic)
         live.on_subscribe = self._on_subscribe
 
     def start(self, run: RunInfo) -> None:
         self.run = run
+        self._flusher = threading.Thread(target=self._flush_later, name="live-flush", daemon=True)
+        self._flusher.start()
 
     def wants(self, topic: str) -> bool:
         if topic in STATE_TOPICS:
@@ -232,18 +254,46 @@ class FoxgloveSink(Sink):
 
     def write(self, topic: str, payload: bytes, t: float) -> None:
         ns = max(0, round(t * 1e9))
-        if ns >= self._time_ns + TIME_STEP_NS or ns < self._time_ns:
-            self._time_ns = ns
-            self.live.broadcast_time(ns)  # before the messages it stamps (FIFO)
         if topic in STATE_TOPICS:
             with self._lock:
                 self._state[topic] = (payload, ns)
             if not self._has[topic]():
                 return
-        log = self._log.get(topic)
-        if log is not None:
-            log(payload, ns)
-            self.messages += 1
+        if topic not in self._log:
+            return
+        with self._lock:
+            queue = self._queue
+            queue.append((topic, payload, ns))
+            n = len(queue)
+        if n == 1:
+            self._wake.set()
+        elif n >= BATCH_MAX:
+            self.flush()
+
+    def flush(self) -> None:
+        """Hand every queued message to the server now (time broadcast first)."""
+        with self._send:
+            with self._lock:
+                batch, self._queue = self._queue, []
+            log, broadcast = self._log, self.live.broadcast_time
+            for topic, payload, ns in batch:
+                if ns >= self._time_ns + TIME_STEP_NS or ns < self._time_ns:
+                    self._time_ns = ns
+                    broadcast(ns)  # before the messages it stamps (FIFO)
+                log[topic](payload, ns)
+            self.messages += len(batch)
+
+    def _flush_later(self) -> None:
+        """The flusher thread: a batch every ``BATCH_WALL_S`` while messages come."""
+        while not self._closed:
+            self._wake.wait()
+            self._wake.clear()
+            while not self._closed:
+                time.sleep(BATCH_WALL_S)
+                with self._lock:
+                    if not self._queue:
+                        break
+                self.flush()
 
     def _on_subscribe(self, topic: str) -> None:
         """A viewer subscribed to ``topic`` (SDK thread): send it the kept state."""
@@ -252,9 +302,14 @@ class FoxgloveSink(Sink):
         if kept is None:
             return
         payload, ns = kept
-        now = max(ns, self._time_ns)
-        self.live.broadcast_time(now)
-        self._log[topic](payload, now)
+        self.flush()  # what was queued before goes first: the viewer sees time in order
+        with self._send:
+            now = max(ns, self._time_ns)
+            self.live.broadcast_time(now)
+            self._log[topic](payload, now)
 
     def close(self, status: str, duration_s: float, messages: int) -> None:
+        self._closed = True
+        self._wake.set()
+        self.flush()
         self.live.status(f"run {status}: {duration_s:.2f} s simulated, {messages} messages")

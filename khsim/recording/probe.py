@@ -46,6 +46,7 @@ class SimProbe:
         sensor_hz: float = 25.0,
         ambient_hz: float = 5.0,
         ir_rays: bool = True,
+        wants: Callable[[str], bool] | None = None,
     ) -> None:
         self.sim = sim
         self.robots = list(sim.robots)
@@ -57,6 +58,9 @@ class SimProbe:
         self._ambient_every = _every(ambient_hz) if sensing else 0
         self.active = True
         self.ir_rays = ir_rays  # /robots/ir_rays with every proximity sample
+        # whether a topic's message would be used now (``Publisher.wants``): a message
+        # nobody takes (a live view with no viewer) is not even built
+        self._wants = wants or _always
         self._sim_poses = getattr(sim, "poses", None)
         self._sim_prox = getattr(sim, "proximity_array", None)
         self._sim_amb = getattr(sim, "ambient_array", None)
@@ -91,11 +95,12 @@ class SimProbe:
         """Publish the selected streams now, stamped ``t`` (e.g. once more at the end)."""
         sensors = sensors and bool(self._sensor_every)
         ambient = ambient and bool(self._ambient_every)
-        if poses:
+        wants = self._wants
+        if poses and wants("/tf"):
             self._publish_poses(t)
         if sensors:
             self._publish_sensors(t)
-        if ambient:
+        if ambient and wants("/robots/ambient"):
             self._publish("/robots/ambient", self._readings(t, self._ambient()), t)
 
     def _publish(self, topic: str, message: JSON, t: float) -> None:
@@ -133,14 +138,23 @@ class SimProbe:
         return {"timestamp": foxglove.stamp(t), "robots": self.ids, "values": values}
 
     def _publish_sensors(self, t: float) -> None:
+        wants = self._wants
         stamp = foxglove.stamp(t)
-        proximity = self._proximity()
-        self._publish("/robots/proximity", self._readings(t, proximity), t)
-        if self.ir_rays:
-            self._publish("/robots/ir_rays", foxglove.ir_rays(t, self.ids, proximity), t)
-        left, right = self._pairs("encoders_array", "encoders", int)
-        message = {"timestamp": stamp, "robots": self.ids, "left": left, "right": right}
-        self._publish("/robots/encoders", message, t)
-        sl, sr = self._pairs("wheel_speeds_array", "wheel_speeds", float)
-        message = {"timestamp": stamp, "robots": self.ids, "left_mm_s": sl, "right_mm_s": sr}
-        self._publish("/robots/wheel_speeds", message, t)
+        rays = self.ir_rays and wants("/robots/ir_rays")
+        if wants("/robots/proximity") or rays:
+            proximity = self._proximity()
+            self._publish("/robots/proximity", self._readings(t, proximity), t)
+            if rays:
+                self._publish("/robots/ir_rays", foxglove.ir_rays(t, self.ids, proximity), t)
+        if wants("/robots/encoders"):
+            left, right = self._pairs("encoders_array", "encoders", int)
+            message = {"timestamp": stamp, "robots": self.ids, "left": left, "right": right}
+            self._publish("/robots/encoders", message, t)
+        if wants("/robots/wheel_speeds"):
+            sl, sr = self._pairs("wheel_speeds_array", "wheel_speeds", float)
+            message = {"timestamp": stamp, "robots": self.ids, "left_mm_s": sl, "right_mm_s": sr}
+            self._publish("/robots/wheel_speeds", message, t)
+
+
+def _always(_topic: str) -> bool:
+    return True

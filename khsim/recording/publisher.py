@@ -176,6 +176,13 @@ class Publisher:
     def sinks(self) -> list[Sink]:
         return list(self._sinks)
 
+    def wants(self, topic: str) -> bool:
+        """Whether a message on ``topic`` would be used now by some sink or subscriber
+        (a producer may skip building one that would not: ``SimProbe(wants=...)``)."""
+        if self._subscribers or self._plain or topic in LATCHED_TOPICS:
+            return True
+        return any(sink.wants(topic) for sink in self._encoded)
+
     # ------------------------------------------------------------ the publish path
 
     def write(self, topic: str, message: JSON, t: float) -> None:

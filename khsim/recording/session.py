@@ -99,7 +99,9 @@ def record_run(
                     progress=progress,
                 )
                 recorder.subscribe(movie)
-            probe = SimProbe(sim, [recorder.write], pose_hz=pose_hz, sensor_hz=sensor_hz).attach()
+            probe = SimProbe(
+                sim, [recorder.write], pose_hz=pose_hz, sensor_hz=sensor_hz, wants=recorder.wants
+            ).attach()
             if server is not None:
                 restore.append(chain_hook(server, "on_exchange", recorder.on_exchange))
                 restore.append(chain_hook(server, "on_event", recorder.on_event))
