@@ -90,6 +90,7 @@ def test_serve_json_prints_the_live_line_first_and_serves_the_run(tmp_path: Path
         assert lines[7]["ready"] is True
         with FoxgloveClient(live["live"]) as viewer:
             viewer.subscribe(["/tf", "/log", "/serial"])
+            viewer.wait(lambda: viewer.count("/tf") >= 1, "subscribed")  # (one request)
             port = int(lines[0]["port"].rsplit(":", 1)[1])
             with socket.create_connection(("127.0.0.1", port), timeout=10) as robot0:
                 robot0.sendall(b"B\n")
@@ -119,6 +120,7 @@ def test_run_live_wait_starts_when_a_viewer_subscribes(tmp_path: Path) -> None:
             viewer.subscribe(["/tf", "/robots/ir_rays"])
             viewer.call("/khsim/speedup", {"speedup": 20})
             stdout, stderr = proc.communicate(timeout=120)
+            viewer.wait_closed()
             got = viewer.count("/tf")
     finally:
         proc.kill()

@@ -234,6 +234,11 @@ class FoxgloveClient:
         self.wait(lambda: any(p["request_id"] == rid for p in self.playback), "playback state")
         return next(p for p in self.playback if p["request_id"] == rid)
 
+    def wait_closed(self, timeout: float | None = None) -> None:
+        """Block until the server has closed the connection and every message it sent
+        before is taken in."""
+        self._reader.join(self.timeout if timeout is None else timeout)
+
     def close(self) -> None:
         self._stack.close()
         self._reader.join(timeout=5)

@@ -128,11 +128,16 @@ class LoopControl:
         return float(self.sim.time)
 
     def pause(self) -> None:
-        with self._cond:
-            was, self._paused = self._paused, True
-            self._cond.notify_all()
-        if not was:
-            self._event("paused", f"run paused at t = {self.sim_time():.2f} s")
+        """Stop simulated time (done between two slices of the loop: when this returns,
+        the world stands still)."""
+
+        def stop(_sim: Any) -> None:
+            with self._cond:
+                was, self._paused = self._paused, True
+            if not was:
+                self._event("paused", f"run paused at t = {self.sim_time():.2f} s")
+
+        self.call(stop)
 
     def resume(self) -> None:
         with self._cond:
