@@ -201,7 +201,8 @@ def test_no_viewer_means_no_encoding_beyond_the_state_topics(tmp_path: Path) -> 
         sink = run.sink
         assert run.live.subscriptions == 0
         assert not sink.wants("/robots/proximity") and not sink.wants("/serial")
-        assert sink.wants("/scene") and sink.wants("/tf")  # kept for a viewer joining later
+        assert sink.wants("/scene")  # kept for a viewer joining later, and the poses
+        assert sum(sink.wants("/tf") for _ in range(10)) == 2  # every 5th sample
         with FoxgloveClient(run.url) as viewer:
             viewer.subscribe(["/robots/proximity"])
             viewer.wait(lambda: viewer.count("/robots/proximity") >= 1, "proximity")

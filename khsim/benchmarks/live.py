@@ -6,10 +6,11 @@ separate process, as Foxglove is):
 
 * ``sim-step-baseline-6robots``: the plain simulation step of paper-table1 (6 robots,
   wandering), no ``--live``.
-* ``live-no-viewer``: extra CPU of the step with ``--live`` and nobody connected (the
-  probe sampling the world, the publisher, the live sink), as % of the plain step:
-  median over pairs of 1 s blocks of one simulation, live off / on in random order (robust
-  to other load). Target <= 5 %.
+* ``live-no-viewer``: CPU of the live path with ``--live`` and nobody connected (the
+  probe sampling the world, the publisher, the live sink, and every other thread of the
+  process: the flusher, the SDK's), as % of the rest of the step, measured in the same
+  blocks (thread CPU clocks: robust to other load, which moves both alike); median over
+  0.5 s blocks, ``iqr`` its spread. Target <= 5 %.
 * ``live-one-viewer``: the same with one viewer subscribed to every topic. Target
   <= 15 %.
 * ``viewer-100robots``: a 100-robot run flat out with one viewer subscribed to every
@@ -40,11 +41,13 @@ import numpy as np
 from khsim import argtypes
 from khsim.benchmarks.render import Report
 
+BLOCK_TICKS = 50  # 0.5 s of simulated time per block
 HELP = "cost of --live (no viewer, one viewer), what a viewer receives, SDK vs own MCAP writer"
 VIEWER = """
 import json, sys
 from khsim.live.client import FoxgloveClient
 with FoxgloveClient(sys.argv[1], keep=False) as viewer:
+    viewer.wait(lambda: len(viewer.channels) >= int(sys.argv[2]), "every channel")
     viewer.subscribe()
     print("subscribed", flush=True)
     sys.stdin.read()
@@ -56,8 +59,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--pairs",
         type=argtypes.positive_int,
-        default=20,
-        help="overhead cases: pairs of 1 s blocks (off/on) (default 20)",
+        default=60,
+        help="overhead cases: pairs of 0.5 s blocks (off/on) (default 60)",
     )
     parser.add_argument(
         "--seconds-100",
@@ -70,9 +73,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 class Viewer:
     """A viewer process subscribed to every topic (the ``websockets`` package needed)."""
 
-    def __init__(self, url: str) -> None:
+    def __init__(self, url: str, channels: int) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-c", VIEWER, url],
+            [sys.executable, "-c", VIEWER, url, str(channels)],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,
@@ -87,20 +90,45 @@ class Viewer:
         return json.loads(out.strip().splitlines()[-1])
 
 
-def _block(sim: Any, ticks: int) -> float:
-    t0 = time.process_time()
-    sim.step(ticks * 0.01)
-    return time.process_time() - t0
+class Meter:
+    """Splits a simulation's CPU time: the live path (the probe's tick callback, which
+    samples, publishes and queues, plus every other thread of this process: the flusher
+    and the SDK's senders) against the rest of the step."""
+
+    def __init__(self, sim: Any, probe: Any) -> None:
+        self.probe = probe
+        self.in_probe = 0.0
+        sim.add_tick_callback(self._tick)
+
+    def _tick(self, t: float) -> None:
+        t0 = time.thread_time()
+        self.probe.on_tick(t)
+        self.in_probe += time.thread_time() - t0
+
+    def block(self, sim: Any, ticks: int) -> tuple[float, float]:
+        """(live CPU, rest-of-the-step CPU) of ``ticks`` control ticks."""
+        p0, m0, c0 = time.process_time(), time.thread_time(), self.in_probe
+        sim.step(ticks * 0.01)
+        process, main = time.process_time() - p0, time.thread_time() - m0
+        probe = self.in_probe - c0
+        return probe + (process - main), main - probe
 
 
-def _overhead(sim: Any, probe: Any, pairs: int, rng: np.random.Generator) -> tuple[float, Any]:
-    base, on = [], []
+def _overhead(sim: Any, meter: Meter, pairs: int) -> tuple[float, float, float]:
+    """Live CPU as % of the rest of the step (median over blocks), its interquartile
+    range, and the plain step time (us, blocks with the live path off)."""
+    live, rest, plain = [], [], []
     for _ in range(pairs):
-        for active in rng.permutation([False, True]):
-            probe.active = bool(active)
-            (on if active else base).append(_block(sim, 100))
-    b, r = np.array(base), np.array(on)
-    return float(np.median((r - b) / b)) * 100.0, b
+        meter.probe.active = False
+        extra, step = meter.block(sim, BLOCK_TICKS)
+        plain.append(step + extra)  # (other threads idle: nothing to send)
+        meter.probe.active = True
+        extra, step = meter.block(sim, BLOCK_TICKS)
+        live.append(extra)
+        rest.append(step)
+    share = np.array(live) / np.array(rest) * 100.0
+    q1, q3 = np.percentile(share, [25, 75])
+    return float(np.median(share)), float(q3 - q1), float(np.median(plain)) / BLOCK_TICKS * 1e6
 
 
 def _wait(done: Any, timeout: float = 30.0) -> None:
@@ -121,18 +149,18 @@ def bench_overhead(report: Report, pairs: int) -> None:
     from khsim.wander import Wanderer
 
     scenario = load_scenario("paper-table1")
-    rng = np.random.default_rng(0)
     with Simulation(scenario, seed=1) as sim, LiveServer("127.0.0.1", 0) as live:
         sim.add_tick_callback(Wanderer(sim))
         sim.step(0.1)
         publisher = Publisher(scenario, sinks=[FoxgloveSink(live)], capture_logs=False)
-        probe = SimProbe(sim, [publisher.write], wants=publisher.wants).attach()
-        alone, base = _overhead(sim, probe, pairs, rng)
-        report.row("sim-step-baseline-6robots", float(np.median(base)) / 100 * 1e6, "us/step")
-        report.row("live-no-viewer", alone, "%", ratio=1 + alone / 100, target="<= 5")
-        viewer = Viewer(live.url)
+        probe = SimProbe(sim, [publisher.write], wants=publisher.wants)
+        meter = Meter(sim, probe)
+        alone, spread, step_us = _overhead(sim, meter, pairs)
+        report.row("sim-step-baseline-6robots", step_us, "us/step")
+        report.row("live-no-viewer", alone, "%", ratio=1 + alone / 100, iqr=spread, target="<= 5")
+        viewer = Viewer(live.url, len(TOPICS))
         _wait(lambda: live.subscriptions >= len(TOPICS))
-        watched, _ = _overhead(sim, probe, pairs, rng)
+        watched, spread, _ = _overhead(sim, meter, pairs)
         probe.active = False
         got = viewer.finish()
         report.row(
@@ -140,10 +168,10 @@ def bench_overhead(report: Report, pairs: int) -> None:
             watched,
             "%",
             ratio=1 + watched / 100,
+            iqr=spread,
             target="<= 15",
             viewer_messages=float(got["messages"]),
         )
-        probe.detach()
         publisher.close()
 
 
@@ -162,7 +190,7 @@ def bench_viewer_100(report: Report, seconds: float) -> None:
         sink = FoxgloveSink(live)
         publisher = Publisher(scenario, sinks=[sink], capture_logs=False)
         probe = SimProbe(sim, [publisher.write], wants=publisher.wants).attach()
-        viewer = Viewer(live.url)
+        viewer = Viewer(live.url, len(TOPICS))
         _wait(lambda: live.subscriptions >= len(TOPICS))
         sent0 = sink.messages
         wall0 = time.perf_counter()

@@ -12,9 +12,10 @@ publisher's JSON bytes (encoded once for every sink, the MCAP file included) to 
 channels. It never blocks the simulation: the SDK queues at most
 ``message_backlog_size`` messages per viewer and drops the oldest for a slow one, and a
 viewer that goes away only ends its subscriptions. With no viewer subscribed, a message
-costs one ``wants`` call and is not even encoded, except the few state topics
-(:data:`STATE_TOPICS`: the scene and the poses) whose last message is kept for a viewer
-that subscribes later (mid-run, or while the run is paused). Simulated time is the
+costs one ``wants`` call and is not even built (``SimProbe(wants=...)``), except the
+state (:data:`STATE_TOPICS`: the scene, and the poses every ``STATE_EVERY``-th sample)
+whose last message is kept for a viewer that subscribes later (mid-run, or while the run
+is paused: it then sees the robots where they stood at most 0.1 s before the pause). Simulated time is the
 server's time (``Capability.Time``): it is broadcast before the messages it stamps.
 """
 
@@ -37,6 +38,7 @@ DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
 SUBPROTOCOL = "foxglove.sdk.v1"
 STATE_TOPICS = ("/scene", "/tf")  # last message kept and sent to a viewer that subscribes
+STATE_EVERY = 5  # with no viewer, the poses are kept every 5th sample (10 Hz), not built else
 TIME_STEP_NS = 10_000_000  # broadcast the time at most once per 10 ms control tick
 LINGER_S = 0.25  # a run that ends: the last messages' time to reach the viewers
 BACKLOG = 1024  # messages queued per viewer before the oldest are dropped
@@ -237,6 +239,7 @@ class FoxgloveSink(Sink):
         self._closed = False
         self._flusher: threading.Thread | None = None
         self.messages = 0  # handed to the server (a viewer subscribed to the topic)
+        self._skipped = 0
         live.on_subscribe = self._on_subscribe
 
     def start(self, run: RunInfo) -> None:
@@ -245,10 +248,15 @@ class FoxgloveSink(Sink):
         self._flusher.start()
 
     def wants(self, topic: str) -> bool:
+        if not self.live.subscriptions:  # nobody watching: only keep the state
+            if topic == "/scene":
+                return True
+            if topic == "/tf":  # every STATE_EVERY-th sample (the poses of a paused run)
+                self._skipped = (self._skipped + 1) % STATE_EVERY
+                return self._skipped == 0
+            return False
         if topic in STATE_TOPICS:
             return True
-        if not self.live.subscriptions:
-            return False
         has = self._has.get(topic)
         return has is not None and has()
 

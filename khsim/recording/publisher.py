@@ -181,7 +181,10 @@ class Publisher:
         (a producer may skip building one that would not: ``SimProbe(wants=...)``)."""
         if self._subscribers or self._plain or topic in LATCHED_TOPICS:
             return True
-        return any(sink.wants(topic) for sink in self._encoded)
+        for sink in self._encoded:  # noqa: SIM110 - not any(...): the probe's hot path
+            if sink.wants(topic):
+                return True
+        return False
 
     # ------------------------------------------------------------ the publish path
 
