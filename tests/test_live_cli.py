@@ -122,10 +122,11 @@ def test_run_live_wait_starts_when_a_viewer_subscribes(tmp_path: Path) -> None:
             stdout, stderr = proc.communicate(timeout=120)
             viewer.wait_closed()
             got = viewer.count("/tf")
+            first = viewer.messages("/tf")[0].log_time
     finally:
         proc.kill()
     assert proc.returncode == 0, stderr
-    assert "waiting for a viewer" in stderr
+    assert first == 0  # the run waited: the viewer saw it from its first pose on
     assert "simulated 1.00 s" in stdout
     assert got >= 45  # 1 s of poses at 50 Hz, watched live
     assert [m.data["name"] for m in read_messages(out, ["/log"])] == ["khsim.event.speedup"]

@@ -27,6 +27,7 @@ from firmware_emu.server import MAX_STEP_TICKS, ServerControlError
 
 PACED_SLICE_TICKS = 2  # paced: step 20 ms at a time, so a viewer sees smooth motion
 WAIT_S = 0.1  # paused: how often the wait checks for Ctrl-C
+EARLY_EVENTS = 100  # controls kept for the first event hook
 
 
 class LoopControl:
@@ -37,7 +38,8 @@ class LoopControl:
             _check_speedup(speedup)
         self.sim = sim
         self.speedup = None if speedup is None else float(speedup)
-        self.on_event: Callable[[str, str, int | None, float], None] | None = None
+        self._on_event: Callable[[str, str, int | None, float], None] | None = None
+        self._early: list[tuple[str, str, int | None, float]] = []  # before any hook
         self.on_exchange = None  # (no serial links: kept for the recorder's hooks)
         self._cond = threading.Condition()
         self._paused = False
@@ -186,9 +188,27 @@ class LoopControl:
 
         self.call(place)
 
+    @property
+    def on_event(self) -> Callable[[str, str, int | None, float], None] | None:
+        """``on_event(kind, text, robot_id, t_sim)`` for every control, as the server's;
+        controls made before a hook is set (a viewer quicker than the recorder's set-up)
+        are handed to the first hook set."""
+        return self._on_event
+
+    @on_event.setter
+    def on_event(self, hook: Callable[[str, str, int | None, float], None] | None) -> None:
+        self._on_event = hook
+        if hook is not None:
+            early, self._early = self._early, []
+            for event in early:
+                hook(*event)
+
     def _event(self, kind: str, text: str, robot_id: int | None = None) -> None:
-        if self.on_event is not None:
-            self.on_event(kind, text, robot_id, self.sim_time())
+        event = (kind, text, robot_id, self.sim_time())
+        if self._on_event is not None:
+            self._on_event(*event)
+        elif len(self._early) < EARLY_EVENTS:
+            self._early.append(event)
 
 
 def _check_speedup(speedup: float) -> None:
