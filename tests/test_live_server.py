@@ -40,6 +40,7 @@ def test_server_info_and_channels_match_the_recording(tmp_path: Path) -> None:
         capabilities = set(viewer.info["capabilities"])
         assert {"time", "services", "parameters"} <= capabilities
         services = set(viewer.services)
+        _wait_until(lambda: run.control.sim_time() > 0.2)  # sensor samples in the file
     assert {"/khsim/pause", "/khsim/resume", "/khsim/step", "/khsim/speedup"} <= services
     assert "/khsim/teleport" in services
     recorded = {m.topic: m.schema_name for m in read_messages(run.path)}
