@@ -233,6 +233,8 @@ def test_every_numeric_option_is_bounded_and_its_range_documented() -> None:
     for prog, option, action in _numeric_options(build_parser()):
         if action.type in (str,) or getattr(action.type, "__module__", "") == "pathlib":
             continue
+        if getattr(action.type, "bounded", None):  # an address: checks its port range itself
+            continue
         assert isinstance(action.type, Bounded), f"khsim {prog} {option}: unbounded number"
         assert action.type.hi < float("inf")
         assert "%(type)s" in (action.help or ""), f"khsim {prog} {option}: range not in --help"

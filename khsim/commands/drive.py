@@ -101,8 +101,11 @@ def main(args: argparse.Namespace) -> int:
     config = ExecutiveConfig(clock=args.clock, baud=args.baud)
     if args.max_steps is not None:
         config.max_steps = args.max_steps
-    robots = open_robots(args.port, args.baud, args.timeout)
     with contextlib.ExitStack() as stack:
+        from khsim.commands._record_options import live_sinks
+
+        sinks = stack.enter_context(live_sinks(args, scenario=scenario))  # before any port
+        robots = open_robots(args.port, args.baud, args.timeout)
         for robot in robots:
             stack.callback(robot.close)
         executive = Executive(
@@ -114,9 +117,6 @@ def main(args: argparse.Namespace) -> int:
             goals=[r.goal for r in scenario.robots],
             known_map=KnownMap.from_scenario(scenario),
         )
-        from khsim.commands._record_options import live_sinks
-
-        sinks = stack.enter_context(live_sinks(args, scenario=scenario))
         hook = None
         if path is not None or sinks:
             hook = stack.enter_context(record_drive(args, path, scenario, executive, robots, sinks))

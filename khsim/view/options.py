@@ -108,7 +108,7 @@ class LiveView:
         from khsim.view.state import LiveState
 
         self.state = LiveState(scenario)
-        if server is not None:
+        if server is not None and hasattr(server, "clock"):  # a firmware server
             controls: Controls = ServerControls(server, scenario, steering, speed)
         elif sim is not None:
             controls = SimControls(sim, scenario, speed)
