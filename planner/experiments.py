@@ -23,7 +23,6 @@ import json
 import os
 import time
 from collections.abc import Iterable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
@@ -215,10 +214,19 @@ def clutter_jobs(runs: int, grid: Iterable[tuple[int, int]] = TABLE8_GRID) -> li
     ]
 
 
-def run_jobs(jobs: list[Job], out_csv: str, workers: int = 1, progress: bool = True) -> list[dict]:
-    """Run ``jobs`` over ``workers`` processes, appending each finished row to
+def run_jobs(
+    jobs: list[Job],
+    out_csv: str,
+    workers: int = 1,
+    progress: bool = True,
+    cluster: str | None = None,
+) -> list[dict]:
+    """Run ``jobs`` over ``workers`` processes, or on a Dask ``cluster`` (``local[:N]`` or
+    ``tcp://HOST:PORT``; the backends of ``khsim sweep``), appending each finished row to
     ``out_csv`` at once (an interrupted run keeps every finished row)."""
     from tqdm import tqdm
+
+    from khsim.sweep.backends import open_backend
 
     rows: list[dict] = []
     new = not os.path.exists(out_csv) or os.path.getsize(out_csv) == 0
@@ -227,27 +235,13 @@ def run_jobs(jobs: list[Job], out_csv: str, workers: int = 1, progress: bool = T
         if new:
             writer.writeheader()
         bar = tqdm(total=len(jobs), disable=not progress, unit="run", desc="khsim paper")
-        if workers <= 1:
-            for job in jobs:
-                row = run_job(job)
+        with open_backend(cluster, workers) as backend:
+            for done in backend.run(run_job, jobs):
+                row = done.result()
                 rows.append(row)
                 writer.writerow(row)
                 fh.flush()
                 bar.update()
-        else:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
-                futures = {pool.submit(run_job, j): j for j in jobs}
-                try:
-                    for fut in as_completed(futures):
-                        row = fut.result()
-                        rows.append(row)
-                        writer.writerow(row)
-                        fh.flush()
-                        bar.update()
-                except BaseException:
-                    for f in futures:
-                        f.cancel()
-                    raise
         bar.close()
     return rows
 

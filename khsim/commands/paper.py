@@ -13,6 +13,7 @@ import shlex
 import sys
 
 from khsim.errors import KhsimError
+from khsim.sweep.backends import CLUSTER_HELP, cluster_arg
 
 HELP = "reproduce the IPSO-IGSA paper's experiments and write a report"
 
@@ -21,6 +22,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--runs", type=int, default=30, help="seeds per configuration (30)")
     parser.add_argument("--out", default="paper-out", help="output directory")
     parser.add_argument("--jobs", type=int, default=1, help="parallel worker processes")
+    parser.add_argument(
+        "--cluster",
+        type=cluster_arg,
+        default=None,
+        metavar="SPEC",
+        help="run on Dask: " + CLUSTER_HELP,
+    )
     parser.add_argument(
         "--experiments",
         default="table1,robots,clutter",
@@ -87,7 +95,9 @@ def main(args: argparse.Namespace) -> int:
     if len(todo) < len(jobs):
         print(f"{len(jobs) - len(todo)} of {len(jobs)} runs already in {csv_path}", file=sys.stderr)
     try:
-        ex.run_jobs(todo, csv_path, workers=args.jobs, progress=not args.no_progress)
+        ex.run_jobs(
+            todo, csv_path, workers=args.jobs, progress=not args.no_progress, cluster=args.cluster
+        )
     except KeyboardInterrupt:
         print(f"khsim paper: interrupted; finished runs are in {csv_path}", file=sys.stderr)
         raise
