@@ -150,49 +150,38 @@ def _free_port() -> int:
 
 @contextlib.contextmanager
 def _processes():
+    """Processes started in the block; stopped last first (workers before their scheduler,
+    which lets them close at once), killed if they linger."""
     started: list[subprocess.Popen] = []
     try:
         yield started
     finally:
-        for p in started:
+        for p in reversed(started):
             if p.poll() is None:
                 p.terminate()
-        for p in started:
             try:
-                p.wait(10)
+                p.wait(5)
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
 
 
 def test_dask_scheduler_two_workers_one_killed_every_row_once(local, files, tmp_path) -> None:
-    from distributed import Client
-
     out, _ = local
-    address = f"tcp://127.0.0.1:{_free_port()}"
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
     dask = [sys.executable, "-m", "dask"]
     quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
-    with _processes() as procs:
-        procs.append(
-            subprocess.Popen(
-                [*dask, "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1]]
-                + ["--no-dashboard"],
-                **quiet,
-            )
-        )
+    with _processes() as procs:  # all at once: the workers and the sweep wait for the scheduler
+        scheduler = [*dask, "scheduler", "--host", "127.0.0.1", "--port", str(port)]
+        procs.append(subprocess.Popen([*scheduler, "--no-dashboard"], **quiet))
         for name in ("w1", "w2"):
-            procs.append(
-                subprocess.Popen(
-                    [*dask, "worker", address, "--nthreads", "1", "--no-nanny"]
-                    + ["--no-dashboard", "--name", name],
-                    **quiet,
-                )
-            )
-        with Client(address, timeout=60) as client:
-            client.wait_for_workers(2, timeout=120)
+            worker = [*dask, "worker", address, "--nthreads", "1", "--no-nanny", "--name", name]
+            worker += ["--no-dashboard", "--preload", "khsim.sweep.adapter"]  # imports early
+            procs.append(subprocess.Popen(worker, **quiet))
         sweep = subprocess.Popen(
             [*KHSIM, "sweep", str(files / "grid.toml"), "--out", str(tmp_path), "--json"]
-            + ["--cluster", address],
+            + ["--cluster", address, "--connect-timeout", "120"],
             stdout=subprocess.PIPE,
             text=True,
         )
@@ -287,10 +276,10 @@ def test_a_worker_killed_mid_run_is_retried_or_reported_lost(files) -> None:
 
     spec = files / "long.toml"
     spec.write_text(
-        'scenarios = ["paper-table1"]\n[grid]\nparticles = [10, 50]\niterations = [5, 150]\n'
+        'scenarios = ["paper-table1"]\n[grid]\nparticles = [10, 50]\niterations = [5, 100]\n'
     )
     runs = expand(load_sweep(spec))
-    short, long = runs[0].payload, runs[-1].payload  # ~0.1 s and ~1.5 s of planning
+    short, long = runs[0].payload, runs[-1].payload  # ~0.1 s and ~1 s of planning
     retried: list[tuple] = []
     killed: list[int] = []
     with ProcessPool(2, task.warm) as pool:

@@ -10,7 +10,10 @@ default 3). Dask is optional: ``pip install -e '.[cluster]'``.
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import signal
+import threading
 import uuid
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
@@ -56,7 +59,7 @@ class DaskBackend:
         import dask
 
         if self.address is None:
-            with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+            with dask.config.set({"distributed.scheduler.allowed-failures": 0}), _no_sigint():
                 self.cluster = distributed.LocalCluster(
                     n_workers=self.size,
                     threads_per_worker=1,
@@ -128,6 +131,20 @@ class DaskBackend:
             if futures and self.client is not None:
                 self.client.cancel(list(futures), force=True)
             raise
+
+
+@contextlib.contextmanager
+def _no_sigint() -> Iterator[None]:
+    """Ignore Ctrl-C while the LocalCluster's worker processes start: they inherit it, so
+    a Ctrl-C in the terminal reaches only the driver, which stops them cleanly."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _settle(fut: Any) -> tuple[Any, BaseException | None, str | None]:

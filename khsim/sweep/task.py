@@ -23,6 +23,7 @@ def execute(payload: dict[str, Any]) -> dict[str, Any]:
 
     t0 = time.perf_counter()
     out: dict[str, Any] = {"worker": worker_name(), "khsim_version": __version__}
+    out["started"] = time.time()  # epoch, for the benchmark's per-worker timelines
     if payload.get("version", __version__) != __version__:
         out["error"] = (
             f"worker runs khsim {__version__}, the sweep was planned with {payload['version']}"
