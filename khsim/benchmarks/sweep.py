@@ -7,8 +7,9 @@ warmed (one untimed pass of the grid: imports, compiled kernels, the planning wo
 every worker), then timed in alternating passes (``--passes`` each), so load from other
 processes hits both alike. Cases:
 
-* ``local-pool``, ``dask-localcluster``: median pass; ``runs_per_s``; ``ratio`` = this
-  backend's runs/s over the local pool's; ``overhead_ms_per_run``: scheduling overhead,
+* ``local-pool``, ``dask-localcluster``: the best pass (``seconds``, as ``timeit`` takes
+  the best: other processes only ever add time; ``median_seconds`` beside it);
+  ``runs_per_s``; ``ratio`` = this backend's runs/s over the local pool's; ``overhead_ms_per_run``: scheduling overhead,
   the time a worker spends between the pass's start and its last run's end not inside a
   run (dispatch, transfer of payloads and results), summed over workers, per run;
   ``idle_ms_per_run`` = (wall × workers − time inside runs) / runs, which adds the tail
@@ -106,15 +107,15 @@ def main(args: argparse.Namespace) -> int:
     base_rows = _comparable(timings["local-pool"][0]["rows"])
     records = []
     for name, passes in timings.items():
-        wall = statistics.median(p["wall"] for p in passes)
-        inside = statistics.median(p["inside"] for p in passes)
-        gaps = statistics.median(p["gaps"] for p in passes)
+        best = min(passes, key=lambda p: p["wall"])
+        wall, inside, gaps = best["wall"], best["inside"], best["gaps"]
         records.append(
             {
                 "case": name,
                 "workers": w,
                 "runs": n,
                 "seconds": round(wall, 4),
+                "median_seconds": round(statistics.median(p["wall"] for p in passes), 4),
                 "runs_per_s": round(n / wall, 3),
                 "overhead_ms_per_run": round(1e3 * gaps / n, 2),
                 "idle_ms_per_run": round(1e3 * (wall * w - inside) / n, 2),

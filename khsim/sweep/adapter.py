@@ -19,6 +19,7 @@ preprocessing; the cache changes no result).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
 from dataclasses import dataclass
@@ -63,8 +64,9 @@ _OPTIONAL_KINDS = {"goal_tol": "float", "gsa_frame": "float", "drive_speed": "in
 _MINIMUM = {"particles": 1, "iterations": 1, "step": 1e-9, "max_steps": 1, "robots": 1}
 
 
+@functools.cache
 def parameters() -> dict[str, Parameter]:
-    """Every ``[grid]`` key, by name."""
+    """Every ``[grid]`` key, by name (do not modify the dict)."""
     from planner.executive import ExecutiveConfig
     from planner.fitness import FitnessParams
     from planner.optimizers import Params

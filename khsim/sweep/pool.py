@@ -4,13 +4,16 @@ Unlike ``concurrent.futures.ProcessPoolExecutor`` (where one dead worker breaks 
 pool), a worker that dies here costs only the run it had: that run is retried on another
 worker (up to ``retries`` times) and the dead worker is replaced. Workers ignore Ctrl-C;
 the driver decides (it stops them when the sweep is interrupted). Processes come from
-the ``forkserver`` start method: no threads of the driver are inherited.
+the ``forkserver`` start method: no threads of the driver are inherited. The fork server
+is started with single-threaded BLAS (``OMP/OPENBLAS/MKL_NUM_THREADS=1`` unless set), as
+Dask starts its workers: one run per core, no BLAS threads spinning beside it.
 """
 
 from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import os
 import pickle
 import signal
 from collections import deque
@@ -19,6 +22,23 @@ from multiprocessing.connection import Connection, wait
 from typing import Any
 
 from khsim.sweep.outcome import Outcome, RetryHook
+
+BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _start_forkserver() -> None:
+    """Start the fork server (once per process) with single-threaded BLAS in its
+    environment; its children, the workers, load numpy with it."""
+    from multiprocessing import forkserver
+
+    added = [k for k in BLAS_THREADS if k not in os.environ]
+    for k in added:
+        os.environ[k] = "1"
+    try:
+        forkserver.ensure_running()
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
 
 
 def _worker_main(conn: Connection, initializer: Callable[[], None] | None) -> None:
@@ -94,6 +114,8 @@ class ProcessPool:
     def start(self, count: int | None = None) -> None:
         """Start workers (all ``size`` by default) before the first run needs them."""
         want = self.size if count is None else min(self.size, count)
+        if len(self._workers) < want:
+            _start_forkserver()
         while len(self._workers) < want:
             self._workers.append(_Worker(self._ctx, self.initializer))
 
