@@ -361,3 +361,36 @@ def test_sweep_rows_are_khsim_paper_rows(tmp_path) -> None:
         assert float(row["auttd"]) == ref["auttd_px"]
         assert extra["path_px"] == json.loads(ref["path_px"])
         assert extra["shortest_px"] == json.loads(ref["shortest_px"])
+
+
+def test_without_pyarrow_the_csv_is_written_and_the_note_says_why(files, tmp_path, monkeypatch):
+    spec = files / "fail.toml"
+    spec.write_text('scenarios = ["nogoal.toml"]\n')
+    monkeypatch.setitem(sys.modules, "pyarrow", None)  # import pyarrow raises ImportError
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        rc, events = _sweep([str(spec), "--out", str(tmp_path), "--jobs", "1"])
+    assert rc == 0 and "pyarrow is not installed, so no results.parquet" in err.getvalue()
+    assert not (tmp_path / "results.parquet").exists()
+    (row,) = read_csv(tmp_path / "results.csv")
+    assert row["error"] == FAILING
+    # A failed run is finished; --retry-errors runs it again (and it fails the same way).
+    assert _sweep([str(spec), "--out", str(tmp_path), "--jobs", "1"])[1][0]["todo"] == 0
+    rc, events = _sweep([str(spec), "--out", str(tmp_path), "--jobs", "1", "--retry-errors"])
+    assert events[0]["todo"] == 1 and len(read_csv(tmp_path / "results.csv")) == 1
+
+
+def test_a_lost_run_is_a_row_that_the_next_invocation_runs_again(files) -> None:
+    from khsim.sweep.engine import _finished, entry_of
+    from khsim.sweep.grid import expand
+    from khsim.sweep.outcome import Outcome
+    from khsim.sweep.spec import load_sweep
+
+    run = expand(load_sweep(files / "grid.toml"))[0]
+    entry = entry_of(run, Outcome(0, lost="worker process pid 7 died (4 attempts)", attempts=4))
+    assert entry["final"] is False and entry["attempts"] == 4
+    assert entry["row"]["error"] == "lost: worker process pid 7 died (4 attempts)"
+    assert entry["row"]["success"] is False and entry["row"]["steps"] is None
+    assert not _finished(entry, retry_errors=False)
+    done = entry_of(run, Outcome(0, value={"metrics": {"steps": 3, "success": True}}))
+    assert done["final"] and _finished(done, retry_errors=False)
