@@ -363,7 +363,9 @@ def test_sweep_rows_are_khsim_paper_rows(tmp_path) -> None:
         assert extra["shortest_px"] == json.loads(ref["shortest_px"])
 
 
-def test_without_pyarrow_the_csv_is_written_and_the_note_says_why(files, tmp_path, monkeypatch):
+def test_without_pyarrow_or_dask_the_csv_is_written_and_errors_are_clear(
+    files, tmp_path, monkeypatch
+):
     spec = files / "fail.toml"
     spec.write_text('scenarios = ["nogoal.toml"]\n')
     monkeypatch.setitem(sys.modules, "pyarrow", None)  # import pyarrow raises ImportError
@@ -378,6 +380,11 @@ def test_without_pyarrow_the_csv_is_written_and_the_note_says_why(files, tmp_pat
     assert _sweep([str(spec), "--out", str(tmp_path), "--jobs", "1"])[1][0]["todo"] == 0
     rc, events = _sweep([str(spec), "--out", str(tmp_path), "--jobs", "1", "--retry-errors"])
     assert events[0]["todo"] == 1 and len(read_csv(tmp_path / "results.csv")) == 1
+    monkeypatch.setitem(sys.modules, "distributed", None)  # Dask not installed
+    with contextlib.redirect_stderr(err):
+        assert main(["sweep", str(spec), "--out", str(tmp_path / "d"), "--cluster", "local"]) == 2
+    assert "--cluster needs Dask, which is not installed: pip install" in err.getvalue()
+    assert not (tmp_path / "d").exists()
 
 
 def test_a_lost_run_is_a_row_that_the_next_invocation_runs_again(files) -> None:

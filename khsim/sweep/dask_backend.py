@@ -24,6 +24,11 @@ from khsim.sweep.outcome import Outcome, RetryHook
 INSTALL_HINT = "pip install -e '.[cluster]' (or pip install 'dask[distributed]')"
 
 
+def require_dask() -> None:
+    """Raise the install hint when Dask is missing."""
+    _distributed()
+
+
 def _distributed() -> Any:
     try:
         import distributed

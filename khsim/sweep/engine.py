@@ -53,6 +53,10 @@ def run_sweep(
     """Run what ``out_dir``'s manifest lacks of ``spec``; write the outputs."""
     out = Path(out_dir)
     progress = progress or Progress(bar=False)
+    if options.cluster is not None:
+        from khsim.sweep.dask_backend import require_dask
+
+        require_dask()  # before anything is written
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
