@@ -2,10 +2,10 @@
 pool and on a Dask ``LocalCluster`` with the same number of workers, in one run.
 
 Grid: ``paper-table1`` (6 robots), IPSO–IGSA, IPSO and IGSA, the geodesic variant, the
-paper's optimiser (N = 50, T = 30), ``--seeds`` seeds. Both backends are started and
-warmed (one untimed pass of the grid: imports, compiled kernels, the planning world in
-every worker), then timed in alternating passes (``--passes`` each), so load from other
-processes hits both alike. Cases:
+paper's optimiser (N = 50, T = 30), ``--seeds`` seeds (default 4: 12 runs). Both
+backends are started and warmed (one untimed pass of the grid: imports, compiled
+kernels, the planning world in every worker), then timed in alternating short passes
+(``--passes`` each), so load from other processes hits both alike. Cases:
 
 * ``local-pool``, ``dask-localcluster``: the best pass (``seconds``, as ``timeit`` takes
   the best: other processes only ever add time; ``median_seconds`` beside it);
@@ -39,10 +39,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--workers", type=argtypes.positive_int, default=2, help="workers per backend (2)"
     )
     parser.add_argument(
-        "--seeds", type=argtypes.positive_int, default=8, help="seeds per cell (8: 24 runs)"
+        "--seeds", type=argtypes.positive_int, default=4, help="seeds per cell (4: 12 runs)"
     )
     parser.add_argument(
-        "--passes", type=argtypes.positive_int, default=3, help="timed passes per backend (3)"
+        "--passes", type=argtypes.positive_int, default=6, help="timed passes per backend (6)"
     )
 
 

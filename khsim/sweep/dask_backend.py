@@ -3,7 +3,8 @@
 Every run is one task (``client.submit``), one thread per worker process. A task whose
 worker dies comes back as ``KilledWorker`` (or a lost connection); it is resubmitted, up
 to ``retries`` times, then reported lost. The ``LocalCluster``'s scheduler is told
-``allowed-failures = 0`` so that every worker death reaches this count; a remote
+``allowed-failures = 0`` so that every worker death reaches this count (and its workers
+run without Dask's statistical profiler, see :data:`LOCAL_CONFIG`); a remote
 scheduler also retries by itself first (its ``distributed.scheduler.allowed-failures``,
 default 3). Dask is optional: ``pip install -e '.[cluster]'``.
 """
@@ -21,6 +22,15 @@ from typing import Any
 from khsim.errors import KhsimError
 from khsim.sweep.outcome import Outcome, RetryHook
 
+# Every worker death reaches the retry count here. No statistical profiler (its thread
+# samples the running run every 10 ms, for a dashboard that is not started) and event-loop
+# health checks every 500 ms instead of 20 ms: each wakes a thread that takes the GIL
+# from the run (about 5 % of a planning run at 2 workers on 2 cores).
+LOCAL_CONFIG = {
+    "distributed.scheduler.allowed-failures": 0,
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "500ms",
+}
 INSTALL_HINT = "pip install -e '.[cluster]' (or pip install 'dask[distributed]')"
 
 
@@ -64,7 +74,7 @@ class DaskBackend:
         import dask
 
         if self.address is None:
-            with dask.config.set({"distributed.scheduler.allowed-failures": 0}), _no_sigint():
+            with dask.config.set(LOCAL_CONFIG), _no_sigint():
                 self.cluster = distributed.LocalCluster(
                     n_workers=self.size,
                     threads_per_worker=1,
