@@ -24,11 +24,6 @@ ROOT = Path(__file__).resolve().parents[1]
 # the lead removes each entry once its branch is merged (then this set is empty).
 PENDING_PAGES = {
     "docs/world.md",  # simulated world, IR model
-    "docs/scenarios.md",  # scenario format and validation
-    "docs/sweep.md",  # experiment sweeps
-    "docs/layout.md",  # module tree
-    "docs/live.md",  # Foxglove live view
-    "docs/view.md",  # browser view
 }
 
 # Built from pieces so that this file does not match itself.

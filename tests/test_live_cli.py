@@ -251,3 +251,35 @@ def test_interrupting_a_live_wait_finalises_an_empty_recording(tmp_path: Path) -
     summary = open_recording(out).summary()  # set up before the wait, finalised on Ctrl-C
     assert summary["complete"] and summary["status"] == "interrupted"
     assert summary["duration_s"] == 0.0
+
+
+def test_a_planned_run_paused_from_foxglove_pauses_between_steps_and_still_arrives(
+    tmp_path: Path,
+) -> None:
+    """Pausing the server under a running executive made it give up on its robots (a
+    frozen virtual world answers its polls at once); a planned run pauses between
+    planner steps instead, and resumes where it stood."""
+    out = tmp_path / "planned.mcap"
+    proc = _start("run", "empty", "--planner", "ipso-igsa", "--fast", "--json", "--live", "0",
+                  "--live-wait", "--record", str(out))  # fmt: skip
+    try:
+        live = json.loads(proc.stdout.readline())["live"]
+        with FoxgloveClient(live) as viewer:
+            viewer.subscribe(["/tf", "/log"])
+            viewer.wait(lambda: viewer.count("/tf") >= 20, "the run under way")
+            assert viewer.call("/khsim/pause", {})["paused"] is True
+            viewer.wait(lambda: _events(viewer, "paused"), "the pause")
+            held = viewer.call("/khsim/resume", {})
+            assert held["paused"] is False
+            stdout, stderr = proc.communicate(timeout=180)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, stderr
+    summary = json.loads(stdout.strip().splitlines()[-1])
+    assert summary["success"] is True and summary["link_lost"] is None
+    names = [m.data["name"] for m in read_messages(out, ["/log"])]
+    assert "khsim.event.paused" in names and "khsim.event.resumed" in names
+
+
+def _events(viewer: FoxgloveClient, kind: str) -> bool:
+    return any(m.json()["name"] == f"khsim.event.{kind}" for m in viewer.messages("/log"))

@@ -43,9 +43,9 @@ def main(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     planner = build_planner(scenario, args.planner, args.variant, args.seed, step_mm=args.step_mm)
-    from khsim.view.options import steered
+    from khsim.commands._record_options import steered
 
-    planner = steered(args, planner, scenario)  # --view: pause between steps, new goals
+    planner = steered(args, planner, scenario)  # --live/--view: pause between steps, goals
     config = ExecutiveConfig()
     if args.max_steps is not None:
         config.max_steps = args.max_steps

@@ -31,7 +31,7 @@ from khsim.recording.writer import RecordingError, default_recording_path
 DEFAULT = "default"
 OVERWRITE_HELP = "replace existing --record/--video files"
 # Live sinks (Foxglove server, browser view): modules with ``add_arguments(parser)`` and
-# ``open_sinks(args, *, scenario, server) -> ContextManager[list[Sink]]`` (an empty list
+# ``open_sinks(args, *, scenario, server, sim) -> ContextManager[list[Sink]]`` (an empty list
 # when their options are not given). ``add_live_arguments`` adds their options to a
 # command; ``recording_for`` opens their sinks on the run's one publish path.
 SINK_PROVIDERS: tuple[str, ...] = ("khsim.live.options", "khsim.view.options")
@@ -49,22 +49,35 @@ def add_live_arguments(parser: argparse.ArgumentParser) -> None:
         provider.add_arguments(parser)
 
 
+def steered(args: argparse.Namespace, planner: Any, scenario: Any) -> Any:
+    """With a live view (``--live``, ``--view``): ``planner`` wrapped in a
+    :class:`khsim.steering.Steering` (pause, single steps and new goals between planner
+    steps; kept as ``args.steering`` for :func:`live_sinks`). Without: ``planner``."""
+    if getattr(args, "live", None) is None and getattr(args, "view", None) is None:
+        return planner
+    from khsim.steering import Steering
+
+    args.steering = Steering(planner, scenario)
+    return args.steering
+
+
 @contextlib.contextmanager
 def live_sinks(
     args: argparse.Namespace, *, scenario: Any, server: Any = None, sim: Any = None
 ) -> Iterator[list]:
-    """Open the live sinks ``args`` ask for (closed when the block ends). ``sim`` (the
-    simulation, when no server runs it) goes to providers whose ``open_sinks`` takes it."""
-    import inspect
+    """Open the live sinks ``args`` ask for (closed when the block ends). ``sim`` is the
+    simulation when no server runs it; a planned run steered by :func:`steered` is
+    controlled through a :class:`khsim.steering.SteeredServer`."""
+    steering = getattr(args, "steering", None)
+    if steering is not None and server is not None:
+        from khsim.steering import SteeredServer
 
+        server = SteeredServer(server, steering)
     with contextlib.ExitStack() as stack:
         sinks: list = []
         for provider in _providers():
-            extra = (
-                {"sim": sim} if "sim" in inspect.signature(provider.open_sinks).parameters else {}
-            )
             sinks += stack.enter_context(
-                provider.open_sinks(args, scenario=scenario, server=server, **extra)
+                provider.open_sinks(args, scenario=scenario, server=server, sim=sim)
             )
         yield sinks
 

@@ -97,7 +97,7 @@ def main(args: argparse.Namespace) -> int:
     except OSError as err:
         raise KhsimError(f"{out}: cannot create folder: {err.strerror}") from None
 
-    from khsim.commands._record_options import live_sinks
+    from khsim.commands._record_options import live_sinks, steered
 
     @contextlib.contextmanager
     def record(sim: Any, server: Any) -> Iterator[Any]:
@@ -121,6 +121,7 @@ def main(args: argparse.Namespace) -> int:
             yield session
 
     planner = build_planner(scenario, args.algorithm, args.variant, args.seed)
+    planner = steered(args, planner, scenario)  # --live/--view: pause between steps, goals
     links = "in-process links" if args.fast else "ptys"
     if not args.json:
         print(

@@ -95,9 +95,9 @@ def main(args: argparse.Namespace) -> int:
     # an existing --record file is refused before any port is opened or file made
     path = record_path(args.record, scenario.name, args.overwrite)
     planner = build_planner(scenario, args.algorithm, args.variant, args.seed, step_mm=args.step_mm)
-    from khsim.view.options import steered
+    from khsim.commands._record_options import steered
 
-    planner = steered(args, planner, scenario)  # --view: pause between steps, new goals
+    planner = steered(args, planner, scenario)  # --live/--view: pause between steps, goals
     config = ExecutiveConfig(clock=args.clock, baud=args.baud)
     if args.max_steps is not None:
         config.max_steps = args.max_steps

@@ -87,10 +87,10 @@ def _serve_page(args: argparse.Namespace, mode: str, timeline: object = None) ->
         port=args.port,
         title=Path(args.source).name if args.source else "new table",
     )
-    announce(server.start(), args.json)
     stop = threading.Event()
     try:
-        with call_on_signals(stop.set):
+        with call_on_signals(stop.set):  # before the URL is out: a client may stop us at once
+            announce(server.start(), args.json)
             while not stop.wait(0.25):
                 pass
     finally:

@@ -119,7 +119,9 @@ def controllable(server: Any) -> bool:
 
 
 @contextlib.contextmanager
-def open_sinks(args: argparse.Namespace, *, scenario: Any, server: Any = None) -> Iterator[list]:
+def open_sinks(
+    args: argparse.Namespace, *, scenario: Any, server: Any = None, sim: Any = None
+) -> Iterator[list]:
     """``[FoxgloveSink]`` when ``--live`` was given, else ``[]``; the server stops (its
     viewers disconnected) when the block ends."""
     address = getattr(args, "live", None)

@@ -37,6 +37,7 @@ import numpy as np
 from khsim import events
 from khsim.errors import KhsimError, ScenarioError
 from khsim.scenario import Scenario
+from khsim.steering import Steering, SteeringError
 from khsim.view import edit
 
 JSON = dict[str, Any]
@@ -45,7 +46,7 @@ MIN_SPEED, MAX_SPEED = 0.05, 1000.0
 OPS = ("pause", "resume", "step", "speed", "teleport", "drive", "goal")
 
 
-class ViewCommandError(KhsimError):
+class ViewCommandError(SteeringError):
     """A page's request that cannot be done; the reason goes back to the page."""
 
 
@@ -88,87 +89,6 @@ def _finite(*values: Any) -> tuple[float, ...]:
     if not all(math.isfinite(v) for v in out):
         raise ViewCommandError(f"expected finite numbers, got {values!r}")
     return out
-
-
-class Steering:
-    """A step planner wrapped for the page: pause and single steps between planner steps,
-    new goals before the next one (``planner.set_goal(i, (x, y))``).
-
-    The executive asks ``at_goal`` at the top of every step (where this waits while the
-    run is paused), then ``next_waypoints``, then ``at_goal`` again for its report (which
-    never waits): so a pause holds the robots still between two steps, and Ctrl-C during
-    a pause ends the run as it always does."""
-
-    def __init__(self, planner: Any, scenario: Scenario) -> None:
-        self.planner = planner
-        self.scenario = scenario
-        self.paused = False
-        self._steps = 0
-        self._goals: dict[int, tuple[float, float]] = {}
-        self._lock = threading.Lock()
-        self._armed = True  # the next at_goal is the top of a step
-        self._released = False  # after Ctrl-C in a pause: never hold the executive again
-        self.accepts_goals = callable(getattr(planner, "set_goal", None))
-
-    def __getattr__(self, name: str) -> Any:  # last_info, algorithm, ...: the planner's
-        return getattr(self.__dict__["planner"], name)
-
-    def at_goal(self, positions: Any) -> Any:
-        if self._armed:
-            self._gate()
-        else:
-            self._armed = True
-        return self.planner.at_goal(positions)
-
-    def next_waypoints(self, positions: Any) -> Any:
-        self._armed = False
-        return self.planner.next_waypoints(positions)
-
-    def _gate(self) -> None:
-        try:
-            while self.paused and not self._released:
-                self._apply_goals()
-                if self._steps > 0:
-                    self._steps -= 1
-                    break
-                time.sleep(0.02)
-        except KeyboardInterrupt:
-            self._released = True
-            raise
-        self._apply_goals()
-
-    def _apply_goals(self) -> None:
-        if not self._goals:
-            return
-        with self._lock:
-            goals, self._goals = self._goals, {}
-        for i, xy in goals.items():
-            self.planner.set_goal(i, xy)
-            events.emit("goal", f"goal set to ({xy[0]:.1f}, {xy[1]:.1f}) mm", robot=i)
-
-    def pause(self) -> None:
-        if not self.paused:
-            self.paused = True
-            events.emit("paused", "run paused (the robots stop after this planner step)")
-
-    def resume(self) -> None:
-        if self.paused:
-            self._steps = 0
-            self.paused = False
-            events.emit("resumed", "run resumed")
-
-    def step(self) -> None:
-        if not self.paused:
-            raise ViewCommandError("single steps need a paused run: pause it first")
-        self._steps += 1
-        events.emit("stepped", "one planner step")
-
-    def set_goal(self, i: int, xy: tuple[float, float]) -> str:
-        if not self.accepts_goals:
-            raise ViewCommandError("this planner takes no new goals")
-        with self._lock:
-            self._goals[i] = xy
-        return "goal taken at the next planner step"
 
 
 class Controls:

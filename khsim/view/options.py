@@ -5,7 +5,6 @@ of the run's one publish path (a provider of
 ::
 
     add_arguments(parser)                          # --view [PORT]
-    planner = steered(args, planner, scenario)     # planned runs: pause, goals
     with open_sinks(args, scenario=sc, server=srv, sim=sim) as sinks:
         ...                                        # [] when --view is not given
 
@@ -75,19 +74,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def steered(args: argparse.Namespace, planner: Any, scenario: Any) -> Any:
-    """With ``--view``: ``planner`` wrapped so that the page can pause a planned run
-    between steps and give robots new goals (:class:`khsim.view.control.Steering`;
-    :func:`open_sinks` hands it to the page's controls). Without: ``planner`` itself."""
-    if getattr(args, "view", None) is None:
-        return planner
-    from khsim.view.control import Steering
-
-    steering = Steering(planner, scenario)
-    args.view_steering = steering
-    return steering
-
-
 class LiveView:
     """A running view of one run: its state, controls, server and sink."""
 
@@ -143,7 +129,7 @@ def open_sinks(
         scenario,
         server=server,
         sim=sim,
-        steering=getattr(args, "view_steering", None),
+        steering=getattr(args, "steering", None),
         host=getattr(args, "view_host", DEFAULT_HOST),
         port=port,
         speed=getattr(args, "view_speed", 1.0),

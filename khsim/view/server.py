@@ -34,8 +34,9 @@ from aiohttp import WSMsgType, web
 
 from khsim.errors import KhsimError, ScenarioError
 from khsim.scenario import Scenario
+from khsim.steering import SteeringError
 from khsim.view import edit
-from khsim.view.control import Controls, ViewCommandError
+from khsim.view.control import Controls
 from khsim.view.frames import pack_frame, scene_json
 from khsim.view.state import FRAME, LiveState
 
@@ -417,7 +418,7 @@ class ViewServer:
             result = await asyncio.get_running_loop().run_in_executor(
                 None, self.controls.run, op, msg
             )
-        except ViewCommandError as err:
+        except SteeringError as err:  # (a ViewCommandError too)
             if str(err).startswith("unknown control"):
                 self._malformed(tab, str(err))
             await self._reply(tab, msg, error=str(err))
