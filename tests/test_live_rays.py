@@ -74,7 +74,9 @@ def test_recorded_rays_follow_the_recorded_readings_and_fit_the_schema() -> None
     path = wander_run()
     proximity = {m.t: m.data for m in read_messages(path, ["/robots/proximity"])}
     rays = list(read_messages(path, ["/robots/ir_rays"]))
-    assert len(rays) == len(proximity) > 50  # every proximity sample has its rays
+    # every second proximity sample has its rays (12.5 Hz), at the same instant
+    assert {m.t for m in rays} <= set(proximity) and len(rays) > 25
+    assert len(rays) == len([t for t in proximity if round(t / 0.01) % 8 == 0])
     for m in rays[::10]:
         validate(m)
         assert m.schema_name == "foxglove.SceneUpdate"

@@ -57,7 +57,7 @@ class Received:
 class FoxgloveClient:
     """A connected viewer (see the module doc)."""
 
-    def __init__(self, url: str, *, timeout: float = 10.0, keep: bool = True) -> None:
+    def __init__(self, url: str, *, timeout: float = 30.0, keep: bool = True) -> None:
         from websockets.sync.client import connect
 
         self.timeout = timeout

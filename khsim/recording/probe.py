@@ -46,6 +46,7 @@ class SimProbe:
         sensor_hz: float = 25.0,
         ambient_hz: float = 5.0,
         ir_rays: bool = True,
+        ir_ray_hz: float = 12.5,
         wants: Callable[[str], bool] | None = None,
     ) -> None:
         self.sim = sim
@@ -57,7 +58,10 @@ class SimProbe:
         self._sensor_every = _every(sensor_hz) if sensing else 0
         self._ambient_every = _every(ambient_hz) if sensing else 0
         self.active = True
-        self.ir_rays = ir_rays  # /robots/ir_rays with every proximity sample
+        # /robots/ir_rays with every proximity sample at most ``ir_ray_hz`` (default every
+        # second one: the lines are for the eye, the readings are on /robots/proximity)
+        self.ir_rays = ir_rays
+        self._ray_every = max(_every(ir_ray_hz), self._sensor_every) if ir_rays else 0
         # whether a topic's message would be used now (``Publisher.wants``): a message
         # nobody takes (a live view with no viewer) is not even built
         self._wants = wants or _always
@@ -140,7 +144,11 @@ class SimProbe:
     def _publish_sensors(self, t: float) -> None:
         wants = self._wants
         stamp = foxglove.stamp(t)
-        rays = self.ir_rays and wants("/robots/ir_rays")
+        rays = (
+            bool(self._ray_every)
+            and round(t / CONTROL_DT) % self._ray_every == 0
+            and wants("/robots/ir_rays")
+        )
         if wants("/robots/proximity") or rays:
             proximity = self._proximity()
             self._publish("/robots/proximity", self._readings(t, proximity), t)
