@@ -7,7 +7,8 @@ Cases (paper-table1, 6 robots, 9600 baud, virtual clock, IPSO-IGSA geodesic, see
 * ``pty``: the same over real ptys;
 * ``serve-threads``: ``khsim serve --clock virtual`` in a subprocess, one client thread
   per robot in this process (the project's pyserial driver, ``planner.hil.Khepera``), each
-  looping ``D`` / ``N`` / ``H`` (a wander).
+  looping ``D`` / ``N`` / ``H`` (a wander);
+* ``serve-processes``: the same clients, one process per robot.
 
 For each: ``wall_s`` (the run, process start-up and imports excluded), ``realtime_factor``
 (simulated / wall seconds), ``compute_s`` (the same run's work done alone: a fresh world
@@ -23,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import multiprocessing
 import subprocess
 import sys
 import tempfile
@@ -38,7 +40,7 @@ SCENARIO = "paper-table1"
 BAUD = 9600
 
 
-CASES = ("inproc", "pty", "serve-threads")
+CASES = ("inproc", "pty", "serve-threads", "serve-processes")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -59,8 +61,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     rows = []
     for case in args.cases:
-        if case == "serve-threads":
-            rows.append(_serve_case(args.seed, args.rounds))
+        if case.startswith("serve-"):
+            rows.append(_serve_case(args.seed, args.rounds, case))
         else:
             rows.append(_planned_case(case, args.seed))
     for row in rows:
@@ -179,23 +181,25 @@ def _step_to(sim: Any, tick: int, truth: Any) -> None:
             truth(sim)
 
 
-def _serve_case(seed: int, rounds: int) -> dict:
+def _serve_case(seed: int, rounds: int, case: str = "serve-threads") -> dict:
     from khsim.recording.reader import open_recording
     from khsim.scenario import load_scenario
 
     with tempfile.TemporaryDirectory(prefix="khsim-bench-hil-") as tmp:
-        wall, sim_s, exchanges = _serve_run(seed, rounds, None)
+        processes = case == "serve-processes"
+        wall, sim_s, exchanges = _serve_run(seed, rounds, None, processes)
         rec_path = Path(tmp) / "serve.mcap"
-        _, rec_sim_s, _ = _serve_run(seed, rounds, rec_path)
+        _, rec_sim_s, _ = _serve_run(seed, rounds, rec_path, processes)
         rx = _recorded_rx(open_recording(rec_path))
         compute = _world_alone(load_scenario(SCENARIO), seed, rx, rec_sim_s, watch=False)
-    return _row("serve-threads", sim_s, wall, compute, exchanges=exchanges, compute_sim_s=rec_sim_s)
+    return _row(case, sim_s, wall, compute, exchanges=exchanges, compute_sim_s=rec_sim_s)
 
 
-def _serve_run(seed: int, rounds: int, record: Path | None) -> tuple[float, float, int]:
-    """(wall s, simulated s, exchanges) of a ``khsim serve`` driven by one thread per robot."""
-    from planner.hil import Khepera
-
+def _serve_run(
+    seed: int, rounds: int, record: Path | None, processes: bool = False
+) -> tuple[float, float, int]:
+    """(wall s, simulated s, exchanges) of a ``khsim serve`` driven by one client thread
+    (or process) per robot."""
     cmd = [sys.executable, "-m", "khsim.cli", "serve", SCENARIO, "--clock", "virtual"]
     cmd += ["--baud", str(BAUD), "--seed", str(seed), "--json"]
     if record is not None:
@@ -203,18 +207,7 @@ def _serve_run(seed: int, rounds: int, record: Path | None) -> tuple[float, floa
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         ports = _ports(proc)
-        links = [Khepera(p, baud=BAUD, timeout=10.0) for p in ports]
-        threads = [
-            threading.Thread(target=_wander, args=(link, i, rounds)) for i, link in enumerate(links)
-        ]
-        t0 = time.perf_counter()
-        for th in threads:
-            th.start()
-        for th in threads:
-            th.join()
-        wall = time.perf_counter() - t0
-        for link in links:
-            link.close()
+        wall = (_drive_processes if processes else _drive_threads)(ports, rounds)
         proc.terminate()
         out, err = proc.communicate(timeout=60)
     finally:
@@ -225,6 +218,53 @@ def _serve_run(seed: int, rounds: int, record: Path | None) -> tuple[float, floa
     if not last.get("stopped"):
         raise RuntimeError(f"khsim serve did not stop cleanly: {err}")
     return wall, float(last["sim_time_s"]), int(last["exchanges"])
+
+
+def _drive_threads(ports: list[str], rounds: int) -> float:
+    from planner.hil import Khepera
+
+    links = [Khepera(p, baud=BAUD, timeout=10.0) for p in ports]
+    threads = [
+        threading.Thread(target=_wander, args=(link, i, rounds)) for i, link in enumerate(links)
+    ]
+    t0 = time.perf_counter()
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    wall = time.perf_counter() - t0
+    for link in links:
+        link.close()
+    return wall
+
+
+def _drive_processes(ports: list[str], rounds: int) -> float:
+    ctx = multiprocessing.get_context("spawn")
+    ready, go = ctx.Barrier(len(ports) + 1), ctx.Event()
+    procs = [
+        ctx.Process(target=_client_process, args=(p, i, rounds, ready, go))
+        for i, p in enumerate(ports)
+    ]
+    for pr in procs:
+        pr.start()
+    ready.wait(timeout=120)  # every client has its port open
+    t0 = time.perf_counter()
+    go.set()
+    for pr in procs:
+        pr.join()
+    wall = time.perf_counter() - t0
+    if any(pr.exitcode != 0 for pr in procs):
+        raise RuntimeError(f"a client process failed: {[pr.exitcode for pr in procs]}")
+    return wall
+
+
+def _client_process(port: str, index: int, rounds: int, ready: Any, go: Any) -> None:
+    from planner.hil import Khepera
+
+    with Khepera(port, baud=BAUD, timeout=10.0) as robot:
+        ready.wait(timeout=120)
+        go.wait()
+        _wander(robot, index, rounds)
 
 
 def _ports(proc: subprocess.Popen) -> list[str]:
