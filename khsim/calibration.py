@@ -8,13 +8,24 @@ Model of one ray that hits something ``x`` mm from the sensor (``R`` = ray reach
 
     h(x) = a * ((x + c) ** -p - (R + c) ** -p)      for x < R, else 0
 
-A sensor casts a small fan of rays; its noise-free reading is
-``gain * (floor + sum_i w_i h(x_i) / sum_i w_i)``, saturating at 1020. The fit finds
-``floor, a, c, p`` per sensor so that this fan reading for a perpendicular wall matches
-the mean of the 3 days. ``noise_std`` (reading noise) and ``gain_spread`` (relative
-day-to-day drift, used as a per-robot, per-sensor gain) are estimated from the same data.
+A sensor casts a small fan of rays (``FAN_ANGLES_DEG``, from ``RAY_START_MM`` outside the
+sensor point, so a wall closer than that is hit at the ray's start). Its noise-free,
+unclipped reading is ``m = floor + sum_i w_i h(x_i) / sum_i w_i``; a simulated robot reads
+``gain * m + noise``, quantised down to steps of 4 and clipped to 0..1020, with a gain per
+robot and sensor drawn once from ``N(1, gain_spread)`` clipped at +-2 sigma.
 
-Stored fit: the fit takes about a second, so its result for the default ray fan ships as
+The fit is of that fleet: ``floor, a, c, p`` per sensor make the *expected* reading of the
+simulated fleet (mean over the gain distribution and the noise of the quantised, clipped
+reading, computed exactly by quadrature) match the mean of the 3 days. Saturated readings
+are censored, not exact: a distance where some days read 1020 is matched through the
+clipped expectation, and a distance where every day reads 1020 only demands that the
+model reach at least 1020 there for every robot the simulation can draw (the lowest gain,
+``1 - 2 gain_spread``, clears 1020 by ``SATURATED_MARGIN_SIGMA`` noise sigmas).
+``noise_std`` (reading noise) and ``gain_spread`` (per sensor: the std across days of each
+day's gain, the factor that best scales the mean curve to that day's unsaturated
+readings) are estimated from the same data.
+
+Stored fit: the fit takes a few seconds, so its result for the default ray fan ships as
 ``khsim/data/ir_fit.json``. ``fit_ir_response`` uses it when its key (a sha256 over the
 data file's bytes, the fan, ``FIT_MODEL_VERSION`` and the numpy/scipy versions) matches,
 and fits live otherwise; floats are stored as shortest round-trip reprs, so the stored
@@ -37,6 +48,7 @@ from pathlib import Path
 import numpy as np
 import scipy
 from numpy.typing import ArrayLike, NDArray
+from scipy.special import ndtr
 
 from khsim.body import IR_COUNT
 
@@ -46,8 +58,20 @@ DATA_FILE = "khepera2_ir_calibration.jsonl"
 DATA_STEP_MM = 10.0
 FIT_FILE = "ir_fit.json"
 # Bump when the model or the fitting code changes the fitted result (it is in the key).
-FIT_MODEL_VERSION = 1
-FIT_FORMAT = 1  # layout of FIT_FILE
+FIT_MODEL_VERSION = 2
+FIT_FORMAT = 2  # layout of FIT_FILE
+
+# The IR sensors' optics as the fit models them; ``khsim.sensors.ir`` casts exactly these
+# rays (it imports them from here, so the two cannot drift apart).
+FAN_ANGLES_DEG = (-15.0, 0.0, 15.0)  # ray directions relative to the sensor's axis
+FAN_WEIGHTS = (0.5, 1.0, 0.5)  # the central ray counts most (the emitter's lobe)
+REACH_MM = 100.0  # the response reaches its floor here (the data ends at 90 mm)
+RAY_START_MM = 0.5  # rays start this far along their direction from the sensor point
+
+GAIN_CLIP_SIGMA = 2.0  # per-robot gains: N(1, gain_spread) clipped at this many sigmas
+SATURATED_MARGIN_SIGMA = 5.0  # where every day saturated, the lowest gain clears 1020 by this
+GAIN_NODES = 32
+NOISE_WINDOW = 8.0  # sigmas of reading noise summed exactly in expected_reading  # Gauss-Legendre nodes over the unclipped part of the gain distribution
 
 
 def load_calibration_data(path: str | Path | None = None) -> NDArray[np.float64]:
@@ -101,34 +125,42 @@ class IRCalibration:
     fan_angles_deg: tuple[float, ...]
     fan_weights: tuple[float, ...]
     noise_std: float  # reading units, before quantisation
-    gain_spread: float  # relative std of a sensor's curve from day to day
-    fit_rms: NDArray[np.float64]  # RMS(model - mean of days), reading units, per sensor
+    gain_spread: NDArray[np.float64]  # per sensor: relative std of its gain from day to day
+    fit_rms: NDArray[np.float64]  # RMS(fleet reading - mean of days), reading units, per sensor
     day_std: NDArray[np.float64]  # RMS over distances of the std across days, per sensor
 
-    def wall_reading(self, distance_mm: ArrayLike) -> NDArray[np.float64]:
-        """Noise-free, unquantised reading of each sensor for a perpendicular wall.
-
-        Returns ``(8, len(distance_mm))``.
-        """
+    def model(self, distance_mm: ArrayLike) -> NDArray[np.float64]:
+        """Noise-free, unclipped reading ``m`` of each sensor with gain 1 for a perpendicular
+        wall (what a robot's gain multiplies). Returns ``(8, len(distance_mm))``."""
         d = np.atleast_1d(np.asarray(distance_mm, dtype=float))
+        return np.stack([self._sensor_model(k, d) for k in range(IR_COUNT)])
+
+    def wall_reading(self, distance_mm: ArrayLike) -> NDArray[np.float64]:
+        """``model`` clipped at 1020: a gain-1 sensor's noise-free, unquantised reading."""
+        return np.minimum(self.model(distance_mm), SATURATION)
+
+    def fleet_reading(self, distance_mm: ArrayLike) -> NDArray[np.float64]:
+        """Expected reading of the simulated fleet for a perpendicular wall: the mean over
+        the gain distribution and the noise of the quantised, clipped reading ``(8, n)``."""
+        m = self.model(distance_mm)
         return np.stack(
-            [
-                _fan_wall(
-                    d,
-                    self.floor[k],
-                    self.amplitude[k],
-                    self.offset_mm[k],
-                    self.power[k],
-                    self.reach_mm,
-                    self.fan_angles_deg,
-                    self.fan_weights,
-                )
-                for k in range(IR_COUNT)
-            ]
+            [expected_reading(m[k], self.gain_spread[k], self.noise_std) for k in range(IR_COUNT)]
         )
 
+    def _sensor_model(self, k: int, d: NDArray) -> NDArray:
+        q = (self.floor[k], self.amplitude[k], self.offset_mm[k], self.power[k])
+        return fan_wall(d, *q, self.reach_mm, self.fan_angles_deg, self.fan_weights)
 
-def _fan_wall(
+
+def fan_distances(d: NDArray, angles_deg: tuple[float, ...]) -> NDArray:
+    """Hit distance of each fan ray for a perpendicular wall at ``d`` mm, ``(len(d), F)``,
+    as the simulation reports it: a ray whose start lies at or beyond the wall hits at its
+    start (``RAY_START_MM``)."""
+    cos = np.cos(np.radians(np.asarray(angles_deg)))
+    return np.maximum(d[:, None] / cos[None, :], RAY_START_MM)
+
+
+def fan_wall(
     d: NDArray,
     floor: float,
     a: float,
@@ -138,27 +170,104 @@ def _fan_wall(
     angles_deg: tuple[float, ...],
     weights: tuple[float, ...],
 ) -> NDArray:
-    """Fan reading for a perpendicular wall at distances ``d`` (saturated, not quantised)."""
-    cos = np.cos(np.radians(np.asarray(angles_deg)))
+    """Noise-free, unclipped fan reading ``m`` for a perpendicular wall at distances ``d``."""
     w = np.asarray(weights, dtype=float)
-    x = d[:, None] / cos[None, :]
-    h = ray_response(x, a, c, p, reach)
-    return np.minimum(floor + (h * w).sum(axis=1) / w.sum(), SATURATION)
+    h = ray_response(fan_distances(d, angles_deg), a, c, p, reach)
+    return floor + (h * w).sum(axis=1) / w.sum()
+
+
+@lru_cache(maxsize=64)
+def gain_quadrature(spread: float) -> tuple[NDArray, NDArray]:
+    """Nodes and weights for a mean over the simulation's gain ``1 + spread * clip(z, -2, 2)``,
+    ``z ~ N(0, 1)``: Gauss-Legendre over ``(-2, 2)`` plus the two clipped ends (cached;
+    the arrays are read-only)."""
+    z, wz = np.polynomial.legendre.leggauss(GAIN_NODES)
+    z, wz = GAIN_CLIP_SIGMA * z, GAIN_CLIP_SIGMA * wz
+    wz = wz * np.exp(-0.5 * z**2) / np.sqrt(2.0 * np.pi)
+    tail = float(ndtr(-GAIN_CLIP_SIGMA))
+    g = 1.0 + spread * np.concatenate((z, [-GAIN_CLIP_SIGMA, GAIN_CLIP_SIGMA]))
+    w = np.concatenate((wz, [tail, tail]))
+    w /= w.sum()
+    g.flags.writeable = w.flags.writeable = False
+    return g, w
+
+
+def expected_reading(model: ArrayLike, spread: float, noise_std: float) -> NDArray[np.float64]:
+    """Mean reading of robots whose sensor reads ``gain * model + noise``, quantised down to
+    steps of 4 and clipped to 0..1020, over the gain distribution and Gaussian noise.
+
+    For one robot, ``floor(clip(v) / 4) * 4 = 4 * #{j = 1..255 : v >= 4 j}``, so its mean is
+    ``4 * sum_j Phi((gain * model - 4 j) / noise_std)``: exact and smooth in the model. Only
+    the levels within ``NOISE_WINDOW`` sigmas of ``gain * model`` are summed; the rest count
+    as 0 or 1 (an error below 1e-12 reading units).
+    """
+    g, w = gain_quadrature(spread)
+    mu = np.asarray(model, dtype=float)[..., None] * g
+    top = round(SATURATION / STEP)
+    below = np.clip(np.floor((mu - NOISE_WINDOW * noise_std) / STEP), 0, top)  # all Phi = 1
+    span = int(np.ceil(2 * NOISE_WINDOW * noise_std / STEP)) + 2
+    j = below[..., None] + np.arange(1, span + 1)
+    phi = ndtr((mu[..., None] - STEP * j) / noise_std)
+    q = STEP * (below + np.where(j <= top, phi, 0.0).sum(axis=-1))
+    return q @ w
 
 
 def _fit_sensor(
-    d: NDArray, y: NDArray, reach: float, angles: tuple[float, ...], weights: tuple[float, ...]
+    d: NDArray,
+    days: NDArray,
+    spread: float,
+    noise: float,
+    reach: float,
+    angles: tuple[float, ...],
+    weights: tuple[float, ...],
 ) -> NDArray:
-    from scipy.optimize import least_squares
+    """``floor, a, c, p`` of one sensor from its ``(days, distances)`` readings.
 
-    def residual(q: NDArray) -> NDArray:
-        return _fan_wall(d, q[0], q[1], q[2], q[3], reach, angles, weights) - y
+    Least squares of the fleet's expected reading against the mean of the days at every
+    distance where some day did not saturate; then, if the lowest-gain robot falls short
+    of 1020 (+ margin) where every day saturated, the same sum of squares under that
+    inequality (SLSQP). Parameters are solved for as ``floor / 100, log a, log c, p``.
+    """
+    from scipy.optimize import least_squares, minimize
 
-    floor0 = float(np.nanmin(y[-4:]))
-    x0 = np.array([floor0, 3000.0, 5.0, 1.2])
-    lo = np.array([0.0, 1.0, 0.2, 0.2])
-    hi = np.array([400.0, 1e7, 60.0, 5.0])
-    return least_squares(residual, x0, bounds=(lo, hi), x_scale="jac", max_nfev=5000).x
+    mean = np.nanmean(days, axis=0)
+    censored = np.all(days >= SATURATION, axis=0)  # every day saturated (NaN compares False)
+    exact = ~censored & ~np.isnan(mean)
+    lowest = 1.0 - GAIN_CLIP_SIGMA * spread
+    must_reach = SATURATION + SATURATED_MARGIN_SIGMA * noise
+
+    def params(x: NDArray) -> tuple[float, float, float, float]:
+        return 100.0 * x[0], float(np.exp(x[1])), float(np.exp(x[2])), x[3]
+
+    def model(x: NDArray, where: NDArray) -> NDArray:
+        return fan_wall(d[where], *params(x), reach, angles, weights)
+
+    def residual(x: NDArray) -> NDArray:
+        return expected_reading(model(x, exact), spread, noise) - mean[exact]
+
+    def shortfall(x: NDArray) -> NDArray:  # >= 0 when every robot saturates there
+        return (lowest * model(x, censored) - must_reach) / 100.0
+
+    lo = np.array([0.0, 0.0, np.log(0.2), 0.2])
+    hi = np.array([4.0, np.log(1e8), np.log(60.0), 6.0])
+    x0 = np.array([np.nanmin(mean[-4:]) / 100.0, np.log(3000.0), np.log(5.0), 1.2])
+    x = least_squares(residual, x0, bounds=(lo, hi), x_scale="jac").x
+    if censored.any() and shortfall(x).min() < 0.0:
+        x = minimize(
+            lambda x: float(residual(x) @ residual(x)),
+            x,
+            method="SLSQP",
+            bounds=list(zip(lo, hi, strict=True)),
+            constraints=[{"type": "ineq", "fun": shortfall}],
+            options={"maxiter": 500, "ftol": 1e-10},
+        ).x
+    return np.array(params(x))
+
+
+def day_spread(days: NDArray, noise_std: float) -> NDArray[np.float64]:
+    """The data's day-to-day spread at each distance: the std across days, but never below
+    the reading noise (3 days cannot show a spread finer than that)."""
+    return np.maximum(np.nanstd(days, axis=0, ddof=1), noise_std)
 
 
 def _noise_std(data: NDArray) -> float:
@@ -171,11 +280,18 @@ def _noise_std(data: NDArray) -> float:
     return float(np.sqrt(np.nanmean(e**2) / 1.5))
 
 
-def _gain_spread(data: NDArray) -> float:
-    """Pooled relative std across days of the unsaturated readings."""
-    unsat = np.where(data >= SATURATION, np.nan, data)[:, :, 1:]
-    rel = np.nanstd(unsat, axis=0, ddof=1) / np.nanmean(unsat, axis=0)
-    return float(np.sqrt(np.nanmean(rel**2)))
+def _gain_spread(data: NDArray) -> NDArray[np.float64]:
+    """Per sensor, the std across days of each day's gain: the factor that best scales
+    the mean of the days to that day's readings (least squares) at the distances where no
+    day saturated."""
+    mean = np.nanmean(data, axis=0)
+    usable = ~np.any((data >= SATURATION) | np.isnan(data), axis=0)  # (8, distances)
+    spread = np.empty(IR_COUNT)
+    for k in range(IR_COUNT):
+        ref = mean[k, usable[k]]
+        gains = data[:, k, usable[k]] @ ref / (ref @ ref)
+        spread[k] = np.std(gains, ddof=1)
+    return spread
 
 
 @lru_cache(maxsize=8)
@@ -225,6 +341,7 @@ def fit_key_inputs(
         "fan_angles_deg": [float(a) for a in fan_angles_deg],
         "fan_weights": [float(w) for w in fan_weights],
         "reach_mm": float(reach_mm),
+        "ray_start_mm": RAY_START_MM,
         "data_sha256": hashlib.sha256(data).hexdigest(),
         "numpy": np.__version__,
         "scipy": scipy.__version__,
@@ -238,13 +355,15 @@ def fit_live(
     readings = parse_calibration_data(data)
     mean = np.nanmean(readings, axis=0)  # (8, distances)
     d = np.arange(mean.shape[1]) * DATA_STEP_MM
+    noise, spread = _noise_std(readings), _gain_spread(readings)
+    fan = (reach_mm, fan_angles_deg, fan_weights)
     params = np.array(
-        [_fit_sensor(d, mean[k], reach_mm, fan_angles_deg, fan_weights) for k in range(IR_COUNT)]
+        [_fit_sensor(d, readings[:, k], spread[k], noise, *fan) for k in range(IR_COUNT)]
     )
-    model = np.array(
-        [_fan_wall(d, *params[k], reach_mm, fan_angles_deg, fan_weights) for k in range(IR_COUNT)]
+    fleet = np.array(
+        [expected_reading(fan_wall(d, *params[k], *fan), spread[k], noise) for k in range(IR_COUNT)]
     )
-    fit_rms = np.sqrt(np.nanmean((model - mean) ** 2, axis=1))
+    fit_rms = np.sqrt(np.nanmean((fleet - mean) ** 2, axis=1))
     day_std = np.sqrt(np.nanmean(np.nanstd(readings, axis=0, ddof=1) ** 2, axis=1))
     return IRCalibration(
         floor=params[:, 0],
@@ -254,15 +373,15 @@ def fit_live(
         reach_mm=float(reach_mm),
         fan_angles_deg=tuple(fan_angles_deg),
         fan_weights=tuple(fan_weights),
-        noise_std=_noise_std(readings),
-        gain_spread=_gain_spread(readings),
+        noise_std=noise,
+        gain_spread=spread,
         fit_rms=fit_rms,
         day_std=day_std,
     )
 
 
-_ARRAY_FIELDS = ("floor", "amplitude", "offset_mm", "power", "fit_rms", "day_std")
-_SCALAR_FIELDS = ("reach_mm", "noise_std", "gain_spread")
+_ARRAY_FIELDS = ("floor", "amplitude", "offset_mm", "power", "gain_spread", "fit_rms", "day_std")
+_SCALAR_FIELDS = ("reach_mm", "noise_std")
 
 
 def shipped_fit_path() -> Path:
@@ -312,21 +431,20 @@ def fit_to_json(cal: IRCalibration, data: bytes) -> str:
 def fit_table(cal: IRCalibration) -> str:
     """A markdown table of the fit error against the day-to-day spread, per sensor."""
     rows = [
-        "| sensor | fit RMS (reading units) | day-to-day std (RMS over distances) | floor |",
-        "|---|---|---|---|",
+        "| sensor | fit RMS | day-to-day std (RMS over distances) | gain spread | fitted floor |",
+        "|---|---|---|---|---|",
     ]
     for k in range(IR_COUNT):
-        rows.append(f"| {k} | {cal.fit_rms[k]:.1f} | {cal.day_std[k]:.1f} | {cal.floor[k]:.0f} |")
-    rows.append(
-        f"\nnoise std {cal.noise_std:.1f}, per-robot gain spread {100 * cal.gain_spread:.1f} %"
-    )
+        rows.append(
+            f"| {k} | {cal.fit_rms[k]:.1f} | {cal.day_std[k]:.1f} "
+            f"| {100 * cal.gain_spread[k]:.1f} % | {cal.floor[k]:.0f} |"
+        )
+    rows.append(f"\nnoise std {cal.noise_std:.2f} (reading units)")
     return "\n".join(rows)
 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m khsim.calibration [--write-fit [PATH]]``: the fit table; rewrite the fit."""
-    from khsim.sensors.ir import FAN_ANGLES_DEG, FAN_WEIGHTS, REACH_MM
-
     parser = argparse.ArgumentParser(prog="python -m khsim.calibration", description=main.__doc__)
     parser.add_argument(
         "--write-fit",

@@ -167,7 +167,7 @@ def test_an_isolated_robot_does_not_see_itself():
 
 def test_readings_are_quantised_to_steps_of_4_and_saturate_at_1020():
     with Simulation(one_robot(), seed=4) as sim:
-        face_east_wall(sim, 2, 0.5)
+        face_east_wall(sim, 3, 0.5)  # sensor 3 saturated at contact on every day of the data
         seen = []
         for _ in range(20):
             sim.step(0.02)

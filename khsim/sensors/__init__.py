@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from khsim.body import BODY_RADIUS_MM
 from khsim.scenario import Scenario
 from khsim.sensors.ambient import AmbientSensors
+from khsim.sensors.contact import StartInside
 from khsim.sensors.culling import NearbyFilter, RayFilter
 from khsim.sensors.ir import REACH_MM, IRSensors
 
@@ -43,6 +44,7 @@ class SensorSuite:
         self.ambient = AmbientSensors(n, scenario.lights, z_mm, ambient_rng)
         self._nearby = NearbyFilter(scenario, BODY_RADIUS_MM + REACH_MM) if cull else None
         self._rays = RayFilter(scenario, 0.5 * self.ir.ray_length) if cull else None
+        self._inside = StartInside(scenario)
         self._per_robot = self.ir.rays_per_robot
         self.last_cast = 0  # IR rays cast at the last sensing tick (the rest were culled)
 
@@ -58,6 +60,9 @@ class SensorSuite:
         fractions = ray_test(ir_start, ir_end) if len(ir_start) else np.ones(0)
         ir = np.ones(len(poses) * self._per_robot)  # a ray not cast is a miss
         ir[ir_idx] = fractions[:m]
+        if m:  # a ray starting inside something hits it at its start
+            owner = ir_idx // self._per_robot
+            ir[ir_idx[self._inside.mask(ir_start[:m, :2], owner, poses[:, :2])]] = 0.0
         light = np.ones(len(poses) * self.ambient.rays_per_robot)
         light[lit] = fractions[m:]
         return self.ir.readings(ir), self.ambient.readings(poses, light, geometry)

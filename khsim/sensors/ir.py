@@ -7,8 +7,10 @@ along ``IR_DIRECTION_DEG[k]`` (``khsim.body``), at the body's mid-height. It cas
 ``REACH_MM`` from the sensor. All arrays are built for the whole fleet at once.
 
 Response: ``khsim.calibration`` (fitted to the real Khepera II data), times a per-robot,
-per-sensor gain drawn once from the data's day-to-day spread, plus Gaussian noise,
-quantised to steps of 4 and clipped to 0..1020.
+per-sensor gain drawn once from that sensor's day-to-day spread in the data, plus
+Gaussian noise, quantised to steps of 4 and clipped to 0..1020 (the gain acts before the
+clip, so a sensor saturates at contact on every robot where the data always did). The ray
+geometry (fan, reach, start) is defined in ``khsim.calibration``, which the fit is for.
 """
 
 from __future__ import annotations
@@ -17,12 +19,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from khsim.body import BODY_RADIUS_MM, IR_COUNT, IR_DIRECTION_DEG, IR_POLAR_DEG
-from khsim.calibration import SATURATION, STEP, IRCalibration, fit_ir_response, ray_response
-
-FAN_ANGLES_DEG = (-15.0, 0.0, 15.0)  # ray directions relative to the sensor's axis
-FAN_WEIGHTS = (0.5, 1.0, 0.5)  # the central ray counts most (the emitter's lobe)
-REACH_MM = 100.0  # the response reaches its floor here (the data ends at 90 mm)
-RAY_START_MM = 0.5  # rays start this far along their direction from the sensor point
+from khsim.calibration import (
+    FAN_ANGLES_DEG,
+    FAN_WEIGHTS,
+    RAY_START_MM,
+    REACH_MM,
+    SATURATION,
+    STEP,
+    IRCalibration,
+    fit_ir_response,
+    ray_response,
+)
 
 
 def calibration() -> IRCalibration:
@@ -66,7 +73,7 @@ class IRSensors:
         self._tail = self._a * (REACH_MM + self._c) ** self._neg_p
         self._ray_sensor = np.repeat(np.arange(IR_COUNT), f)  # ray index in a robot -> sensor
         # Per-robot, per-sensor gain: how far this robot's sensor drifts from the data
-        # (the data's day-to-day spread, truncated at 2 sigma).
+        # (that sensor's day-to-day spread in the data, clipped at 2 sigma).
         z = np.clip(gain_rng.standard_normal((n, IR_COUNT)), -2.0, 2.0)
         self.gain = 1.0 + cal.gain_spread * z
 
@@ -120,4 +127,12 @@ class IRSensors:
         return q.astype(np.int64)
 
 
-__all__ = ["IRSensors", "calibration", "ray_response", "FAN_ANGLES_DEG", "FAN_WEIGHTS", "REACH_MM"]
+__all__ = [
+    "IRSensors",
+    "calibration",
+    "ray_response",
+    "FAN_ANGLES_DEG",
+    "FAN_WEIGHTS",
+    "REACH_MM",
+    "RAY_START_MM",
+]
