@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from khsim.body import CONTROL_DT, SENSE_DT
 from khsim.errors import KhsimError
-from khsim.robot import Drive, Robot, body_velocity
+from khsim.robot import Drive, Robot
 from khsim.scenario import Scenario
 from khsim.sensors import SensorSuite
 from khsim.world import ROBOT_Z_MM, World
@@ -58,6 +58,8 @@ class Simulation:
             np.random.default_rng(s) for s in np.random.SeedSequence(self.seed).spawn(4)
         )
         self.world = World(scenario)
+        if self.sensing:
+            self.world.static_world()  # built now, not at the first ray cast
         n = len(self.world.robot_ids)
         self._drive = Drive(n, slip_rng, slip_std)
         self._sensors = SensorSuite(scenario, ROBOT_Z_MM, ir_rng, gain_rng, amb_rng)
@@ -95,21 +97,19 @@ class Simulation:
             self._tick()
 
     def _tick(self) -> None:
-        t = self._ticks * CONTROL_DT
-        for fn in self._callbacks:
-            fn(t)
-        if self.sensing and self._ticks % _TICKS_PER_SENSE == 0:
+        ticks = self._ticks
+        if self._callbacks:
+            t = ticks * CONTROL_DT
+            for fn in self._callbacks:
+                fn(t)
+        if self.sensing and not ticks % _TICKS_PER_SENSE:
             self._sense()
-        ground = self._drive.tick(CONTROL_DT)
-        vx, vy, w = body_velocity(ground[:, 0], ground[:, 1], self._poses[:, 2])
-        self.world.set_velocities(vx, vy, w)
-        self.world.step()
-        self._poses = self.world.read_poses()
-        self._ticks += 1
+        self.world.advance(self._drive.tick(CONTROL_DT), self._poses)  # poses updated in place
+        self._ticks = ticks + 1
 
     # ----------------------------------------------------------------- sensing
     def _sense(self) -> None:
-        self._prox, self._amb = self._sensors.sense(self._poses, self.world.ray_fractions)
+        self._prox, self._amb = self._sensors.sense(self._poses, self.world)
         self._sensed_at = self._ticks
 
     def _sensed(self) -> tuple[NDArray, NDArray]:

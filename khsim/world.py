@@ -12,11 +12,17 @@ against vertical walls and other robots are horizontal, so robots never climb ov
 other (measured: with Bullet's cylinder shape, robots driven into each other slid on top
 of one another), and capsule pairs, unlike sphere pairs, get speculative contacts, so fast
 robots stop at each other instead of sinking in for a tick. The visual shape is the real
-70 x 30 mm cylinder. ``docs/readme-parts/world.md`` has the measurements.
+70 x 30 mm cylinder. ``docs/world.md`` has the measurements.
+
+A second PyBullet client holds the static bodies only (built by the same code, so a ray's
+hit on a static body is the same bits in both): sensing casts there the rays that cannot
+reach any robot, sparing Bullet the test against each ray's own capsule.
 """
 
 from __future__ import annotations
 
+import math
+from collections import deque
 from collections.abc import Sequence
 from itertools import chain, repeat
 from operator import itemgetter
@@ -27,6 +33,7 @@ from numpy.typing import NDArray
 from khsim._pybullet import pb
 from khsim.body import BODY_HEIGHT_MM, BODY_MASS_KG, BODY_RADIUS_MM, CONTROL_DT
 from khsim.geometry import convex_decompose
+from khsim.robot import DrivePlan
 from khsim.scenario import Scenario
 
 MM_PER_UNIT = 100.0  # 1 world unit = 1 dm
@@ -61,6 +68,31 @@ ROBOT_COLOURS = (
 
 _hit_fraction = itemgetter(2)
 
+# Fleets up to this size are advanced with per-robot Python arithmetic (see World.advance).
+SMALL_FLEET = 16
+
+
+def _libm_trig() -> bool:
+    """Whether ``math.cos``/``math.sin`` give numpy's bits here (both call the C library on
+    the platforms measured; a numpy built with its own vector trig would not): probed once.
+    Where they differ, the small-fleet path uses numpy's functions instead."""
+    x = np.linspace(-7.0, 7.0, 4097)
+    return bool(
+        np.array_equal(np.cos(x), [math.cos(v) for v in x])
+        and np.array_equal(np.sin(x), [math.sin(v) for v in x])
+    )
+
+
+if _libm_trig():
+    _cos, _sin = math.cos, math.sin
+else:  # pragma: no cover - platform dependent
+
+    def _cos(x: float) -> float:
+        return float(np.cos(x))
+
+    def _sin(x: float) -> float:
+        return float(np.sin(x))
+
 
 def ray_threads(rays: int) -> int:
     """``numThreads`` for a ``rayTestBatch`` of ``rays`` rays (0 = all cores)."""
@@ -78,8 +110,16 @@ class World:
     Robot state crosses this boundary as numpy arrays in millimetres and radians.
     """
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        robots: bool = True,
+        pieces: list[list[tuple[tuple[float, float], ...]]] | None = None,
+    ) -> None:
         self.scenario = scenario
+        self._static_world: World | None = None
+        # Convex pieces of each obstacle (shared with the static ray world).
+        self._pieces = pieces or [convex_decompose(o.polygon) for o in scenario.obstacles]
         self.client = pb.connect(pb.DIRECT)
         self._closed = False
         pb.setGravity(0, 0, 0, physicsClientId=self.client)
@@ -93,10 +133,15 @@ class World:
         )
         self.table_id = self._add_table()
         self.wall_ids = self._add_walls()
-        self.obstacle_ids: list[list[int]] = [self._add_obstacle(o) for o in scenario.obstacles]
-        self.robot_ids: list[int] = self._add_robots()
+        self.obstacle_ids: list[list[int]] = [
+            [self._add_prism(piece, o.height) for piece in pieces]
+            for o, pieces in zip(scenario.obstacles, self._pieces, strict=True)
+        ]
+        self.robot_ids: list[int] = self._add_robots() if robots else []
         self._z0 = u(ROBOT_Z_MM)
         self._level_state = np.array([self._z0, 0.0, 0.0])
+        n = len(self.robot_ids)
+        self._yaw_num, self._yaw_den, self._yaw = np.empty(n), np.empty(n), np.empty(n)
 
     # ----------------------------------------------------------------- building
     def _static_box(self, centre_mm: Sequence[float], half_mm: Sequence[float], rgba) -> int:
@@ -135,12 +180,6 @@ class World:
             self._static_box((w + t / 2, h / 2, z / 2), (t / 2, h / 2 + t, z / 2), grey),
             self._static_box((w / 2, -t / 2, z / 2), (w / 2, t / 2, z / 2), grey),
             self._static_box((w / 2, h + t / 2, z / 2), (w / 2, t / 2, z / 2), grey),
-        ]
-
-    def _add_obstacle(self, obstacle) -> list[int]:
-        """One static convex-hull prism per convex piece of the (maybe concave) polygon."""
-        return [
-            self._add_prism(piece, obstacle.height) for piece in convex_decompose(obstacle.polygon)
         ]
 
     def _add_prism(self, polygon: Sequence[tuple[float, float]], height_mm: float) -> int:
@@ -216,18 +255,68 @@ class World:
         Any robot knocked off the plane (it should not happen: contacts are horizontal)
         is put back at table height, level, keeping its x, y and heading.
         """
+        poses = np.empty((len(self.robot_ids), 3))
+        self._read_poses_array(poses)
+        return poses
+
+    def _read_poses_array(self, poses: NDArray) -> None:
         n = len(self.robot_ids)
         states = map(pb.getBasePositionAndOrientation, self.robot_ids, repeat(self.client, n))
         raw = np.fromiter(chain.from_iterable(chain.from_iterable(states)), float, 7 * n)
         raw = raw.reshape(n, 7)
-        poses = np.empty((n, 3))
         np.multiply(raw[:, :2], MM_PER_UNIT, out=poses[:, :2])
         qz, qw = raw[:, 5], raw[:, 6]
         np.arctan2(qz * qw * 2.0, (qw - qz) * (qw + qz), out=poses[:, 2])  # yaw of a level body
         off = raw[:, 2:5] - self._level_state  # z, qx, qy against a level body on the table
         if n and np.abs(off, out=off).max() > OFF_PLANE_TOL:
             self._level(raw, poses)
-        return poses
+
+    def advance(self, plan: DrivePlan, poses: NDArray[np.float64]) -> None:
+        """One control tick: every robot's planar velocity from ``plan`` and its heading in
+        ``poses`` (mid-tick direction, as :func:`khsim.robot.body_velocity`), one physics
+        step, and every pose read back into ``poses`` (in place).
+
+        Fleets up to ``SMALL_FLEET`` robots do the per-robot arithmetic on Python floats
+        (cheaper than numpy calls on tiny arrays); the arithmetic, operation for operation,
+        is the numpy path's, so both give the same bits (tested).
+        """
+        if len(self.robot_ids) <= SMALL_FLEET:
+            self._advance_small(plan, poses)
+        else:
+            self._advance_array(plan, poses)
+
+    def _advance_array(self, plan: DrivePlan, poses: NDArray) -> None:
+        mid = poses[:, 2] + plan.half_turn
+        vx = (plan.v * np.cos(mid) * (1.0 / MM_PER_UNIT)).tolist()
+        vy = (plan.v * np.sin(mid) * (1.0 / MM_PER_UNIT)).tolist()
+        c = self.client
+        linear = zip(vx, vy, repeat(0.0))
+        angular = zip(repeat(0.0), repeat(0.0), plan.omega_list)
+        deque(map(pb.resetBaseVelocity, self.robot_ids, linear, angular, repeat(c)), maxlen=0)
+        pb.stepSimulation(physicsClientId=c)
+        self._read_poses_array(poses)
+
+    def _advance_small(self, plan: DrivePlan, poses: NDArray) -> None:
+        reset, get, c = pb.resetBaseVelocity, pb.getBasePositionAndOrientation, self.client
+        ids, scale, cos, sin = self.robot_ids, 1.0 / MM_PER_UNIT, _cos, _sin
+        heading = poses[:, 2].tolist()
+        for i, body in enumerate(ids):
+            v, mid = plan.v_list[i], heading[i] + plan.half_turn_list[i]
+            reset(body, (v * cos(mid) * scale, v * sin(mid) * scale, 0.0), plan.spin[i], c)
+        pb.stepSimulation(physicsClientId=c)
+        num, den = self._yaw_num, self._yaw_den
+        z0, tol, level = self._z0, OFF_PLANE_TOL, True
+        for i, body in enumerate(ids):
+            (x, y, z), (qx, qy, qz, qw) = get(body, c)
+            poses[i, 0] = x * MM_PER_UNIT
+            poses[i, 1] = y * MM_PER_UNIT
+            num[i] = qz * qw * 2.0
+            den[i] = (qw - qz) * (qw + qz)
+            if abs(z - z0) > tol or abs(qx) > tol or abs(qy) > tol:
+                level = False
+        np.arctan2(num, den, out=poses[:, 2])
+        if not level:  # rare: re-read with the array path, which levels the bodies
+            self._read_poses_array(poses)
 
     def _level(self, raw: NDArray, poses: NDArray) -> None:
         """Put robots that left the plane back on it (their yaw from the full quaternion)."""
@@ -282,8 +371,23 @@ class World:
             out[s : s + len(res)] = np.fromiter(map(_hit_fraction, res), float, len(res))
         return out
 
+    def static_ray_fractions(self, origins_mm: NDArray, ends_mm: NDArray) -> NDArray[np.float64]:
+        """``ray_fractions`` for rays that cannot reach any robot: cast in a second client
+        holding only the static bodies (built by the same code, so each static hit is the
+        same bits), where no robot's capsule is tested against them (its own robot's is,
+        in this world, for every ray: it starts inside that robot's bounding box)."""
+        return self.static_world().ray_fractions(origins_mm, ends_mm)
+
+    def static_world(self) -> World:
+        """The static-bodies-only client for ``static_ray_fractions`` (built on first use)."""
+        if self._static_world is None:
+            self._static_world = World(self.scenario, robots=False, pieces=self._pieces)
+        return self._static_world
+
     def close(self) -> None:
-        """Disconnect the PyBullet client (idempotent)."""
+        """Disconnect the PyBullet client(s) (idempotent)."""
         if not self._closed:
             self._closed = True
             pb.disconnect(physicsClientId=self.client)
+            if self._static_world is not None:
+                self._static_world.close()

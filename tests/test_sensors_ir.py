@@ -237,12 +237,12 @@ def test_skipping_rays_of_robots_with_nothing_near_changes_no_reading():
         for _ in range(20):
             sim.step(0.1)
             poses = sim.poses()
-            near = culled._nearby.near(poses)
-            skipped += int((~near).sum())
+            near = len(culled._nearby.near(poses).robots)
+            skipped += len(poses) - near
             a = culled.sense(poses, sim.world.ray_fractions)
             b = full.sense(poses, sim.world.ray_fractions)
             assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
-            rays_skipped += int(near.sum()) * culled.ir.rays_per_robot - culled.last_cast
+            rays_skipped += near * culled.ir.rays_per_robot - culled.last_cast
         assert skipped > 0  # the culling did skip robots
         assert rays_skipped > 0  # and single rays of the robots it kept
 

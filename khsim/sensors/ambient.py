@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from khsim.body import BODY_RADIUS_MM, IR_COUNT, IR_DIRECTION_DEG, IR_POLAR_DEG
 from khsim.scenario import Light
+from khsim.sensors.noise import NoiseRows
 
 DARK = 500.0
 BRIGHT = 50.0
@@ -41,7 +42,7 @@ class AmbientSensors:
         self, n: int, lights: tuple[Light, ...], z_mm: float, rng: np.random.Generator
     ) -> None:
         self.n = n
-        self._rng = rng
+        self.noise = NoiseRows(rng, (n, IR_COUNT), self.dark)
         self._z = z_mm
         self._lights = np.array([(*lt.position, lt.height) for lt in lights], dtype=float)
         self._lights = self._lights.reshape(-1, 3)
@@ -90,16 +91,30 @@ class AmbientSensors:
         return dist, cos
 
     def readings(
-        self, poses: NDArray, fractions: NDArray, geometry: tuple[NDArray, NDArray] | None = None
+        self,
+        poses: NDArray,
+        fractions: NDArray,
+        geometry: tuple[NDArray, NDArray] | None = None,
+        noise: NDArray | None = None,
     ) -> NDArray[np.int64]:
         """Readings ``(n, 8)``; ``fractions`` are the light rays' hit fractions (any value
-        for the rays of sensors facing away); ``geometry`` from :meth:`geometry`, if known."""
+        for the rays of sensors facing away); ``geometry`` from :meth:`geometry`, if known;
+        ``noise`` this period's ``(n, 8)`` standard normals (default: the next ones)."""
         n, m = len(poses), len(self._lights)
+        if noise is None:
+            noise = self.noise.next()[0]
         light = np.zeros((n, IR_COUNT))
         if m:
             dist, cos = geometry if geometry is not None else self.geometry(poses)
             visible = fractions.reshape(n, IR_COUNT, m) >= 1.0
             light = (visible * np.maximum(cos, 0.0) * (REF_MM / np.maximum(dist, 1.0)) ** 2).sum(-1)
-        value = BRIGHT + (DARK - BRIGHT) / (1.0 + light)
-        value += NOISE_STD * self._rng.standard_normal(value.shape)
-        return np.clip(np.rint(value), 0, 1023).astype(np.int64)
+        return self._quantise(BRIGHT + (DARK - BRIGHT) / (1.0 + light) + NOISE_STD * noise)
+
+    @staticmethod
+    def dark(noise: NDArray) -> NDArray[np.int64]:
+        """Readings of sensors that see no light, for standard normals ``noise``."""
+        return AmbientSensors._quantise(BRIGHT + (DARK - BRIGHT) / (1.0 + 0.0) + NOISE_STD * noise)
+
+    @staticmethod
+    def _quantise(value: NDArray) -> NDArray[np.int64]:
+        return np.minimum(np.maximum(np.rint(value), 0.0), 1023.0).astype(np.int64)

@@ -15,7 +15,6 @@ from numpy.typing import NDArray
 
 from khsim.body import BODY_RADIUS_MM
 from khsim.scenario import Scenario
-from khsim.sensors.culling import BRUTE_FORCE_PAIRS, CELL_MM, obstacle_grid
 
 # Bullet's collision margin around an obstacle hull (0.001 world units of 1 dm): its ray
 # test surface lies this far outside the polygon (measured: a ray along +x toward a face
@@ -31,7 +30,6 @@ class StartInside:
 
     def __init__(self, scenario: Scenario) -> None:
         self.width, self.height = scenario.width, scenario.height
-        self._grid = obstacle_grid(scenario, HULL_MARGIN_MM)
         self._zone = None
         if scenario.obstacles:
             import shapely
@@ -42,37 +40,59 @@ class StartInside:
             self._zone = shapely.union_all(polys)
             shapely.prepare(self._zone)
 
-    def mask(self, start: NDArray, owner: NDArray, robots: NDArray) -> NDArray[np.bool_]:
-        x, y = start[:, 0], start[:, 1]
-        inside = (x < 0.0) | (y < 0.0) | (x > self.width) | (y > self.height)
-        if self._zone is not None:
-            inside |= self._in_obstacle(start)
-        if len(robots) > 1:
-            inside |= self._in_other_robot(start, owner, robots)
+    def mask(
+        self,
+        start: NDArray,
+        owner: NDArray,
+        robots: NDArray,
+        static: bool = True,
+        obstacles: bool = True,
+        pairs: tuple[NDArray, NDArray] | None = None,
+    ) -> NDArray[np.bool_]:
+        """``static``/``obstacles``: whether to test the walls and obstacles / the obstacles;
+        ``pairs``: the ordered pairs ``(i, j)`` of robots whose ray starts (robot ``i``'s) may
+        lie inside robot ``j`` (default: every pair). A caller that knows no start can be
+        inside something skips that work."""
+        inside = np.zeros(len(start), dtype=bool)
+        if static:
+            x, y = start[:, 0], start[:, 1]
+            inside |= (np.minimum(x, y) < 0.0) | (x > self.width) | (y > self.height)
+            if obstacles and self._zone is not None:
+                inside |= self.in_obstacle(start)
+        if pairs is None:
+            every = np.nonzero(~np.eye(len(robots), dtype=bool))
+            pairs = (every[0], every[1])
+        if len(pairs[0]):
+            inside |= self._in_other_robot(start, owner, robots, *pairs)
         return inside
 
-    def _in_obstacle(self, start: NDArray) -> NDArray[np.bool_]:
+    def in_obstacle(self, start: NDArray) -> NDArray[np.bool_]:
+        """Starts ``(m, 2)`` inside an obstacle (grown by its collision margin)."""
+        if self._zone is None:
+            return np.zeros(len(start), dtype=bool)
         import shapely
 
-        nx, ny = self._grid.shape
-        ix = np.floor(start[:, 0] * (1.0 / CELL_MM)).astype(np.intp)
-        iy = np.floor(start[:, 1] * (1.0 / CELL_MM)).astype(np.intp)
-        ok = (ix >= 0) & (iy >= 0) & (ix < nx) & (iy < ny)
-        cand = np.flatnonzero(ok)
-        cand = cand[self._grid[ix[cand], iy[cand]]]
-        out = np.zeros(len(start), dtype=bool)
-        if len(cand):
-            out[cand] = shapely.contains_xy(self._zone, start[cand, 0], start[cand, 1])
-        return out
+        return shapely.contains_xy(self._zone, start[:, 0], start[:, 1])
 
     @staticmethod
-    def _in_other_robot(start: NDArray, owner: NDArray, robots: NDArray) -> NDArray[np.bool_]:
-        if len(start) * len(robots) <= BRUTE_FORCE_PAIRS:
-            d2 = ((start[:, None, :] - robots[None, :, :]) ** 2).sum(-1)
-            d2[np.arange(len(start)), owner] = np.inf
-            return d2.min(axis=1) < BODY_RADIUS_MM**2
-        from scipy.spatial import cKDTree
-
-        # The two nearest centres: one of them may be the ray's own robot.
-        dist, idx = cKDTree(robots).query(start, k=2, distance_upper_bound=BODY_RADIUS_MM)
-        return np.where(idx[:, 0] == owner, dist[:, 1], dist[:, 0]) < BODY_RADIUS_MM
+    def _in_other_robot(
+        start: NDArray, owner: NDArray, robots: NDArray, pi: NDArray, pj: NDArray
+    ) -> NDArray[np.bool_]:
+        """Starts of robot ``pi``'s rays within a body radius of robot ``pj``'s centre
+        (``dx * dx + dy * dy < R * R``, the plain model's arithmetic)."""
+        order = np.argsort(owner, kind="stable")
+        sorted_owner = owner[order]
+        lo = np.searchsorted(sorted_owner, pi, "left")
+        count = np.searchsorted(sorted_owner, pi, "right") - lo
+        total = int(count.sum())
+        out = np.zeros(len(start), dtype=bool)
+        if not total:
+            return out
+        pair = np.repeat(np.arange(len(pi)), count)
+        first = np.cumsum(count) - count
+        ray = order[np.repeat(lo, count) + np.arange(total) - np.repeat(first, count)]
+        other = pj[pair]
+        dx = start[ray, 0] - robots[other, 0]
+        dy = start[ray, 1] - robots[other, 1]
+        out[ray[dx * dx + dy * dy < BODY_RADIUS_MM**2]] = True
+        return out

@@ -4,13 +4,19 @@ Geometry: sensor k sits on the body rim at polar angle ``IR_POLAR_DEG[k]`` and l
 along ``IR_DIRECTION_DEG[k]`` (``khsim.body``), at the body's mid-height. It casts
 ``len(FAN_ANGLES_DEG)`` rays spread around its direction; each ray starts
 ``RAY_START_MM`` outside the rim (so it never hits its own robot) and reaches
-``REACH_MM`` from the sensor. All arrays are built for the whole fleet at once.
+``REACH_MM`` from the sensor. A robot-frame point ``(px, py)`` of a robot at ``(x, y)``
+with heading ``h`` is at ``(x + (c px - s py), y + (s px + c py))`` in the world, ``c, s =
+cos h, sin h``: real arithmetic, one numpy operation per term, so a point comes out with
+the same bits whichever robots and rays are computed together.
 
 Response: ``khsim.calibration`` (fitted to the real Khepera II data), times a per-robot,
 per-sensor gain drawn once from that sensor's day-to-day spread in the data, plus
 Gaussian noise, quantised to steps of 4 and clipped to 0..1020 (the gain acts before the
 clip, so a sensor saturates at contact on every robot where the data always did). The ray
 geometry (fan, reach, start) is defined in ``khsim.calibration``, which the fit is for.
+For each sensor, ``value = floor + ((h_0 w_0 + h_1 w_1) + h_2 w_2)`` over its rays' responses
+``h_i`` (0 for a ray that hits nothing) and ``reading = quantise(value * gain + noise_std *
+noise)``.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ from khsim.body import BODY_RADIUS_MM, IR_COUNT, IR_DIRECTION_DEG, IR_POLAR_DEG
 from khsim.calibration import (
     FAN_ANGLES_DEG,
     FAN_WEIGHTS,
+    GAIN_CLIP_SIGMA,
     RAY_START_MM,
     REACH_MM,
     SATURATION,
@@ -30,6 +37,11 @@ from khsim.calibration import (
     fit_ir_response,
     ray_response,
 )
+from khsim.sensors.noise import NoiseRows
+
+FAN = len(FAN_ANGLES_DEG)
+RAYS_PER_ROBOT = IR_COUNT * FAN
+RAY_LENGTH_MM = REACH_MM - RAY_START_MM
 
 
 def calibration() -> IRCalibration:
@@ -46,6 +58,30 @@ def _sensor_frame() -> tuple[NDArray, NDArray]:
     return points, dirs
 
 
+def ray_frame() -> tuple[NDArray, NDArray]:
+    """Every IR ray's start and end ``(8 * F, 2)`` in the robot frame (ray ``k * F + i`` is
+    ray ``i`` of sensor ``k``)."""
+    points, dirs = _sensor_frame()
+    d = dirs.reshape(-1, 2)
+    start = np.repeat(points, FAN, axis=0) + RAY_START_MM * d
+    return start, start + RAY_LENGTH_MM * d
+
+
+def to_world(poses: NDArray, local: NDArray) -> tuple[NDArray, NDArray]:
+    """World ``x, y`` ``(n, P)`` of robot-frame points ``local`` ``(P, 2)`` for poses ``(n, 3)``
+    (the model's arithmetic, see the module docstring)."""
+    c = np.cos(poses[:, 2])[:, None]
+    s = np.sin(poses[:, 2])[:, None]
+    px, py = local[:, 0], local[:, 1]
+    return poses[:, :1] + (c * px - s * py), poses[:, 1:2] + (s * px + c * py)
+
+
+def quantise(value: NDArray) -> NDArray[np.int64]:
+    """Steps of 4, clipped to 0..1020, as the real sensors report."""
+    clipped = np.minimum(np.maximum(value, 0.0), SATURATION)
+    return (np.floor(clipped / STEP) * STEP).astype(np.int64)
+
+
 class IRSensors:
     """IR proximity of ``n`` robots: ray geometry in, readings out, all numpy."""
 
@@ -53,84 +89,87 @@ class IRSensors:
         self, n: int, z_mm: float, noise_rng: np.random.Generator, gain_rng: np.random.Generator
     ) -> None:
         self.n = n
-        self.cal = calibration()
-        self._rng = noise_rng
-        points, dirs = _sensor_frame()
-        f = dirs.shape[1]
-        # Per ray (8 * F of them): origin and direction in the robot frame.
-        self._origin = np.repeat(points, f, axis=0) + RAY_START_MM * dirs.reshape(-1, 2)
-        self._dir = dirs.reshape(-1, 2)
-        self._length = REACH_MM - RAY_START_MM
-        # The same as complex numbers x + iy, for the whole-fleet transform in ``rays``.
-        self._start_c = self._origin @ (1.0, 1j)
-        self._end_c = self._start_c + self._length * (self._dir @ (1.0, 1j))
+        self.cal = cal = calibration()
+        self.start_local, self.end_local = ray_frame()
         self._z = z_mm
-        self._weights = np.asarray(FAN_WEIGHTS) / np.sum(FAN_WEIGHTS)
-        cal = self.cal
-        self._a = cal.amplitude
-        self._c = cal.offset_mm
-        self._neg_p = -cal.power
+        w = np.asarray(FAN_WEIGHTS, dtype=float)
+        self.weights = w / w.sum()
+        self.ray_sensor = np.repeat(np.arange(IR_COUNT), FAN)  # ray index in a robot -> sensor
+        self._a, self._c, self._neg_p = cal.amplitude, cal.offset_mm, -cal.power
         self._tail = self._a * (REACH_MM + self._c) ** self._neg_p
-        self._ray_sensor = np.repeat(np.arange(IR_COUNT), f)  # ray index in a robot -> sensor
+        k = self.ray_sensor
+        self.ray_params = np.stack((self._a[k], self._c[k], self._neg_p[k], self._tail[k]))
         # Per-robot, per-sensor gain: how far this robot's sensor drifts from the data
         # (that sensor's day-to-day spread in the data, clipped at 2 sigma).
-        z = np.clip(gain_rng.standard_normal((n, IR_COUNT)), -2.0, 2.0)
+        z = np.clip(gain_rng.standard_normal((n, IR_COUNT)), -GAIN_CLIP_SIGMA, GAIN_CLIP_SIGMA)
         self.gain = 1.0 + cal.gain_spread * z
+        self._floor_gain = cal.floor * self.gain  # value * gain for a sensor that sees nothing
+        self.noise = NoiseRows(noise_rng, (n, IR_COUNT), self.quiet)
 
     @property
     def ray_length(self) -> float:
         """Length of every IR ray (mm), from its start to its end."""
-        return self._length
+        return RAY_LENGTH_MM
 
     @property
     def rays_per_robot(self) -> int:
-        return len(self._dir)
+        return RAYS_PER_ROBOT
 
     def rays(self, poses: NDArray) -> tuple[NDArray, NDArray]:
-        """Ray origins and ends ``(n * 8 * F, 3)`` in mm for robot poses ``(n, 3)``.
+        """Ray origins and ends ``(n * 8 * F, 3)`` in mm for robot poses ``(n, 3)``."""
+        sx, sy = to_world(poses, self.start_local)
+        ex, ey = to_world(poses, self.end_local)
+        return self._points3(sx, sy), self._points3(ex, ey)
 
-        Complex arithmetic: a robot-frame point ``p`` is at ``centre + e^(i heading) p``.
-        """
-        centre = (poses[:, 0] + 1j * poses[:, 1])[:, None]
-        turn = np.exp(1j * poses[:, 2])[:, None]
-        return self._points3(centre + turn * self._start_c), self._points3(
-            centre + turn * self._end_c
-        )
-
-    def _points3(self, xy: NDArray[np.complex128]) -> NDArray[np.float64]:
-        """``(m, 3)`` points at the sensors' height from complex x + iy."""
-        out = np.empty((xy.size, 3))
-        out[:, :2] = xy.reshape(-1, 1).view(np.float64)
-        out[:, 2] = self._z
+    def _points3(self, x: NDArray, y: NDArray) -> NDArray[np.float64]:
+        out = np.empty((x.size, 3))
+        out[:, 0], out[:, 1], out[:, 2] = x.reshape(-1), y.reshape(-1), self._z
         return out
 
-    def readings(self, fractions: NDArray) -> NDArray[np.int64]:
-        """Readings ``(n, 8)`` from the rays' hit fractions (1.0 = nothing hit)."""
+    def quiet(self, noise: NDArray) -> NDArray[np.int64]:
+        """Readings of sensors that see nothing, for standard normals ``noise`` ``(..., n, 8)``."""
+        return quantise(self._floor_gain + self.cal.noise_std * noise)
+
+    def readings(self, fractions: NDArray, noise: NDArray | None = None) -> NDArray[np.int64]:
+        """Readings ``(n, 8)`` from every ray's hit fraction ``(n * 8 * F,)`` (1.0 = nothing
+        hit); ``noise``: this period's standard normals (default: the next ones)."""
+        if noise is None:
+            noise = self.noise.next()[0]
         h = np.zeros(fractions.size)
         hit = np.flatnonzero(fractions < 1.0)  # the response is 0 for rays that hit nothing
         if hit.size:
-            sensor = self._ray_sensor[hit % self.rays_per_robot]
-            x = RAY_START_MM + fractions[hit] * self._length
-            h[hit] = np.maximum(
-                self._a[sensor] * (x + self._c[sensor]) ** self._neg_p[sensor] - self._tail[sensor],
-                0.0,
-            )
-        value = self.cal.floor + h.reshape(self.n, IR_COUNT, -1) @ self._weights
-        return self.quantise(
-            value * self.gain + self.cal.noise_std * self._rng.standard_normal(value.shape)
-        )
+            h[hit] = self.ray_values(hit % RAYS_PER_ROBOT, fractions[hit])
+        return self.sensor_readings(h.reshape(-1, IR_COUNT, FAN), self.gain, noise)
 
-    @staticmethod
-    def quantise(value: NDArray) -> NDArray[np.int64]:
-        """Steps of 4, clipped to 0..1020, as the real sensors report."""
-        q = np.floor(np.clip(value, 0.0, SATURATION) / STEP) * STEP
-        return q.astype(np.int64)
+    def ray_values(self, ray: NDArray, fraction: NDArray) -> NDArray[np.float64]:
+        """Response ``h`` of hitting rays: robot-local ray indices ``ray``, hit fractions
+        ``fraction`` (< 1)."""
+        sensor = self.ray_sensor[ray]
+        x = RAY_START_MM + fraction * RAY_LENGTH_MM
+        a, c, neg_p, tail = (
+            self._a[sensor],
+            self._c[sensor],
+            self._neg_p[sensor],
+            self._tail[sensor],
+        )
+        return np.maximum(a * (x + c) ** neg_p - tail, 0.0)
+
+    def sensor_readings(self, h: NDArray, gain: NDArray, noise: NDArray) -> NDArray[np.int64]:
+        """Readings ``(m, 8)`` from ray responses ``h`` ``(m, 8, F)``, gains and noise ``(m, 8)``."""
+        w = self.weights
+        weighted = h[..., 0] * w[0]
+        for i in range(1, FAN):
+            weighted = weighted + h[..., i] * w[i]
+        return quantise((self.cal.floor + weighted) * gain + self.cal.noise_std * noise)
 
 
 __all__ = [
     "IRSensors",
     "calibration",
     "ray_response",
+    "ray_frame",
+    "to_world",
+    "quantise",
     "FAN_ANGLES_DEG",
     "FAN_WEIGHTS",
     "REACH_MM",

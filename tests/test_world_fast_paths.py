@@ -1,0 +1,94 @@
+"""The fast paths against the same model computed the plain way (tests/world_reference.py).
+
+Every 20 ms both worlds report the same bits: poses, IR and ambient readings, encoders.
+The cases cover each path: small fleets (Python-float motion up to 16 robots, Python-float
+sensing up to 8), the numpy paths, the k-d tree neighbour search above 256 robots, lights,
+wheel slip, on-demand sensing, and robots pressed into walls, obstacles and each other
+(rays that start inside a body).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from world_reference import PlainSim
+
+from khsim.clutter import random_clutter
+from khsim.scenario import load_scenario
+from khsim.simulation import Simulation
+from khsim.wander import wander_speeds
+
+
+def controller(sim, n: int, seed: int):
+    """Ram everything at 400 mm/s for the first second, then wander on the IR readings."""
+    push = np.random.default_rng(seed).uniform(150.0, 400.0, (n, 2))
+
+    def tick(t: float) -> None:
+        if sim.ticks % 2 == 0:
+            sim.set_wheel_speeds_array(push if t < 1.0 else wander_speeds(sim.proximity_array()))
+
+    return tick
+
+
+def compare(scenario, seed: int, seconds: float, **kw) -> int:
+    """Run both; return how many IR readings above the floor (something seen) were compared."""
+    fast = Simulation(scenario, seed=seed, **kw)
+    plain = PlainSim(scenario, seed=seed, **kw)
+    n = len(fast.robots)
+    fast.add_tick_callback(controller(fast, n, seed))
+    plain.callbacks.append(controller(plain, n, seed))
+    seen = 0
+    try:
+        for period in range(round(seconds / 0.02)):
+            fast.step(0.02)
+            plain.step(0.02)
+            assert fast.poses().tobytes() == plain.poses.tobytes(), period
+            prox = fast.proximity_array()
+            assert np.array_equal(prox, plain.proximity_array()), period
+            assert np.array_equal(fast.ambient_array(), plain.ambient_array()), period
+            assert np.array_equal(fast.encoders_array(), plain.encoders_array()), period
+            seen += int((prox > 250).sum())
+    finally:
+        fast.close()
+        plain.close()
+    return seen
+
+
+@pytest.mark.parametrize(
+    ("robots", "obstacles", "seed", "seconds"),
+    [(1, 12, 1, 4.0), (1, 6, 5, 3.0), (6, 10, 2, 3.0), (8, 4, 3, 2.0), (12, 8, 4, 2.0)],
+)
+def test_small_fleets_match_the_plain_model(robots, obstacles, seed, seconds):
+    assert compare(random_clutter(obstacles, robots, seed=seed), seed, seconds) > 0
+
+
+@pytest.mark.parametrize(("robots", "seconds"), [(40, 1.6), (300, 0.4)])
+def test_large_fleets_match_the_plain_model(robots, seconds):
+    assert compare(random_clutter(10, robots, seed=7), 7, seconds) > 0
+
+
+def test_lights_slip_and_on_demand_sensing_match_the_plain_model():
+    sc = load_scenario("paper-table1")  # a lamp, 6 robots
+    assert sc.lights
+    assert compare(sc, 3, 2.0, slip_std=0.05) > 0
+    assert compare(random_clutter(8, 6, seed=9), 9, 1.4, sensing=False) > 0
+
+
+@pytest.mark.parametrize("robots", [2, 12])
+def test_robots_placed_off_the_table_match_the_plain_model(robots):
+    """The culling grids end 200 mm beyond the table: a robot placed farther out takes the
+    clipped lookups, and still reads what the plain model reads."""
+    sc = random_clutter(6, robots, seed=11)
+    fast = Simulation(sc, seed=11, sensing=False)
+    plain = PlainSim(sc, seed=11, sensing=False)
+    try:
+        for k, (x, y) in enumerate([(-400.0, 300.0), (sc.width + 30.0, 200.0), (60.0, -10.0)]):
+            for sim in (fast, plain):
+                place = sim.world.set_pose if sim is plain else sim.robots[0].place
+                place(*((0, x, y, 0.3 * k) if sim is plain else (x, y, 0.3 * k)))
+            plain.poses = fast.poses()  # the placed pose, exactly as the simulation keeps it
+            plain.sensed_at = -1
+            assert np.array_equal(fast.proximity_array(), plain.proximity_array()), k
+    finally:
+        fast.close()
+        plain.close()
