@@ -237,9 +237,9 @@ def test_skipping_rays_of_robots_with_nothing_near_changes_no_reading():
         for _ in range(20):
             sim.step(0.1)
             poses = sim.poses()
-            near = len(culled._nearby.near(poses).robots)
-            skipped += len(poses) - near
             a = culled.sense(poses, sim.world.ray_fractions)
+            near = culled.last_robots
+            skipped += len(poses) - near
             b = full.sense(poses, sim.world.ray_fractions)
             assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
             rays_skipped += near * culled.ir.rays_per_robot - culled.last_cast

@@ -1,10 +1,10 @@
 """The fast paths against the same model computed the plain way (tests/world_reference.py).
 
 Every 20 ms both worlds report the same bits: poses, IR and ambient readings, encoders.
-The cases cover each path: small fleets (Python-float motion up to 16 robots, Python-float
-sensing up to 8), the numpy paths, the k-d tree neighbour search above 256 robots, lights,
-wheel slip, on-demand sensing, and robots pressed into walls, obstacles and each other
-(rays that start inside a body).
+The cases cover each path: small fleets (Python-float motion up to 16 robots) and large
+ones (numpy motion), the compiled sensing kernels with few and many neighbours, lights,
+wheel slip, on-demand sensing, robots pressed into walls, obstacles and each other (rays
+that start inside a body), and robots placed off the table (clamped grid lookups).
 """
 
 from __future__ import annotations

@@ -1,29 +1,49 @@
 """The robots' sensors: IR proximity (``ir``) and ambient light / ADC (``ambient``).
 
-``SensorSuite.sense`` casts the IR and light rays of every robot in batched ray tests per
-sensing tick (PyBullet's ``rayTestBatch``, split only at its 16,383-ray limit). Only
-rays that can hit something are cast (``culling``), and rays that cannot reach a robot
-are cast against the static bodies only (``World.static_ray_fractions``): the readings
-are the same bit for bit. A robot with nothing within ray reach costs nothing beyond its
-noise: its readings come precomputed with the noise block (``noise``). Up to
-``SMALL_NEAR`` robots with something near (in fleets of up to ``SMALL_FLEET_SENSE``) are
-handled on Python floats (``small``), more with numpy (``fleet``); both compute the same
-model operation for operation (docs/world.md).
+One sensing tick (``SensorSuite.sense``), every 20 ms:
+
+1. the next block row of noise, and with it every sensor's reading if it sees nothing
+   (``noise``): a robot with nothing within ray reach costs nothing more;
+2. which rays may hit anything (``kernels.plan_rays``, the per-robot culling grids of
+   ``culling``): robots with nothing within reach cast nothing; rays that cannot pass
+   near another robot are cast against the static bodies only
+   (``World.static_ray_fractions``); rays that start inside a wall, an obstacle or a
+   robot hit at their start (``contact``) and are not cast;
+3. one or two batched ray tests (PyBullet's ``rayTestBatch``), with the light rays;
+4. the readings of the sensors whose rays hit (``kernels.readings``).
+
+The culling is conservative and the arithmetic is the plain model's, so the readings are
+the same bits as casting every ray (``tests/test_world_fast_paths.py``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Protocol
+
 import numpy as np
 from numpy.typing import NDArray
 
-from khsim.body import IR_COUNT
+from khsim.body import BODY_RADIUS_MM, IR_COUNT
+from khsim.calibration import RAY_START_MM, SATURATION, STEP
 from khsim.scenario import Scenario
+from khsim.sensors import kernels
 from khsim.sensors.ambient import AmbientSensors
 from khsim.sensors.contact import StartInside
-from khsim.sensors.culling import Nearby, NearbyFilter, StaticField
-from khsim.sensors.fleet import ArrayFleetIR, RayCaster, RayTest
-from khsim.sensors.ir import FAN, IRSensors
-from khsim.sensors.small import SMALL_FLEET_SENSE, SMALL_NEAR, SmallFleetIR
+from khsim.sensors.culling import PAD_MM, CullingGrids, StaticField, sample_fractions
+from khsim.sensors.ir import FAN, RAY_LENGTH_MM, IRSensors
+
+RayTest = Callable[[NDArray, NDArray], NDArray]
+
+
+class RayCaster(Protocol):
+    """What sensing casts rays with (``khsim.world.World``): against every body, or
+    against the static bodies only (for rays that cannot reach a robot); hit fractions
+    of rays given in mm."""
+
+    def ray_fractions(self, origins_mm: NDArray, ends_mm: NDArray) -> NDArray: ...
+
+    def static_ray_fractions(self, origins_mm: NDArray, ends_mm: NDArray) -> NDArray: ...
 
 
 class _OneRayTest:
@@ -44,8 +64,8 @@ def as_caster(rays: RayCaster | RayTest) -> RayCaster:
 class SensorSuite:
     """IR and ambient sensors of a scenario's ``n`` robots.
 
-    ``cull=False`` casts every ray of every robot (for tests that check the culling
-    changes nothing).
+    ``cull=False`` casts every ray of every robot against every body (for tests that
+    check the culling changes nothing).
     """
 
     def __init__(
@@ -62,14 +82,36 @@ class SensorSuite:
         self.ir = IRSensors(n, z_mm, ir_rng, gain_rng)
         self.ambient = AmbientSensors(n, scenario.lights, z_mm, ambient_rng)
         self.cull = bool(cull)
-        self.field = StaticField(scenario)
-        self._nearby = NearbyFilter(self.field)
-        inside = StartInside(scenario)
-        self._array = ArrayFleetIR(self.ir, self.field, inside, z_mm, self.cull)
-        self._small = None
-        if self.cull and n <= SMALL_FLEET_SENSE and not self.ambient.rays_per_robot:
-            self._small = SmallFleetIR(self.ir, self._nearby, inside, z_mm)
+        self._z = z_mm
+        field = StaticField(scenario)
+        culling = CullingGrids(field, RAY_LENGTH_MM)
+        self._inside = StartInside(scenario)
+        self._grids = culling.stacked()
+        self._grid_geometry = np.array([field.inv, PAD_MM * field.inv, field.nx, field.ny])
+        self._table = np.array([scenario.width, scenario.height])
+        self._reach, self._touch = culling.robot_reach, culling.robot_touch
+        self._hit_radius = culling.hit_radius
+        start, end = self.ir.start_local, self.ir.end_local
+        self._local = np.ascontiguousarray(
+            np.concatenate((start, end, (end - start) / RAY_LENGTH_MM), axis=1)
+        )
+        t = sample_fractions()
+        self._samples = np.ascontiguousarray(
+            start[:, None, :] + t[None, :, None] * (end - start)[:, None, :]
+        )
+        a, c, neg_p, tail = (np.ascontiguousarray(v) for v in self.ir.ray_params)
+        self._amplitude, self._offset, self._neg_p, self._tail = a, c, neg_p, tail
+        self._floor = np.ascontiguousarray(self.ir.cal.floor)
+        self._weights = np.ascontiguousarray(self.ir.weights)
+        self._gain = np.ascontiguousarray(self.ir.gain)
         self.last_cast = 0  # IR rays cast at the last sensing tick (the rest were culled)
+        self._last_robot = np.zeros(0, np.int64)
+
+    @property
+    def last_robots(self) -> int:
+        """Robots that had IR rays considered at the last sensing tick (the others had
+        nothing within reach)."""
+        return len(np.unique(self._last_robot))
 
     def sense(self, poses: NDArray, rays: RayCaster | RayTest) -> tuple[NDArray, NDArray]:
         """Proximity ``(n, 8)`` and ambient ``(n, 8)`` readings for robot poses ``(n, 3)``,
@@ -80,39 +122,88 @@ class SensorSuite:
         caster = as_caster(rays)
         ir_noise, prox = self.ir.noise.next()
         amb_noise, amb = self.ambient.noise.next()
-        if self._small is not None:
-            rows = poses.tolist()
-            near = self._small.near(rows)
-            if not near:
-                self.last_cast = 0
-                return prox, amb
-            if len(near) <= SMALL_NEAR:
-                prox, self.last_cast = self._small.sense(rows, near, caster, ir_noise, prox)
-                return prox, amb
-            nearby = self._small.nearby(near, rows)
-        elif self.cull:
-            nearby = self._nearby.near(poses)
-        else:
-            nearby = self._everything()
-        lit, light_start, light_end, geometry = self._light_rays(poses)
-        if not len(nearby.robots) and not len(lit):
-            self.last_cast = 0
-            return prox, amb
-        flat, to_robot, ends = self._array.rays(poses, nearby)
-        f, light, self.last_cast = self._array.cast(
-            caster, poses, nearby, flat, to_robot, ends, (light_start, light_end)
+        poses = np.ascontiguousarray(poses)
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        pi, pj, pt = kernels.neighbours(
+            poses[:, 0].copy(), poses[:, 1].copy(), self._reach, self._touch
         )
-        prox = self._array.readings(nearby, flat, f, ir_noise, prox)
+        robot, ray, start, end, n_static, n_robot, check = kernels.plan_rays(
+            poses,
+            c,
+            s,
+            self._local,
+            self._samples,
+            self._grids,
+            self._grid_geometry,
+            self._table,
+            pi,
+            pj,
+            pt,
+            self._hit_radius,
+            BODY_RADIUS_MM,
+            RAY_LENGTH_MM,
+            self._z,
+            not self.cull,
+        )
+        self._last_robot = robot
+        lit, light_start, light_end, geometry = self._light_rays(poses)
+        self.last_cast = n_static + n_robot
+        if not len(ray) and not len(lit):
+            return prox, amb
+        f, light = self._cast(caster, start, end, n_static, n_robot, light_start, light_end)
+        if len(check):
+            inside = self._inside.in_obstacle(start[check, :2])
+            f[check[inside]] = 0.0
+        if len(ray):
+            prox = self._readings(robot, ray, f, ir_noise, prox)
         if self.ambient.rays_per_robot:
             lights = np.ones(self.n * self.ambient.rays_per_robot)
             lights[lit] = light
             amb = self.ambient.readings(poses, lights, geometry, amb_noise)
         return prox, amb
 
-    def _everything(self) -> Nearby:
-        every = np.ones(self.n, dtype=bool)
-        pairs = np.nonzero(~np.eye(self.n, dtype=bool))
-        return Nearby(np.arange(self.n), every, *pairs, every, every, *pairs, True)
+    @staticmethod
+    def _cast(caster, start, end, n_static, n_robot, light_start, light_end):
+        """Hit fractions: the first ``n_static`` rays against the static bodies, the next
+        ``n_robot`` and the light rays against every body, the rest (starting inside
+        something) 0 without casting."""
+        f = np.zeros(len(start))
+        if n_static:
+            f[:n_static] = caster.static_ray_fractions(start[:n_static], end[:n_static])
+        light = np.zeros(0)
+        if n_robot or len(light_start):
+            both = caster.ray_fractions(
+                np.concatenate((start[n_static : n_static + n_robot], light_start)),
+                np.concatenate((end[n_static : n_static + n_robot], light_end)),
+            )
+            f[n_static : n_static + n_robot] = both[:n_robot]
+            light = both[n_robot:]
+        return f, light
+
+    def _readings(self, robot, ray, f, noise, quiet) -> NDArray[np.int64]:
+        hit, base = kernels.response_bases(f, ray, self._offset, RAY_START_MM, RAY_LENGTH_MM)
+        if not len(hit):
+            return quiet
+        rays = ray[hit]
+        power = np.power(base, self._neg_p[rays])
+        out = quiet.copy()
+        kernels.readings(
+            out,
+            robot[hit],
+            rays,
+            power,
+            self._amplitude,
+            self._tail,
+            self._floor,
+            self._weights,
+            self._gain,
+            noise,
+            self.ir.cal.noise_std,
+            FAN,
+            SATURATION,
+            STEP,
+        )
+        return out
 
     def _light_rays(self, poses: NDArray) -> tuple[NDArray, NDArray, NDArray, tuple | None]:
         """The light rays to cast (flat indices, starts, ends) and the sensor-to-light

@@ -1,0 +1,270 @@
+"""Compiled (numba) kernels of a sensing tick: which rays to cast, and the readings.
+
+Each tick's per-robot and per-ray work runs here in two calls instead of ~100 numpy
+operations (whose call overhead, not their arithmetic, cost the time). The model's
+arithmetic is written out as the plain model does it (``tests/world_reference.py``):
+``x + (c * px - s * py)`` for a point, ``RAY_START + f * L (+ c)`` for a response's base,
+``max(a * pw - tail, 0)``, ``floor + ((h0 w0 + h1 w1) + h2 w2)``, the same quantisation.
+Compiled without ``fastmath``, every ``+ - * /`` rounds as numpy's does (no reassociation,
+no fused multiply-adds), so the readings are the same bits (tested). The transcendental
+functions stay in numpy (``cos``, ``sin`` of the headings, ``power`` of the response): the
+kernels never call them.
+
+Compiled on first use and cached beside this file (``cache=True``), like the planner's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+KIND_STATIC = 0  # cannot reach a robot: cast against the static bodies only
+KIND_ROBOT = 1  # may reach a robot: cast against every body
+KIND_CONTACT = 2  # starts inside something: a hit at its start, not cast
+
+
+@njit(cache=True, inline="always")
+def _cell(x: float, y: float, inv: float, off: float, nx: int, ny: int) -> int:
+    ix = min(max(int(x * inv + off), 0), nx - 1)
+    iy = min(max(int(y * inv + off), 0), ny - 1)
+    return ix * ny + iy
+
+
+@njit(cache=True)
+def neighbours(
+    x: NDArray, y: NDArray, reach: float, touch: float
+) -> tuple[NDArray, NDArray, NDArray]:
+    """Ordered pairs ``(i, j)`` of robots closer than ``reach`` (by a bucket grid of that
+    size), sorted by ``i``, and whether each pair is closer than ``touch``."""
+    n = len(x)
+    if n < 2:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.bool_)
+    x0, y0 = x.min(), y.min()
+    bx = np.empty(n, np.int64)
+    by = np.empty(n, np.int64)
+    for i in range(n):
+        bx[i] = int((x[i] - x0) / reach)
+        by[i] = int((y[i] - y0) / reach)
+    nbx, nby = bx.max() + 1, by.max() + 1
+    key = bx * nby + by
+    order = np.argsort(key)
+    start = np.full(nbx * nby + 1, n, np.int64)
+    for k in range(n - 1, -1, -1):
+        start[key[order[k]]] = k
+    for b in range(nbx * nby - 1, -1, -1):
+        if start[b] > start[b + 1]:
+            start[b] = start[b + 1]
+    pi = np.empty(16 * n, np.int64)
+    pj = np.empty(16 * n, np.int64)
+    pt = np.empty(16 * n, np.bool_)
+    count = 0
+    reach2, touch2 = reach * reach, touch * touch
+    for i in range(n):
+        for gx in range(max(bx[i] - 1, 0), min(bx[i] + 2, nbx)):
+            for gy in range(max(by[i] - 1, 0), min(by[i] + 2, nby)):
+                b = gx * nby + gy
+                for k in range(start[b], start[b + 1]):
+                    j = order[k]
+                    if j == i:
+                        continue
+                    dx, dy = x[j] - x[i], y[j] - y[i]
+                    d2 = dx * dx + dy * dy
+                    if d2 < reach2:
+                        if count == len(pi):
+                            pi = np.concatenate((pi, np.empty(len(pi), np.int64)))
+                            pj = np.concatenate((pj, np.empty(len(pj), np.int64)))
+                            pt = np.concatenate((pt, np.empty(len(pt), np.bool_)))
+                        pi[count], pj[count], pt[count] = i, j, d2 < touch2
+                        count += 1
+    o = np.argsort(pi[:count], kind="mergesort")
+    return pi[:count][o], pj[:count][o], pt[:count][o]
+
+
+@njit(cache=True, inline="always")
+def _near_static(points, x, y, c, s, grid, inv, off, nx, ny) -> bool:
+    """Whether one of a ray's sample points (robot frame) may lie near static geometry."""
+    for p in range(len(points)):
+        px, py = points[p, 0], points[p, 1]
+        if grid[_cell(x + (c * px - s * py), y + (s * px + c * py), inv, off, nx, ny)]:
+            return True
+    return False
+
+
+@njit(cache=True)
+def plan_rays(
+    poses: NDArray,
+    c: NDArray,
+    s: NDArray,
+    local: NDArray,
+    samples: NDArray,
+    grids: NDArray,
+    grid_geometry: NDArray,
+    table: NDArray,
+    pi: NDArray,
+    pj: NDArray,
+    pt: NDArray,
+    hit_radius: float,
+    body_radius: float,
+    length: float,
+    z: float,
+    every: bool,
+) -> tuple[NDArray, NDArray, NDArray, NDArray, int, int, NDArray]:
+    """The rays of this tick that may hit something.
+
+    ``poses`` ``(n, 3)``, ``c, s`` the cosines and sines of the headings; ``local``
+    ``(rays, 6)``: each ray's start, end and unit direction in the robot frame;
+    ``samples`` ``(rays, SAMPLES, 2)``: points spread along each ray, robot frame; ``grids``
+    ``(4, cells)``: whether a robot centred in a cell may reach static geometry with its
+    rays, may touch it, may touch an obstacle, and whether a sample point in the cell may
+    lie within its share of the ray of static geometry (see ``culling``); ``grid_geometry``: ``inv,
+    off, nx, ny`` of the cell grid; ``table``: width, height; ``pi, pj, pt``: neighbour
+    pairs (sorted by ``pi``) and which may touch; ``every``: cast every ray of every robot.
+
+    Returns, grouped (rays cast against the static bodies, then against every body, then
+    rays that start inside a wall or a robot): robot and ray index, starts and ends
+    ``(k, 3)`` (mm, the model's arithmetic), the two group sizes, and the indices of the
+    rays whose start needs the obstacle test (their robot may touch an obstacle).
+    """
+    n, nr = len(poses), len(local)
+    inv, off = grid_geometry[0], grid_geometry[1]
+    nx, ny = int(grid_geometry[2]), int(grid_geometry[3])
+    width, height = table[0], table[1]
+    first = np.full(n + 1, len(pi), np.int64)  # CSR over the sorted pairs
+    for k in range(len(pi) - 1, -1, -1):
+        first[pi[k]] = k
+    for i in range(n - 1, -1, -1):
+        if first[i] > first[i + 1]:
+            first[i] = first[i + 1]
+    cap = max(n * nr, 1)
+    robot = np.empty(cap, np.int64)
+    ray = np.empty(cap, np.int64)
+    pts = np.empty((cap, 4))
+    kind = np.empty(cap, np.int64)
+    check = np.empty(cap, np.bool_)
+    count = 0
+    r2, h2 = body_radius * body_radius, hit_radius * hit_radius
+    for i in range(n):
+        x, y = poses[i, 0], poses[i, 1]
+        cell = _cell(x, y, inv, off, nx, ny)
+        static = every or grids[0, cell]
+        touch_static = every or grids[1, cell]
+        obstacle = every or grids[2, cell]
+        lo, hi = first[i], first[i + 1]
+        if not static and lo == hi:
+            continue
+        touch_robot = False
+        for k in range(lo, hi):
+            touch_robot = touch_robot or pt[k]
+        ci, si = c[i], s[i]
+        for q in range(nr):
+            ox, oy = local[q, 0], local[q, 1]
+            sx = x + (ci * ox - si * oy)
+            sy = y + (si * ox + ci * oy)
+            to_robot = every
+            if not to_robot and lo < hi:
+                dx = ci * local[q, 4] - si * local[q, 5]
+                dy = si * local[q, 4] + ci * local[q, 5]
+                for k in range(lo, hi):
+                    px, py = poses[pj[k], 0] - sx, poses[pj[k], 1] - sy
+                    t = min(max(px * dx + py * dy, 0.0), length)
+                    qx, qy = px - t * dx, py - t * dy
+                    if qx * qx + qy * qy < h2:
+                        to_robot = True
+                        break
+            if not to_robot and not (
+                every
+                or (static and _near_static(samples[q], x, y, ci, si, grids[3], inv, off, nx, ny))
+            ):
+                continue
+            k_kind = KIND_ROBOT if to_robot else KIND_STATIC
+            if touch_static and (sx < 0.0 or sy < 0.0 or sx > width or sy > height):
+                k_kind = KIND_CONTACT
+            if touch_robot and k_kind != KIND_CONTACT:
+                for k in range(lo, hi):
+                    if pt[k]:
+                        dx, dy = sx - poses[pj[k], 0], sy - poses[pj[k], 1]
+                        if dx * dx + dy * dy < r2:
+                            k_kind = KIND_CONTACT
+                            break
+            ex, ey = local[q, 2], local[q, 3]
+            robot[count], ray[count], kind[count] = i, q, k_kind
+            pts[count, 0], pts[count, 1] = sx, sy
+            pts[count, 2] = x + (ci * ex - si * ey)
+            pts[count, 3] = y + (si * ex + ci * ey)
+            check[count] = obstacle and k_kind != KIND_CONTACT
+            count += 1
+    out_robot = np.empty(count, np.int64)
+    out_ray = np.empty(count, np.int64)
+    start = np.empty((count, 3))
+    end = np.empty((count, 3))
+    out_check = np.empty(count, np.int64)
+    n_check, at = 0, 0
+    sizes = np.zeros(3, np.int64)
+    for g in range(3):
+        for k in range(count):
+            if kind[k] == g:
+                out_robot[at], out_ray[at] = robot[k], ray[k]
+                start[at, 0], start[at, 1], start[at, 2] = pts[k, 0], pts[k, 1], z
+                end[at, 0], end[at, 1], end[at, 2] = pts[k, 2], pts[k, 3], z
+                if check[k]:
+                    out_check[n_check] = at
+                    n_check += 1
+                sizes[g] += 1
+                at += 1
+    return out_robot, out_ray, start, end, sizes[0], sizes[1], out_check[:n_check]
+
+
+@njit(cache=True)
+def response_bases(
+    f: NDArray, ray: NDArray, offset: NDArray, start: float, length: float
+) -> tuple[NDArray, NDArray]:
+    """Indices of the rays that hit (``f < 1``) and their response base ``x + c``,
+    ``x = start + f * length``."""
+    hit = np.empty(len(f), np.int64)
+    base = np.empty(len(f))
+    count = 0
+    for k in range(len(f)):
+        if f[k] < 1.0:
+            hit[count] = k
+            base[count] = start + f[k] * length + offset[ray[k]]
+            count += 1
+    return hit[:count], base[:count]
+
+
+@njit(cache=True)
+def readings(
+    out: NDArray,
+    robot: NDArray,
+    ray: NDArray,
+    power: NDArray,
+    amplitude: NDArray,
+    tail: NDArray,
+    floor: NDArray,
+    weights: NDArray,
+    gain: NDArray,
+    noise: NDArray,
+    noise_std: float,
+    fan: int,
+    saturation: float,
+    step: int,
+) -> None:
+    """Recompute in ``out`` ``(n, 8)`` the readings of the sensors with hitting rays
+    (``robot``, ``ray``, numpy's ``power`` of the base, in any order)."""
+    n_sensors = out.shape[1]
+    h = np.zeros((len(out), n_sensors, fan))
+    touched = np.zeros((len(out), n_sensors), np.bool_)
+    for k in range(len(robot)):
+        q = ray[k]
+        value = amplitude[q] * power[k] - tail[q]
+        h[robot[k], q // fan, q % fan] = max(value, 0.0)
+        touched[robot[k], q // fan] = True
+    for i in range(len(out)):
+        for j in range(n_sensors):
+            if touched[i, j]:
+                weighted = h[i, j, 0] * weights[0]
+                for r in range(1, fan):
+                    weighted = weighted + h[i, j, r] * weights[r]
+                v = (floor[j] + weighted) * gain[i, j] + noise_std * noise[i, j]
+                v = min(max(v, 0.0), saturation)
+                out[i, j] = int(np.floor(v / step)) * step
