@@ -298,22 +298,28 @@ class World:
 
     def _advance_small(self, plan: DrivePlan, poses: NDArray) -> None:
         reset, get, c = pb.resetBaseVelocity, pb.getBasePositionAndOrientation, self.client
-        ids, scale, cos, sin = self.robot_ids, 1.0 / MM_PER_UNIT, _cos, _sin
-        heading = poses[:, 2].tolist()
-        for i, body in enumerate(ids):
-            v, mid = plan.v_list[i], heading[i] + plan.half_turn_list[i]
-            reset(body, (v * cos(mid) * scale, v * sin(mid) * scale, 0.0), plan.spin[i], c)
+        cos, sin, scale = _cos, _sin, 1.0 / MM_PER_UNIT
+        for body, v, h, half, spin in zip(
+            self.robot_ids,
+            plan.v_list,
+            poses[:, 2].tolist(),
+            plan.half_turn_list,
+            plan.spin,
+            strict=True,
+        ):
+            mid = h + half
+            reset(body, (v * cos(mid) * scale, v * sin(mid) * scale, 0.0), spin, c)
         pb.stepSimulation(physicsClientId=c)
-        num, den = self._yaw_num, self._yaw_den
+        xy, num, den = [], self._yaw_num, self._yaw_den
         z0, tol, level = self._z0, OFF_PLANE_TOL, True
-        for i, body in enumerate(ids):
+        for i, body in enumerate(self.robot_ids):
             (x, y, z), (qx, qy, qz, qw) = get(body, c)
-            poses[i, 0] = x * MM_PER_UNIT
-            poses[i, 1] = y * MM_PER_UNIT
+            xy.append((x * MM_PER_UNIT, y * MM_PER_UNIT))
             num[i] = qz * qw * 2.0
             den[i] = (qw - qz) * (qw + qz)
             if abs(z - z0) > tol or abs(qx) > tol or abs(qy) > tol:
                 level = False
+        poses[:, :2] = xy
         np.arctan2(num, den, out=poses[:, 2])
         if not level:  # rare: re-read with the array path, which levels the bodies
             self._read_poses_array(poses)

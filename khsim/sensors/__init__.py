@@ -34,6 +34,13 @@ from khsim.sensors.culling import PAD_MM, CullingGrids, StaticField, sample_frac
 from khsim.sensors.ir import FAN, RAY_LENGTH_MM, IRSensors
 
 RayTest = Callable[[NDArray, NDArray], NDArray]
+# A ray that passes the grid test is cast only if it comes this close to a wall or an
+# obstacle's boundary (exactly; Bullet's hull surface lies 0.1 mm out, a miss this close
+# or closer is cast as it would be).
+EXACT_MARGIN_MM = 2.0
+QUICK_CHECK_MAX = 4  # fleets up to this size test "nothing near" on Python floats first
+_NO_PAIRS = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.bool_))
+_NO_ROBOTS = np.zeros(0, np.int64)
 
 
 class RayCaster(Protocol):
@@ -44,6 +51,19 @@ class RayCaster(Protocol):
     def ray_fractions(self, origins_mm: NDArray, ends_mm: NDArray) -> NDArray: ...
 
     def static_ray_fractions(self, origins_mm: NDArray, ends_mm: NDArray) -> NDArray: ...
+
+
+def obstacle_edges(scenario: Scenario) -> tuple[NDArray, NDArray]:
+    """The obstacles' boundary segments ``(E, 4)`` and, per obstacle, its bounding box and
+    range of segments ``(O, 6)`` (for ``kernels.plan_rays``)."""
+    edges, boxes = [], []
+    for o in scenario.obstacles:
+        ring = np.asarray(o.polygon, dtype=float).reshape(-1, 2)
+        first = len(edges)
+        edges += [(*ring[i], *ring[(i + 1) % len(ring)]) for i in range(len(ring))]
+        lo, hi = ring.min(axis=0), ring.max(axis=0)
+        boxes.append((lo[0], lo[1], hi[0], hi[1], first, len(edges)))
+    return np.array(edges, dtype=float).reshape(-1, 4), np.array(boxes, dtype=float).reshape(-1, 6)
 
 
 class _OneRayTest:
@@ -91,6 +111,10 @@ class SensorSuite:
         self._table = np.array([scenario.width, scenario.height])
         self._reach, self._touch = culling.robot_reach, culling.robot_touch
         self._hit_radius = culling.hit_radius
+        self._reach_bytes = culling.reach_grid.tobytes()
+        self._quick_geometry = (field.inv, PAD_MM * field.inv, field.nx, field.ny)
+        self._lights = bool(self.ambient.rays_per_robot)
+        self._edges, self._boxes = obstacle_edges(scenario)
         start, end = self.ir.start_local, self.ir.end_local
         self._local = np.ascontiguousarray(
             np.concatenate((start, end, (end - start) / RAY_LENGTH_MM), axis=1)
@@ -106,6 +130,53 @@ class SensorSuite:
         self._gain = np.ascontiguousarray(self.ir.gain)
         self.last_cast = 0  # IR rays cast at the last sensing tick (the rest were culled)
         self._last_robot = np.zeros(0, np.int64)
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile the kernels now (or load them from numba's cache), not at the first
+        sensing tick that needs them."""
+        one = np.zeros((1, 3))
+        kernels.neighbours(np.zeros(2), np.ones(2), 1.0, 0.5)
+        kernels.plan_rays(
+            one,
+            np.ones(1),
+            np.zeros(1),
+            self._local,
+            self._samples,
+            self._edges,
+            self._boxes,
+            EXACT_MARGIN_MM,
+            self._grids,
+            self._grid_geometry,
+            self._table,
+            *_NO_PAIRS,
+            self._hit_radius,
+            BODY_RADIUS_MM,
+            RAY_LENGTH_MM,
+            self._z,
+            False,
+        )
+        f = np.ones(1)
+        kernels.response_bases(f, np.zeros(1, np.int64), self._offset, RAY_START_MM, 1.0)
+        noise = np.zeros((1, IR_COUNT))
+        noise.flags.writeable = False  # as the noise block's rows are
+        no_hits = np.zeros(0, np.int64)
+        kernels.readings(
+            np.zeros((1, IR_COUNT), np.int64),
+            no_hits,
+            no_hits,
+            np.zeros(0),
+            self._amplitude,
+            self._tail,
+            self._floor,
+            self._weights,
+            np.ones((1, IR_COUNT)),
+            noise,
+            1.0,
+            FAN,
+            SATURATION,
+            STEP,
+        )
 
     @property
     def last_robots(self) -> int:
@@ -119,20 +190,29 @@ class SensorSuite:
 
         The arrays may be read-only views; copy them before changing them.
         """
-        caster = as_caster(rays)
         ir_noise, prox = self.ir.noise.next()
         amb_noise, amb = self.ambient.noise.next()
+        if self.n <= QUICK_CHECK_MAX and self.cull and not self._lights and self._quiet(poses):
+            self._last_robot, self.last_cast = _NO_ROBOTS, 0
+            return prox, amb
+        caster = as_caster(rays)
         poses = np.ascontiguousarray(poses)
         c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-        pi, pj, pt = kernels.neighbours(
-            poses[:, 0].copy(), poses[:, 1].copy(), self._reach, self._touch
-        )
+        if self.n > 1:
+            pi, pj, pt = kernels.neighbours(
+                poses[:, 0].copy(), poses[:, 1].copy(), self._reach, self._touch
+            )
+        else:
+            pi, pj, pt = _NO_PAIRS
         robot, ray, start, end, n_static, n_robot, check = kernels.plan_rays(
             poses,
             c,
             s,
             self._local,
             self._samples,
+            self._edges,
+            self._boxes,
+            EXACT_MARGIN_MM,
             self._grids,
             self._grid_geometry,
             self._table,
@@ -161,6 +241,22 @@ class SensorSuite:
             lights[lit] = light
             amb = self.ambient.readings(poses, lights, geometry, amb_noise)
         return prox, amb
+
+    def _quiet(self, poses: NDArray) -> bool:
+        """Whether no robot of a small fleet has anything within ray reach (the kernels'
+        per-robot test on Python floats: cheaper than calling them when nothing is near)."""
+        rows = poses.tolist()
+        inv, off, nx, ny = self._quick_geometry
+        grid, reach2 = self._reach_bytes, self._reach * self._reach
+        for i, (x, y, _) in enumerate(rows):
+            ix = min(max(int(x * inv + off), 0), nx - 1)
+            iy = min(max(int(y * inv + off), 0), ny - 1)
+            if grid[ix * ny + iy]:
+                return False
+            for x2, y2, _ in rows[i + 1 :]:
+                if (x2 - x) * (x2 - x) + (y2 - y) * (y2 - y) < reach2:
+                    return False
+        return True
 
     @staticmethod
     def _cast(caster, start, end, n_static, n_robot, light_start, light_end):

@@ -91,6 +91,56 @@ def _near_static(points, x, y, c, s, grid, inv, off, nx, ny) -> bool:
     return False
 
 
+@njit(cache=True, inline="always")
+def _segment_distance2(ax, ay, bx, by, cx, cy, dx, dy) -> float:
+    """Squared distance between segments a-b and c-d (0 if they cross)."""
+    ux, uy, vx, vy = bx - ax, by - ay, dx - cx, dy - cy
+    den = ux * vy - uy * vx
+    if den != 0.0:
+        wx, wy = cx - ax, cy - ay
+        t = (wx * vy - wy * vx) / den
+        r = (wx * uy - wy * ux) / den
+        if 0.0 <= t <= 1.0 and 0.0 <= r <= 1.0:
+            return 0.0
+    best = np.inf
+    for px, py, qx, qy, lx, ly in (
+        (ax, ay, cx, cy, vx, vy),
+        (bx, by, cx, cy, vx, vy),
+        (cx, cy, ax, ay, ux, uy),
+        (dx, dy, ax, ay, ux, uy),
+    ):
+        ll = lx * lx + ly * ly
+        t = 0.0 if ll == 0.0 else min(max(((px - qx) * lx + (py - qy) * ly) / ll, 0.0), 1.0)
+        ex, ey = px - qx - t * lx, py - qy - t * ly
+        best = min(best, ex * ex + ey * ey)
+    return best
+
+
+@njit(cache=True)
+def _segment_near_static(sx, sy, ex, ey, table, edges, boxes, margin) -> bool:
+    """Whether segment s-e comes within ``margin`` of a wall or an obstacle's boundary
+    (exact up to rounding, far below the margin)."""
+    if min(sx, ex) < margin or min(sy, ey) < margin:
+        return True
+    if max(sx, ex) > table[0] - margin or max(sy, ey) > table[1] - margin:
+        return True
+    lo_x, hi_x = min(sx, ex) - margin, max(sx, ex) + margin
+    lo_y, hi_y = min(sy, ey) - margin, max(sy, ey) + margin
+    m2 = margin * margin
+    for o in range(len(boxes)):
+        if boxes[o, 0] > hi_x or boxes[o, 2] < lo_x or boxes[o, 1] > hi_y or boxes[o, 3] < lo_y:
+            continue
+        for k in range(int(boxes[o, 4]), int(boxes[o, 5])):
+            if (
+                _segment_distance2(
+                    sx, sy, ex, ey, edges[k, 0], edges[k, 1], edges[k, 2], edges[k, 3]
+                )
+                < m2
+            ):
+                return True
+    return False
+
+
 @njit(cache=True)
 def plan_rays(
     poses: NDArray,
@@ -98,6 +148,9 @@ def plan_rays(
     s: NDArray,
     local: NDArray,
     samples: NDArray,
+    edges: NDArray,
+    boxes: NDArray,
+    margin: float,
     grids: NDArray,
     grid_geometry: NDArray,
     table: NDArray,
@@ -114,7 +167,11 @@ def plan_rays(
 
     ``poses`` ``(n, 3)``, ``c, s`` the cosines and sines of the headings; ``local``
     ``(rays, 6)``: each ray's start, end and unit direction in the robot frame;
-    ``samples`` ``(rays, SAMPLES, 2)``: points spread along each ray, robot frame; ``grids``
+    ``samples`` ``(rays, SAMPLES, 2)``: points spread along each ray, robot frame;
+    ``edges`` ``(E, 4)``: the obstacles' boundary segments, ``boxes`` ``(O, 6)``: each
+    obstacle's bounding box and its range of edges; ``margin``: the culling margin (a ray
+    passing the sample test is cast only if it comes this close to a wall or an edge);
+    ``grids``
     ``(4, cells)``: whether a robot centred in a cell may reach static geometry with its
     rays, may touch it, may touch an obstacle, and whether a sample point in the cell may
     lie within its share of the ray of static geometry (see ``culling``); ``grid_geometry``: ``inv,
@@ -174,7 +231,20 @@ def plan_rays(
                         break
             if not to_robot and not (
                 every
-                or (static and _near_static(samples[q], x, y, ci, si, grids[3], inv, off, nx, ny))
+                or (
+                    static
+                    and _near_static(samples[q], x, y, ci, si, grids[3], inv, off, nx, ny)
+                    and _segment_near_static(
+                        sx,
+                        sy,
+                        x + (ci * local[q, 2] - si * local[q, 3]),
+                        y + (si * local[q, 2] + ci * local[q, 3]),
+                        table,
+                        edges,
+                        boxes,
+                        margin,
+                    )
+                )
             ):
                 continue
             k_kind = KIND_ROBOT if to_robot else KIND_STATIC
