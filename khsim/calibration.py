@@ -1,8 +1,8 @@
 """The IR proximity response, fitted to real Khepera II measurements.
 
-Data: ``khsim/data/khepera2_ir_calibration.jsonl`` (a verbatim copy of
-``shared/data/khepera2_ir_calibration.jsonl``): for each of 3 days and each of the 8
-sensors, the reading with a flat white wall 0, 10, ..., 90 mm straight in front of it.
+Data: ``khsim/data/khepera2_ir_calibration.jsonl`` (real Khepera II measurements, see
+``docs/world.md``): for each of 3 days and each of the 8 sensors, the reading with a flat
+white wall 0, 10, ..., 90 mm straight in front of it.
 
 Model of one ray that hits something ``x`` mm from the sensor (``R`` = ray reach)::
 

@@ -63,8 +63,8 @@ class PlainSim:
         self.prox = self.amb = np.zeros((n, IR_COUNT), dtype=np.int64)
         self.callbacks = []
         self._ray_frame()
-        zone = [Polygon(o.polygon).buffer(HULL_MARGIN_MM, quad_segs=8) for o in scenario.obstacles]
-        self.zone = shapely.union_all(zone) if zone else None
+        polygons = [Polygon(o.polygon) for o in scenario.obstacles]
+        self.zone = shapely.union_all(polygons) if polygons else None
 
     def _ray_frame(self) -> None:
         polar = np.radians(IR_POLAR_DEG)
@@ -178,8 +178,8 @@ class PlainSim:
         w, h = self.scenario.width, self.scenario.height
         x, y = start[:, 0], start[:, 1]
         inside = (x < 0) | (y < 0) | (x > w) | (y > h)
-        if self.zone is not None:
-            inside |= shapely.contains_xy(self.zone, x, y)
+        if self.zone is not None:  # in an obstacle or within its collision margin of it
+            inside |= shapely.dwithin(self.zone, shapely.points(x, y), HULL_MARGIN_MM)
         owner = np.repeat(np.arange(self.n), len(self.sensor))
         for j in range(self.n):
             d2 = (x - self.poses[j, 0]) ** 2 + (y - self.poses[j, 1]) ** 2

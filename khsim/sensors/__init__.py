@@ -38,6 +38,7 @@ RayTest = Callable[[NDArray, NDArray], NDArray]
 # obstacle's boundary (exactly; Bullet's hull surface lies 0.1 mm out, a miss this close
 # or closer is cast as it would be).
 EXACT_MARGIN_MM = 2.0
+EXACT_EDGES_MAX = 256  # obstacles with more vertices skip the exact edge test
 QUICK_CHECK_MAX = 4  # fleets up to this size test "nothing near" on Python floats first
 _NO_PAIRS = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.bool_))
 _NO_ROBOTS = np.zeros(0, np.int64)
@@ -60,8 +61,10 @@ def obstacle_edges(scenario: Scenario) -> tuple[NDArray, NDArray]:
     for o in scenario.obstacles:
         ring = np.asarray(o.polygon, dtype=float).reshape(-1, 2)
         first = len(edges)
-        edges += [(*ring[i], *ring[(i + 1) % len(ring)]) for i in range(len(ring))]
+        if len(ring) <= EXACT_EDGES_MAX:
+            edges += [(*ring[i], *ring[(i + 1) % len(ring)]) for i in range(len(ring))]
         lo, hi = ring.min(axis=0), ring.max(axis=0)
+        # An obstacle listed with no edges counts as near wherever its box is near.
         boxes.append((lo[0], lo[1], hi[0], hi[1], first, len(edges)))
     return np.array(edges, dtype=float).reshape(-1, 4), np.array(boxes, dtype=float).reshape(-1, 6)
 

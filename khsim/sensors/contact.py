@@ -22,7 +22,8 @@ HULL_MARGIN_MM = 0.1
 
 
 class StartInside:
-    """The obstacles, grown by their collision margin, for ``in_obstacle``. (Starts beyond
+    """The obstacles, for ``in_obstacle`` (a start within ``HULL_MARGIN_MM`` of one, or in
+    it, is inside its Bullet body). (Starts beyond
     a wall or within a body radius of another robot's centre are found in
     ``kernels.plan_rays``: ``x < 0 or y < 0 or x > W or y > H``, ``dx * dx + dy * dy < R * R``.)
     """
@@ -32,17 +33,15 @@ class StartInside:
         self._zone = None
         if scenario.obstacles:
             import shapely
-            from shapely.geometry import Polygon
 
-            grow = HULL_MARGIN_MM
-            polys = [Polygon(o.polygon).buffer(grow, quad_segs=8) for o in scenario.obstacles]
-            self._zone = shapely.union_all(polys)
+            polygons = [shapely.polygons(np.asarray(o.polygon, float)) for o in scenario.obstacles]
+            self._zone = shapely.union_all(polygons)
             shapely.prepare(self._zone)
 
     def in_obstacle(self, start: NDArray) -> NDArray[np.bool_]:
-        """Starts ``(m, 2)`` inside an obstacle (grown by its collision margin)."""
+        """Starts ``(m, 2)`` inside an obstacle or within its collision margin of it."""
         if self._zone is None:
             return np.zeros(len(start), dtype=bool)
         import shapely
 
-        return shapely.contains_xy(self._zone, start[:, 0], start[:, 1])
+        return shapely.dwithin(self._zone, shapely.points(start[:, 0], start[:, 1]), HULL_MARGIN_MM)

@@ -48,7 +48,8 @@ class StaticField:
     ``[ix C - PAD, (ix + 1) C - PAD) x ...`` for a cell size ``C`` of ``CELL_MM`` (larger on
     tables so big that the grid would pass ``MAX_CELLS``).
 
-    Obstacles: cells whose centre lies within half a cell diagonal of a polygon are marked,
+    Obstacles: cells whose centre lies within half a cell diagonal of a polygon (exact
+    distance) are marked,
     and a Euclidean distance transform gives every cell centre's distance to the nearest
     marked centre; a point within ``r`` of an obstacle lies in a cell whose centre is within
     ``r`` + one diagonal of a marked centre, so ``distance <= r + diagonal`` is conservative.
@@ -95,19 +96,20 @@ class StaticField:
         if self._obstacle_distance is None:
             import shapely
             from scipy.ndimage import distance_transform_edt
-            from shapely.geometry import Polygon
 
             xs, ys = self._centres()
+            half = 0.5 * self.diagonal
             marked = np.zeros((self.nx, self.ny), dtype=bool)
             for polygon in self.obstacles:
-                zone = Polygon(polygon).buffer(0.5 * self.diagonal, quad_segs=8)
-                x0, y0, x1, y1 = zone.bounds
-                i = np.flatnonzero((xs >= x0) & (xs <= x1))
-                j = np.flatnonzero((ys >= y0) & (ys <= y1))
-                if len(i) and len(j):
+                poly = shapely.polygons(np.asarray(polygon, dtype=float))
+                shapely.prepare(poly)
+                x0, y0, x1, y1 = shapely.bounds(poly)
+                i = np.flatnonzero((xs >= x0 - half) & (xs <= x1 + half))
+                j = np.flatnonzero((ys >= y0 - half) & (ys <= y1 + half))
+                if len(i) and len(j):  # exact distances: buffering big polygons is slow
                     gx, gy = np.meshgrid(xs[i], ys[j], indexing="ij")
-                    inside = shapely.contains_xy(zone, gx.ravel(), gy.ravel())
-                    marked[np.ix_(i, j)] |= inside.reshape(len(i), len(j))
+                    near = shapely.dwithin(poly, shapely.points(gx.ravel(), gy.ravel()), half)
+                    marked[np.ix_(i, j)] |= near.reshape(len(i), len(j))
             self._obstacle_distance = distance_transform_edt(~marked) * self.cell
         return self._obstacle_distance
 

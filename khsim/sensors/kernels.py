@@ -130,6 +130,8 @@ def _segment_near_static(sx, sy, ex, ey, table, edges, boxes, margin) -> bool:
     for o in range(len(boxes)):
         if boxes[o, 0] > hi_x or boxes[o, 2] < lo_x or boxes[o, 1] > hi_y or boxes[o, 3] < lo_y:
             continue
+        if boxes[o, 4] == boxes[o, 5]:  # too many edges to test: near, conservatively
+            return True
         for k in range(int(boxes[o, 4]), int(boxes[o, 5])):
             if (
                 _segment_distance2(
