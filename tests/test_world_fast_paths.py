@@ -92,3 +92,26 @@ def test_robots_placed_off_the_table_match_the_plain_model(robots):
     finally:
         fast.close()
         plain.close()
+
+
+def test_obstacles_with_many_vertices_match_the_plain_model():
+    """Above 256 vertices an obstacle skips the exact edge tests (shapely decides a start
+    that may lie inside it); below, the kernels' edge tests decide."""
+    from khsim.scenario import Obstacle, RobotSpec, Scenario
+
+    def ring(n: int, r: float, cx: float, cy: float) -> tuple:
+        a = np.arange(n) * 2 * np.pi / n
+        return tuple(zip((cx + r * np.cos(a)).tolist(), (cy + r * np.sin(a)).tolist(), strict=True))
+
+    starts = [(300.0, 120.0, 1.57), (700.0, 130.0, 1.6), (150.0, 450.0, 0.0), (900.0, 450.0, 3.1)]
+    sc = Scenario(
+        "rings",
+        1100.0,
+        800.0,
+        obstacles=(
+            Obstacle(ring(300, 150.0, 300.0, 450.0)),
+            Obstacle(ring(40, 120.0, 750.0, 450.0)),
+        ),
+        robots=tuple(RobotSpec(s) for s in starts),
+    )
+    assert compare(sc, 5, 2.4) > 0

@@ -29,7 +29,7 @@ from khsim.calibration import RAY_START_MM, SATURATION, STEP
 from khsim.scenario import Scenario
 from khsim.sensors import kernels
 from khsim.sensors.ambient import AmbientSensors
-from khsim.sensors.contact import StartInside
+from khsim.sensors.contact import HULL_MARGIN_MM, StartInside
 from khsim.sensors.culling import PAD_MM, CullingGrids, StaticField, sample_fractions
 from khsim.sensors.ir import FAN, RAY_LENGTH_MM, IRSensors
 
@@ -149,6 +149,7 @@ class SensorSuite:
             self._edges,
             self._boxes,
             EXACT_MARGIN_MM,
+            HULL_MARGIN_MM,
             self._grids,
             self._grid_geometry,
             self._table,
@@ -216,6 +217,7 @@ class SensorSuite:
             self._edges,
             self._boxes,
             EXACT_MARGIN_MM,
+            HULL_MARGIN_MM,
             self._grids,
             self._grid_geometry,
             self._table,

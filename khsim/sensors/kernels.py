@@ -118,8 +118,8 @@ def _segment_distance2(ax, ay, bx, by, cx, cy, dx, dy) -> float:
 
 @njit(cache=True)
 def _segment_near_static(sx, sy, ex, ey, table, edges, boxes, margin) -> bool:
-    """Whether segment s-e comes within ``margin`` of a wall or an obstacle's boundary
-    (exact up to rounding, far below the margin)."""
+    """Whether segment s-e comes within ``margin`` of a wall or an obstacle's boundary, or
+    lies in an obstacle (exact up to rounding, far below the margin)."""
     if min(sx, ex) < margin or min(sy, ey) < margin:
         return True
     if max(sx, ex) > table[0] - margin or max(sy, ey) > table[1] - margin:
@@ -132,15 +132,54 @@ def _segment_near_static(sx, sy, ex, ey, table, edges, boxes, margin) -> bool:
             continue
         if boxes[o, 4] == boxes[o, 5]:  # too many edges to test: near, conservatively
             return True
+        crossings = 0
         for k in range(int(boxes[o, 4]), int(boxes[o, 5])):
-            if (
-                _segment_distance2(
-                    sx, sy, ex, ey, edges[k, 0], edges[k, 1], edges[k, 2], edges[k, 3]
-                )
-                < m2
-            ):
+            ax, ay, bx, by = edges[k, 0], edges[k, 1], edges[k, 2], edges[k, 3]
+            if _segment_distance2(sx, sy, ex, ey, ax, ay, bx, by) < m2:
                 return True
+            if (ay > sy) != (by > sy) and sx < ax + (sy - ay) * (bx - ax) / (by - ay):
+                crossings += 1
+        if crossings % 2 == 1:  # the whole segment lies inside this obstacle
+            return True
     return False
+
+
+@njit(cache=True)
+def _start_in_obstacle(px, py, edges, boxes, hull_margin) -> int:
+    """0: the point is farther than ``hull_margin`` from every obstacle; 1: in one or
+    closer; 2: undecided here (within 1e-6 mm of the margin, or an obstacle listed without
+    edges), to be asked of shapely, whose answer the plain model uses."""
+    near = hull_margin + 1e-6
+    undecided = False
+    for o in range(len(boxes)):
+        if (
+            px < boxes[o, 0] - near
+            or px > boxes[o, 2] + near
+            or py < boxes[o, 1] - near
+            or py > boxes[o, 3] + near
+        ):
+            continue
+        lo, hi = int(boxes[o, 4]), int(boxes[o, 5])
+        if lo == hi:
+            undecided = True
+            continue
+        crossings = 0
+        best = np.inf
+        for k in range(lo, hi):
+            ax, ay, bx, by = edges[k, 0], edges[k, 1], edges[k, 2], edges[k, 3]
+            if (ay > py) != (by > py) and px < ax + (py - ay) * (bx - ax) / (by - ay):
+                crossings += 1
+            ux, uy = bx - ax, by - ay
+            ll = ux * ux + uy * uy
+            t = 0.0 if ll == 0.0 else min(max(((px - ax) * ux + (py - ay) * uy) / ll, 0.0), 1.0)
+            dx, dy = px - ax - t * ux, py - ay - t * uy
+            best = min(best, dx * dx + dy * dy)
+        d = np.sqrt(best)
+        if crossings % 2 == 1 or d < hull_margin - 1e-6:
+            return 1
+        if d <= near:
+            undecided = True
+    return 2 if undecided else 0
 
 
 @njit(cache=True)
@@ -153,6 +192,7 @@ def plan_rays(
     edges: NDArray,
     boxes: NDArray,
     margin: float,
+    hull_margin: float,
     grids: NDArray,
     grid_geometry: NDArray,
     table: NDArray,
@@ -173,6 +213,7 @@ def plan_rays(
     ``edges`` ``(E, 4)``: the obstacles' boundary segments, ``boxes`` ``(O, 6)``: each
     obstacle's bounding box and its range of edges; ``margin``: the culling margin (a ray
     passing the sample test is cast only if it comes this close to a wall or an edge);
+    ``hull_margin``: a start this close to an obstacle, or in it, is inside its body;
     ``grids``
     ``(4, cells)``: whether a robot centred in a cell may reach static geometry with its
     rays, may touch it, may touch an obstacle, and whether a sample point in the cell may
@@ -181,9 +222,10 @@ def plan_rays(
     pairs (sorted by ``pi``) and which may touch; ``every``: cast every ray of every robot.
 
     Returns, grouped (rays cast against the static bodies, then against every body, then
-    rays that start inside a wall or a robot): robot and ray index, starts and ends
-    ``(k, 3)`` (mm, the model's arithmetic), the two group sizes, and the indices of the
-    rays whose start needs the obstacle test (their robot may touch an obstacle).
+    rays that start inside a wall, an obstacle or a robot): robot and ray index, starts and
+    ends ``(k, 3)`` (mm, the model's arithmetic), the two group sizes, and the indices of
+    the rays whose start still needs shapely's obstacle test (within 1e-6 mm of the margin,
+    or at an obstacle too big for the edge test).
     """
     n, nr = len(poses), len(local)
     inv, off = grid_geometry[0], grid_geometry[1]
@@ -260,11 +302,17 @@ def plan_rays(
                             k_kind = KIND_CONTACT
                             break
             ex, ey = local[q, 2], local[q, 3]
+            ask = False
+            if obstacle and k_kind != KIND_CONTACT:
+                inside = _start_in_obstacle(sx, sy, edges, boxes, hull_margin)
+                if inside == 1:
+                    k_kind = KIND_CONTACT
+                ask = inside == 2
             robot[count], ray[count], kind[count] = i, q, k_kind
             pts[count, 0], pts[count, 1] = sx, sy
             pts[count, 2] = x + (ci * ex - si * ey)
             pts[count, 3] = y + (si * ex + ci * ey)
-            check[count] = obstacle and k_kind != KIND_CONTACT
+            check[count] = ask
             count += 1
     out_robot = np.empty(count, np.int64)
     out_ray = np.empty(count, np.int64)
