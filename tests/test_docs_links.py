@@ -22,9 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # Pages that other branches write. Links to them are accepted while they are missing;
 # the lead removes each entry once its branch is merged (then this set is empty).
-PENDING_PAGES = {
-    "docs/world.md",  # simulated world, IR model
-}
+PENDING_PAGES: set = set()  # (empty: every page is in)
 
 # Built from pieces so that this file does not match itself.
 FORBIDDEN = ("../" + "shared", "shared" + "/docs", "shared" + "/data", "/work/" + "shared")

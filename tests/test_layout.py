@@ -23,10 +23,7 @@ PACKAGES = ("khsim", "firmware_emu", "planner")
 
 # Cycles that other branches are removing right now; the lead deletes each entry when the
 # fix is merged (a listed cycle that no longer exists fails test_allowed_cycles_still_exist).
-ALLOWED_CYCLES = {
-    # the IR model reads its calibration, the calibration fits the IR model (branch "world")
-    frozenset({"khsim.calibration", "khsim.sensors.ir"}),
-}
+ALLOWED_CYCLES: set = set()  # (empty: every known cycle is gone)
 
 CLI = ("khsim.cli", "khsim.__main__", "khsim.commands", "khsim.benchmarks")  # the top layer
 BASE = (

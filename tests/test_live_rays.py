@@ -13,14 +13,14 @@ from recording_helpers import validate, wander_run
 from khsim.body import BODY_RADIUS_MM, IR_DIRECTION_DEG, IR_POLAR_DEG
 from khsim.recording import foxglove
 from khsim.recording.reader import read_messages
-from khsim.sensors.ir import REACH_MM, IRSensors, calibration
+from khsim.sensors.ir import REACH_MM, calibration, quantise
 
 
 def test_lengths_invert_the_calibrated_wall_response() -> None:
     cal = calibration()
     table = foxglove.ir_ray_table_mm()
     distances = np.array([5.0, 10.0, 20.0, 30.0, 45.0, 60.0])
-    readings = IRSensors.quantise(cal.wall_reading(distances)).T  # (d, 8), noise-free
+    readings = quantise(cal.wall_reading(distances)).T  # (d, 8), noise-free
     lengths = foxglove.ir_ray_lengths_mm(readings)
     for k in range(8):
         for j, d in enumerate(distances):

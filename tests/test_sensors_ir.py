@@ -167,7 +167,7 @@ def test_an_isolated_robot_does_not_see_itself():
 
 def test_readings_are_quantised_to_steps_of_4_and_saturate_at_1020():
     with Simulation(one_robot(), seed=4) as sim:
-        face_east_wall(sim, 2, 0.5)
+        face_east_wall(sim, 3, 0.5)  # sensor 3 saturated at contact on every day of the data
         seen = []
         for _ in range(20):
             sim.step(0.02)
@@ -237,12 +237,12 @@ def test_skipping_rays_of_robots_with_nothing_near_changes_no_reading():
         for _ in range(20):
             sim.step(0.1)
             poses = sim.poses()
-            near = culled._nearby.near(poses)
-            skipped += int((~near).sum())
             a = culled.sense(poses, sim.world.ray_fractions)
+            near = culled.last_robots
+            skipped += len(poses) - near
             b = full.sense(poses, sim.world.ray_fractions)
             assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
-            rays_skipped += int(near.sum()) * culled.ir.rays_per_robot - culled.last_cast
+            rays_skipped += near * culled.ir.rays_per_robot - culled.last_cast
         assert skipped > 0  # the culling did skip robots
         assert rays_skipped > 0  # and single rays of the robots it kept
 

@@ -1,19 +1,27 @@
 """Which IR rays can hit anything at all this sensing tick (so only those are cast).
 
-Two conservative tests, both giving bit-identical readings (a skipped ray would report
-"no hit" anyway):
+Every test is conservative, so the readings are bit-identical to casting every ray (a
+skipped ray would report "no hit" anyway; tested against the plain model in
+``tests/test_world_fast_paths.py``). ``kernels.plan_rays`` runs them:
 
-* per robot (:class:`NearbyFilter`): every IR ray lies within ``reach`` of its robot's
-  centre (rim + ray length). A robot whose centre is farther than ``reach`` from every
-  wall and obstacle, and farther than ``reach + body radius`` from every other robot,
-  cannot hit anything;
-* per ray (:class:`RayFilter`), for the robots left: every point of a ray lies within
-  half its length of its midpoint, so a ray whose midpoint is farther than that from every
-  wall and obstacle, and farther than that plus a body radius from every other robot,
-  misses. On a 6-robot clutter map this leaves 38 % of the rays instead of 85 %.
+* per robot: every IR ray lies within ``ROBOT_REACH_MM`` of its robot's centre. A robot
+  whose centre is farther than that (+ margin) from every wall and obstacle
+  (``reach_grid``), and farther than that plus a body radius from every other robot
+  (``robot_reach``, pairs from a bucket grid), casts nothing. Robots that may touch a wall
+  or an obstacle (``touch_grid``, ``obstacle_touch_grid``) or another robot
+  (``robot_touch``) get their rays' starts tested (``contact``);
+* per ray: a ray is cast if one of ``SAMPLES`` points spread along it lies within
+  ``L / (2 SAMPLES)`` (+ margin) of a wall or an obstacle (``ray_grid``: each point covers
+  that much of the ray either side), or if it passes within a body radius (+ margin) of a
+  nearby robot's centre (the exact distance from the segment; Bullet's capsule hits lie
+  within 0.06 mm of the body radius, measured). Only the latter are cast against every
+  body; the others against the static bodies only.
 
-A margin is added to each distance, and static geometry is rasterised once into boolean
-grids of the cells lying wholly within reach of an obstacle.
+Static geometry (the outside of the table and the obstacles) is rasterised once per reach
+into boolean grids of ``CELL_MM`` cells that may hold a point within that reach (see
+:class:`StaticField`). The grids extend ``PAD_MM`` beyond the table (all of it near the
+walls), so every ray point of a robot on the table lies on them; lookups off the grids
+clamp to the border cells, which are near the walls too.
 """
 
 from __future__ import annotations
@@ -22,129 +30,108 @@ import numpy as np
 from numpy.typing import NDArray
 
 from khsim.body import BODY_RADIUS_MM
+from khsim.calibration import RAY_START_MM, REACH_MM
 from khsim.scenario import Scenario
 
-CELL_MM = 10.0
+CELL_MM = 5.0
+MAX_CELLS = 4_000_000  # grid cells; larger tables get larger cells
 MARGIN_MM = 2.0
-BRUTE_FORCE_MAX = 256  # robots; above this, neighbours come from a k-d tree
-BRUTE_FORCE_PAIRS = 4096  # (ray, robot) pairs; above this, the per-ray test uses a k-d tree
-BUFFER_MAX_VERTICES = 64  # obstacles with more vertices: exact distances, not a buffer
+SAMPLES = 8  # points per ray for the static test
+ROBOT_REACH_MM = BODY_RADIUS_MM + REACH_MM  # every ray point lies this close to its robot
+TOUCH_MM = BODY_RADIUS_MM + RAY_START_MM + 0.1  # ray starts (+ hull margin) lie this close
+PAD_MM = 200.0  # the grids reach this far beyond the table
 
 
-class NearbyFilter:
-    """``near(poses) -> (n,) bool``: robots with something within ray reach."""
+class StaticField:
+    """Rasterised static geometry: which points may lie within a reach of a wall (the
+    outside of the table) or an obstacle. Grids are flat, cell ``ix * ny + iy`` covering
+    ``[ix C - PAD, (ix + 1) C - PAD) x ...`` for a cell size ``C`` of ``CELL_MM`` (larger on
+    tables so big that the grid would pass ``MAX_CELLS``).
 
-    def __init__(self, scenario: Scenario, reach_mm: float) -> None:
-        self.reach = reach_mm + MARGIN_MM
-        self.robot_reach = self.reach + BODY_RADIUS_MM
+    Obstacles: cells whose centre lies within half a cell diagonal of a polygon (exact
+    distance) are marked,
+    and a Euclidean distance transform gives every cell centre's distance to the nearest
+    marked centre; a point within ``r`` of an obstacle lies in a cell whose centre is within
+    ``r`` + one diagonal of a marked centre, so ``distance <= r + diagonal`` is conservative.
+    """
+
+    def __init__(self, scenario: Scenario) -> None:
         self.width, self.height = scenario.width, scenario.height
-        self._grid = self._rasterise(scenario)
+        self.obstacles = tuple(o.polygon for o in scenario.obstacles)
+        area = (self.width + 2 * PAD_MM) * (self.height + 2 * PAD_MM)
+        self.cell = max(CELL_MM, float(np.sqrt(area / MAX_CELLS)))
+        self.inv = 1.0 / self.cell
+        self.nx = int(np.ceil((self.width + 2 * PAD_MM) * self.inv))
+        self.ny = int(np.ceil((self.height + 2 * PAD_MM) * self.inv))
+        self.diagonal = self.cell * float(np.sqrt(2.0))
+        self._grids: dict[tuple[float, bool], NDArray[np.bool_]] = {}
+        self._obstacle_distance: NDArray | None = None
 
-    def _rasterise(self, scenario: Scenario) -> NDArray[np.bool_] | None:
-        return obstacle_grid(scenario, self.reach)
+    def grid(self, reach: float, walls: bool = True) -> NDArray[np.bool_]:
+        """Flat grid of the cells that may hold a point within ``reach`` of an obstacle (or,
+        with ``walls``, of the outside of the table)."""
+        key = (float(reach), walls)
+        if key not in self._grids:
+            near = np.zeros((self.nx, self.ny), dtype=bool)
+            if walls:
+                near |= self._wall_distance() < reach + 0.5 * self.diagonal
+            if self.obstacles:
+                near |= self._obstacle_dist() <= reach + self.diagonal
+            self._grids[key] = near.ravel()
+        return self._grids[key]
 
-    def near(self, poses: NDArray) -> NDArray[np.bool_]:
-        near = near_static(poses[:, :2], self.reach, self.width, self.height, self._grid)
-        if len(poses) > 1:
-            near |= self._near_robots(poses[:, :2])
-        return near
+    def _centres(self) -> tuple[NDArray, NDArray]:
+        xs = (np.arange(self.nx) + 0.5) * self.cell - PAD_MM
+        ys = (np.arange(self.ny) + 0.5) * self.cell - PAD_MM
+        return xs, ys
 
-    def _near_robots(self, xy: NDArray) -> NDArray[np.bool_]:
-        n = len(xy)
-        out = np.zeros(n, dtype=bool)
-        if n <= BRUTE_FORCE_MAX:
-            d2 = ((xy[:, None, :] - xy[None, :, :]) ** 2).sum(-1)
-            np.fill_diagonal(d2, np.inf)
-            return (d2 < self.robot_reach**2).any(axis=1)
-        from scipy.spatial import cKDTree
+    def _wall_distance(self) -> NDArray:
+        """Each cell centre's distance into the table (negative off it)."""
+        xs, ys = self._centres()
+        dx = np.minimum(xs, self.width - xs)[:, None]
+        dy = np.minimum(ys, self.height - ys)[None, :]
+        return np.minimum(dx, dy)
 
-        pairs = cKDTree(xy).query_pairs(self.robot_reach, output_type="ndarray")
-        out[pairs.ravel()] = True
-        return out
+    def _obstacle_dist(self) -> NDArray:
+        if self._obstacle_distance is None:
+            import shapely
+            from scipy.ndimage import distance_transform_edt
 
-
-class RayFilter:
-    """``needed(mid, owner, robots) -> (m,) bool``: rays that may hit something, from
-    their midpoints ``(m, 2)``, the index of the robot casting each, and every robot's
-    centre ``(n, 2)``. ``half_mm`` is half a ray's length."""
-
-    def __init__(self, scenario: Scenario, half_mm: float) -> None:
-        self.reach = half_mm + MARGIN_MM
-        self.robot_reach = self.reach + BODY_RADIUS_MM
-        self.width, self.height = scenario.width, scenario.height
-        self._grid = obstacle_grid(scenario, self.reach)
-
-    def needed(self, mid: NDArray, owner: NDArray, robots: NDArray) -> NDArray[np.bool_]:
-        need = near_static(mid, self.reach, self.width, self.height, self._grid)
-        if len(robots) > 1:
-            need |= self._near_other_robot(mid, owner, robots)
-        return need
-
-    def _near_other_robot(self, mid: NDArray, owner: NDArray, robots: NDArray) -> NDArray:
-        if len(mid) * len(robots) <= BRUTE_FORCE_PAIRS:
-            d2 = ((mid[:, None, :] - robots[None, :, :]) ** 2).sum(-1)
-            d2[np.arange(len(mid)), owner] = np.inf
-            return d2.min(axis=1) < self.robot_reach**2
-        from scipy.spatial import cKDTree
-
-        # The two nearest centres: one of them may be the ray's own robot.
-        dist, idx = cKDTree(robots).query(mid, k=2, distance_upper_bound=self.robot_reach)
-        first = np.where(idx[:, 0] == owner, dist[:, 1], dist[:, 0])
-        return first < self.robot_reach
-
-
-def obstacle_grid(scenario: Scenario, reach: float) -> NDArray[np.bool_] | None:
-    """Cells whose whole square lies within ``reach`` of an obstacle (conservative):
-    ``grid[ix, iy]`` for the cell ``[ix, ix + 1) × [iy, iy + 1)`` in ``CELL_MM`` units."""
-    if not scenario.obstacles:
-        return None
-    import shapely
-    from shapely.geometry import Polygon
-
-    grow = reach + CELL_MM * np.sqrt(0.5)  # cell centre -> any point in the cell
-    nx = int(np.ceil(scenario.width / CELL_MM)) + 1
-    ny = int(np.ceil(scenario.height / CELL_MM)) + 1
-    xs = (np.arange(nx) + 0.5) * CELL_MM
-    ys = (np.arange(ny) + 0.5) * CELL_MM
-    gx, gy = np.meshgrid(xs, ys, indexing="ij")
-    grid = np.zeros((nx, ny), dtype=bool)
-    small = [o.polygon for o in scenario.obstacles if len(o.polygon) <= BUFFER_MAX_VERTICES]
-    if small:
-        zone = shapely.union_all([Polygon(p).buffer(grow, quad_segs=8) for p in small])
-        shapely.prepare(zone)
-        grid |= shapely.contains_xy(zone, gx.ravel(), gy.ravel()).reshape(nx, ny)
-    for o in scenario.obstacles:
-        if len(o.polygon) > BUFFER_MAX_VERTICES:
-            grid |= _within(o.polygon, grow, gx, gy)
-    return grid
+            xs, ys = self._centres()
+            half = 0.5 * self.diagonal
+            marked = np.zeros((self.nx, self.ny), dtype=bool)
+            for polygon in self.obstacles:
+                poly = shapely.polygons(np.asarray(polygon, dtype=float))
+                shapely.prepare(poly)
+                x0, y0, x1, y1 = shapely.bounds(poly)
+                i = np.flatnonzero((xs >= x0 - half) & (xs <= x1 + half))
+                j = np.flatnonzero((ys >= y0 - half) & (ys <= y1 + half))
+                if len(i) and len(j):  # exact distances: buffering big polygons is slow
+                    gx, gy = np.meshgrid(xs[i], ys[j], indexing="ij")
+                    near = shapely.dwithin(poly, shapely.points(gx.ravel(), gy.ravel()), half)
+                    marked[np.ix_(i, j)] |= near.reshape(len(i), len(j))
+            self._obstacle_distance = distance_transform_edt(~marked) * self.cell
+        return self._obstacle_distance
 
 
-def _within(polygon, grow: float, gx: NDArray, gy: NDArray) -> NDArray[np.bool_]:
-    """Grid points within ``grow`` of a polygon of many vertices, by exact distances in
-    its bounding box (buffering thousands of concave vertices takes seconds)."""
-    import shapely
+class CullingGrids:
+    """The grids and distances the culling uses, for one scenario."""
 
-    poly = shapely.polygons(polygon)
-    shapely.prepare(poly)
-    x0, y0, x1, y1 = shapely.bounds(poly)
-    box = (gx >= x0 - grow) & (gx <= x1 + grow) & (gy >= y0 - grow) & (gy <= y1 + grow)
-    out = np.zeros(gx.shape, dtype=bool)
-    out[box] = shapely.dwithin(poly, shapely.points(gx[box], gy[box]), grow)
-    return out
+    def __init__(self, field: StaticField, ray_length: float) -> None:
+        self.field = field
+        self.reach_grid = field.grid(ROBOT_REACH_MM + MARGIN_MM)
+        self.touch_grid = field.grid(TOUCH_MM + MARGIN_MM)
+        self.obstacle_touch_grid = field.grid(TOUCH_MM + MARGIN_MM, walls=False)
+        self.ray_grid = field.grid(0.5 * ray_length / SAMPLES + MARGIN_MM)
+        self.robot_reach = ROBOT_REACH_MM + BODY_RADIUS_MM + MARGIN_MM
+        self.robot_touch = TOUCH_MM + BODY_RADIUS_MM + MARGIN_MM
+        self.hit_radius = BODY_RADIUS_MM + MARGIN_MM
+
+    def stacked(self) -> NDArray[np.bool_]:
+        """``(4, cells)``: reach, touch, obstacle touch, ray grids (``kernels.plan_rays``)."""
+        return np.stack((self.reach_grid, self.touch_grid, self.obstacle_touch_grid, self.ray_grid))
 
 
-def near_static(
-    xy: NDArray, reach: float, width: float, height: float, grid: NDArray[np.bool_] | None
-) -> NDArray[np.bool_]:
-    """Points ``(m, 2)`` within ``reach`` of a wall or (by ``grid``) of an obstacle.
-    A point off the grid (a ray end beyond the table) counts as near."""
-    x, y = xy[:, 0], xy[:, 1]
-    near = (x < reach) | (y < reach) | (x > width - reach) | (y > height - reach)
-    if grid is not None:
-        nx, ny = grid.shape
-        ix = np.floor(x * (1.0 / CELL_MM)).astype(np.intp)
-        iy = np.floor(y * (1.0 / CELL_MM)).astype(np.intp)
-        inside = (ix >= 0) & (iy >= 0) & (ix < nx) & (iy < ny)
-        near |= ~inside
-        near[inside] |= grid[ix[inside], iy[inside]]
-    return near
+def sample_fractions() -> NDArray[np.float64]:
+    """Where along a ray its static-test points lie (fractions of its length)."""
+    return (np.arange(SAMPLES) + 0.5) / SAMPLES
