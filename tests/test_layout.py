@@ -9,6 +9,13 @@ module of the project, else ``P`` itself (a package's ``__init__``). Imports ins
 ``if TYPE_CHECKING:`` blocks are not counted: they never run. Importing ``a.b.c`` also runs
 ``a/__init__.py`` and ``a/b/__init__.py``; those implicit parent imports are not counted
 either (a package that imported its own submodules would otherwise always be a cycle).
+Modules loaded by name with ``importlib`` are not seen: the commands and benchmarks (CLI
+discovery), the live sinks' option modules (``SINK_PROVIDERS`` in
+``khsim/commands/_record_options.py``, the CLI, which may import anything) and each
+transport by its URL scheme (``firmware_emu/transports/__init__.py``, inside its package).
+
+One test per numbered rule of docs/layout.md. The rows of its layer table for the live
+sinks (``khsim.live``, ``khsim.view``), the sweep and the run backends are not checked here.
 """
 
 from __future__ import annotations
