@@ -34,6 +34,7 @@ from typing import Any
 
 import foxglove
 
+from firmware_emu.server import MAX_STEP_TICKS
 from khsim.errors import KhsimError
 
 PREFIX = "/khsim/"
@@ -64,7 +65,10 @@ _STATE = _schema(
 _REQUESTS: dict[str, tuple[JSON, list[str]]] = {
     "pause": ({}, []),
     "resume": ({}, []),
-    "step": ({"ticks": {"type": "integer", "minimum": 1, "maximum": 1000, "default": 1}}, []),
+    "step": (
+        {"ticks": {"type": "integer", "minimum": 1, "maximum": MAX_STEP_TICKS, "default": 1}},
+        [],
+    ),
     "speedup": ({"speedup": {"type": "number", "exclusiveMinimum": 0}}, ["speedup"]),
     "teleport": (
         {

@@ -12,8 +12,9 @@
   adds.
 
 A planned run (``run --planner``, ``drive``) is steered between planner steps by a
-:class:`Steering`, the executive's ``on_step`` hook: pause holds the executive after the
-step it is in (the robots stand, no exchange moves the virtual clock), ``.`` lets one
+:class:`Steering` (:mod:`khsim.steering`), which wraps the step planner: pause holds the
+executive after the step it is in (the robots stand, no exchange moves the virtual clock),
+``.`` lets one
 planner step through, and right-click goals go to the planner (``set_goal``) before
 the next step. Elsewhere a goal set in the page is recorded as an event and drawn, and
 no planner takes it.
@@ -34,15 +35,18 @@ from typing import Any
 
 import numpy as np
 
+from firmware_emu.clock import MAX_SPEEDUP
+from firmware_emu.server import MAX_STEP_TICKS
 from khsim import events
+from khsim.body import MAX_SPEED_UNITS
 from khsim.errors import KhsimError, ScenarioError
 from khsim.scenario import Scenario
 from khsim.steering import Steering, SteeringError
 from khsim.view import edit
 
 JSON = dict[str, Any]
-MAX_DRIVE = 127  # speed units, as the BIOS's D clamps them
-MIN_SPEED, MAX_SPEED = 0.05, 1000.0
+MAX_DRIVE = MAX_SPEED_UNITS  # speed units, as the BIOS's D clamps them
+MIN_SPEED, MAX_SPEED = 0.05, MAX_SPEEDUP
 OPS = ("pause", "resume", "step", "speed", "teleport", "drive", "goal")
 
 
@@ -374,8 +378,8 @@ class SimControls(Controls):
     def step(self, n: int) -> None:
         if not self.paused:
             raise ViewCommandError("single steps need a paused run: pause it first")
-        if not 1 <= n <= 1000:
-            raise ViewCommandError(f"ticks to step must be 1..1000, not {n}")
+        if not 1 <= n <= MAX_STEP_TICKS:
+            raise ViewCommandError(f"ticks to step must be 1..{MAX_STEP_TICKS}, not {n}")
         self._steps += n
         events.emit("stepped", f"stepped {n} tick(s)")
 

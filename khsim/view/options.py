@@ -22,6 +22,7 @@ from typing import Any
 
 from khsim import argtypes
 from khsim.view import DEFAULT_PORT
+from khsim.view.control import MAX_SPEED, MIN_SPEED
 
 # (the server, aiohttp and the controls are imported only when --view is given: every
 # khsim command line builds this option)
@@ -44,7 +45,7 @@ class _SpeedOrMax(argtypes.Bounded):
         return super().range_text() + " or max"
 
 
-view_speed = _SpeedOrMax(float, 0.05, 1000)
+view_speed = _SpeedOrMax(float, MIN_SPEED, MAX_SPEED)
 
 
 def add_speed_argument(parser: argparse.ArgumentParser) -> None:
