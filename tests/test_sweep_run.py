@@ -269,9 +269,9 @@ def test_changed_sweep_is_refused_and_new_reuses_shared_runs(local, files, tmp_p
 
 
 def test_a_worker_killed_mid_run_is_retried_or_reported_lost(files) -> None:
+    from khsim.parallel.pool import ProcessPool
     from khsim.sweep import task
     from khsim.sweep.grid import expand
-    from khsim.sweep.pool import ProcessPool
     from khsim.sweep.spec import load_sweep
 
     spec = files / "long.toml"
@@ -388,9 +388,9 @@ def test_without_pyarrow_or_dask_the_csv_is_written_and_errors_are_clear(
 
 
 def test_a_lost_run_is_a_row_that_the_next_invocation_runs_again(files) -> None:
+    from khsim.parallel.outcome import Outcome
     from khsim.sweep.engine import _finished, entry_of
     from khsim.sweep.grid import expand
-    from khsim.sweep.outcome import Outcome
     from khsim.sweep.spec import load_sweep
 
     run = expand(load_sweep(files / "grid.toml"))[0]

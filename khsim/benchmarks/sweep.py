@@ -96,9 +96,9 @@ def _comparable(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def main(args: argparse.Namespace) -> int:
+    from khsim.parallel.dask_backend import DaskBackend
+    from khsim.parallel.pool import ProcessPool
     from khsim.sweep import task
-    from khsim.sweep.dask_backend import DaskBackend
-    from khsim.sweep.pool import ProcessPool
 
     runs = _grid(args.seeds)
     n, w = len(runs), args.workers

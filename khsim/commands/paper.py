@@ -14,7 +14,7 @@ import sys
 
 from khsim import argtypes
 from khsim.errors import KhsimError
-from khsim.sweep.backends import CLUSTER_HELP, cluster_arg
+from khsim.parallel.backends import CLUSTER_HELP, cluster_arg
 from planner.names import Experiment
 
 HELP = "reproduce the IPSO-IGSA paper's experiments and write a report"

@@ -16,7 +16,7 @@ import sys
 
 from khsim import argtypes
 from khsim.errors import KhsimError
-from khsim.sweep.backends import CLUSTER_HELP, cluster_arg
+from khsim.parallel.backends import CLUSTER_HELP, cluster_arg
 
 HELP = "run an experiment grid (sweep file) locally or on a Dask cluster, resumable"
 

@@ -6,8 +6,8 @@ One job per module:
 * :mod:`~khsim.sweep.grid`: expansion into runs (cell × seed), run keys, fingerprints;
 * :mod:`~khsim.sweep.adapter`: the only module that calls into ``planner``: one run;
 * :mod:`~khsim.sweep.task`: what a worker executes (timing, worker id, errors as rows);
-* :mod:`~khsim.sweep.pool`, :mod:`~khsim.sweep.dask_backend`, :mod:`~khsim.sweep.backends`:
-  where runs execute (in-process, local process pool, Dask), with retries of lost runs;
+* where runs execute (in-process, local process pool, Dask, with retries of lost runs)
+  is :mod:`khsim.parallel`, shared with ``khsim paper``;
 * :mod:`~khsim.sweep.manifest`: the resume log of finished runs and the sweep's identity;
 * :mod:`~khsim.sweep.results`: the results table (CSV, Parquet);
 * :mod:`~khsim.sweep.report`: per-cell aggregates (summary.json, report.md);

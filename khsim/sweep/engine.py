@@ -13,11 +13,11 @@ from pathlib import Path
 from typing import Any
 
 from khsim.errors import KhsimError
+from khsim.parallel.backends import open_backend
+from khsim.parallel.outcome import Outcome
 from khsim.sweep import task
-from khsim.sweep.backends import open_backend
 from khsim.sweep.grid import Run, expand, fingerprint, identity
 from khsim.sweep.manifest import FolderLock, Manifest, check_state
-from khsim.sweep.outcome import Outcome
 from khsim.sweep.progress import Progress
 from khsim.sweep.report import render_markdown, summarise, write_summary
 from khsim.sweep.results import columns, make_row, write_csv, write_parquet
@@ -54,7 +54,7 @@ def run_sweep(
     out = Path(out_dir)
     progress = progress or Progress(bar=False)
     if options.cluster is not None:
-        from khsim.sweep.dask_backend import require_dask
+        from khsim.parallel.dask_backend import require_dask
 
         require_dask()  # before anything is written
     try:

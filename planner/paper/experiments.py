@@ -239,7 +239,7 @@ def run_jobs(
     ``out_csv`` at once (an interrupted run keeps every finished row)."""
     from tqdm import tqdm
 
-    from khsim.sweep.backends import open_backend
+    from khsim.parallel.backends import open_backend
 
     rows: list[dict] = []
     new = not os.path.exists(out_csv) or os.path.getsize(out_csv) == 0

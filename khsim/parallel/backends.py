@@ -3,7 +3,7 @@
 ``open_backend(cluster, jobs)``:
 
 * ``cluster`` None, ``jobs`` 1: in this process, one run after another;
-* ``cluster`` None, ``jobs`` N > 1: :class:`khsim.sweep.pool.ProcessPool` of N workers
+* ``cluster`` None, ``jobs`` N > 1: :class:`khsim.parallel.pool.ProcessPool` of N workers
   (the default; needs no Dask);
 * ``cluster`` ``"local"`` or ``"local:N"``: a Dask ``LocalCluster`` of N worker processes
   (N default ``jobs``);
@@ -22,7 +22,7 @@ import re
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-from khsim.sweep.outcome import Outcome, RetryHook
+from khsim.parallel.outcome import Outcome, RetryHook
 
 CLUSTER_HELP = "local[:N] (a Dask LocalCluster of N workers) or tcp://HOST:PORT (a scheduler)"
 
@@ -85,12 +85,12 @@ def open_backend(
         if jobs <= 1:
             yield SerialBackend()
             return
-        from khsim.sweep.pool import ProcessPool
+        from khsim.parallel.pool import ProcessPool
 
         with ProcessPool(jobs, initializer) as pool:
             yield pool
         return
-    from khsim.sweep.dask_backend import DaskBackend
+    from khsim.parallel.dask_backend import DaskBackend
 
     if cluster.startswith("local"):
         _, _, n = cluster.partition(":")

@@ -20,7 +20,7 @@ from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 from khsim.errors import KhsimError
-from khsim.sweep.outcome import Outcome, RetryHook
+from khsim.parallel.outcome import Outcome, RetryHook
 
 # Every worker death reaches the retry count here. No statistical profiler (its thread
 # samples the running run every 10 ms, for a dashboard that is not started) and event-loop
