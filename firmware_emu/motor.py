@@ -15,6 +15,7 @@ only where counters are reported or set.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from enum import Enum
@@ -46,10 +47,12 @@ def stopping_speed(distance: float, acc: float) -> float:
     return (-acc + math.sqrt(acc * acc + 8.0 * acc * distance)) / 2.0
 
 
+@functools.cache
 def effective_gains(
     gains: tuple[int, int, int], defaults: tuple[int, int, int], effective: tuple[float, ...]
 ) -> tuple[float, float, float]:
-    """Scale register gains to per-tick loop gains: the defaults map to ``effective``."""
+    """Scale register gains to per-tick loop gains: the defaults map to ``effective``
+    (cached: the control loop asks every tick, the gains change only with A and F)."""
     kp, ki, kd = (g / d * e for g, d, e in zip(gains, defaults, effective, strict=True))
     return kp, ki, kd
 

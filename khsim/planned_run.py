@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -27,10 +28,15 @@ CONTACT_TOLERANCE_MM = 0.5  # a gap this small counts as contact (PyBullet's mar
 
 @dataclass
 class TruthWatch:
-    """Per-tick judge of true poses; ``__call__(sim)`` is the server's ``on_step`` hook."""
+    """Per-tick judge of true poses; ``__call__(sim)`` is the server's ``on_step`` hook.
+
+    Every tick it takes the minimum robot-robot separation and rim-to-obstacle/wall
+    clearance and counts contact events, in one compiled pass (``reference=True``: the
+    same with numpy, the checked reference; the results are the same bits)."""
 
     scenario: Any
     radius: float = BODY_RADIUS_MM
+    reference: bool = False
     min_separation_mm: float = math.inf  # centre to centre, over robot pairs
     min_clearance_mm: float = math.inf  # rim to obstacle or wall, any robot
     clearance_by_robot: NDArray[np.float64] | None = None  # the same, per robot
@@ -43,13 +49,46 @@ class TruthWatch:
     def __post_init__(self) -> None:
         from planner.geometry import polygon_edges
 
-        self._edges = polygon_edges([o.polygon for o in self.scenario.obstacles])
+        self._edges = np.ascontiguousarray(
+            polygon_edges([o.polygon for o in self.scenario.obstacles]), dtype=np.float64
+        )
         n = len(self.scenario.robots)
         self._i, self._j = np.triu_indices(n, 1)
 
     def __call__(self, sim: Any) -> None:
         xy = sim.poses()[:, :2]
         self.ticks += 1
+        if self.reference:
+            self._judge_numpy(xy)
+        else:
+            self._judge_compiled(xy)
+
+    def _judge_compiled(self, xy: NDArray[np.float64]) -> None:
+        first = self._pair_touching is None
+        if first:
+            n = len(xy)
+            self._pair_touching = np.zeros(len(self._i), dtype=np.bool_)
+            self._wall_touching = np.zeros(n, dtype=np.bool_)
+            self.clearance_by_robot = np.full(n, np.inf)
+        s = self.scenario
+        sep, clear, pair_events, wall_events = _judge(
+            np.ascontiguousarray(xy),
+            self._edges,
+            float(s.width),
+            float(s.height),
+            float(self.radius),
+            CONTACT_TOLERANCE_MM,
+            self._pair_touching,
+            self._wall_touching,
+            self.clearance_by_robot,
+            first,
+        )
+        self.min_separation_mm = min(self.min_separation_mm, sep)
+        self.min_clearance_mm = min(self.min_clearance_mm, clear)
+        self.robot_contacts += pair_events
+        self.obstacle_contacts += wall_events
+
+    def _judge_numpy(self, xy: NDArray[np.float64]) -> None:
         if len(self._i):
             sep = np.hypot(*(xy[self._i] - xy[self._j]).T)
             self.min_separation_mm = min(self.min_separation_mm, float(sep.min()))
@@ -91,6 +130,49 @@ def _new_events(before: NDArray[np.bool_] | None, now: NDArray[np.bool_]) -> int
     if before is None:
         return int(now.sum())
     return int((now & ~before).sum())
+
+
+@numba.njit(cache=True)
+def _judge(xy, edges, width, height, radius, tol, pair_touching, wall_touching, by_robot, first):  # noqa: ANN001, ANN202 - a numba kernel
+    """One tick of :class:`TruthWatch`, the arithmetic of its numpy reference in one pass:
+    (min separation, min clearance, new pair contacts, new wall contacts); updates the
+    touching flags and the per-robot minimum clearance in place."""
+    n = xy.shape[0]
+    contact = 2.0 * radius + tol
+    min_sep = math.inf
+    pair_events = 0
+    k = 0
+    for a in range(n):
+        for b in range(a + 1, n):
+            sep = math.hypot(xy[a, 0] - xy[b, 0], xy[a, 1] - xy[b, 1])
+            min_sep = min(min_sep, sep)
+            touching = sep < contact
+            if touching and (first or not pair_touching[k]):
+                pair_events += 1
+            pair_touching[k] = touching
+            k += 1
+    min_clear = math.inf
+    wall_events = 0
+    for a in range(n):
+        x, y = xy[a, 0], xy[a, 1]
+        w = min(min(min(x, width - x), y), height - y)
+        for e in range(edges.shape[0]):
+            ax, ay = edges[e, 0, 0], edges[e, 0, 1]
+            abx, aby = edges[e, 1, 0] - ax, edges[e, 1, 1] - ay
+            apx, apy = x - ax, y - ay
+            len2 = abx * abx + aby * aby
+            t = (apx * abx + apy * aby) / (len2 if len2 > 0 else 1.0)
+            t = min(max(t, 0.0), 1.0)
+            dx, dy = apx - t * abx, apy - t * aby
+            w = min(w, math.sqrt(dx * dx + dy * dy))
+        clearance = w - radius
+        min_clear = min(min_clear, clearance)
+        by_robot[a] = min(by_robot[a], clearance)
+        touching = clearance < tol
+        if touching and (first or not wall_touching[a]):
+            wall_events += 1
+        wall_touching[a] = touching
+    return min_sep, min_clear, pair_events, wall_events
 
 
 def _finite(v: float) -> float | None:

@@ -5,6 +5,7 @@ scripts see it.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -61,9 +62,14 @@ class Drive:
         self._plan = DrivePlan(np.zeros((n, 2)), CONTROL_DT)
 
     def set(self, index: int, left_mm_s: float, right_mm_s: float) -> None:
-        """Command one robot's wheel speeds (clamped to the motors' +-1016 mm/s)."""
-        self.command[index] = np.clip((left_mm_s, right_mm_s), -MAX_WHEEL_MM_S, MAX_WHEEL_MM_S)
-        self._changed = True
+        """Command one robot's wheel speeds (clamped to the motors' +-1016 mm/s). The same
+        command again changes nothing (what a tick needs from it is kept)."""
+        left = min(max(left_mm_s, -MAX_WHEEL_MM_S), MAX_WHEEL_MM_S)  # np.clip's result
+        right = min(max(right_mm_s, -MAX_WHEEL_MM_S), MAX_WHEEL_MM_S)
+        row = self.command[index]
+        if row[0] != left or row[1] != right or left != left or right != right:  # (NaN)
+            row[0], row[1] = left, right
+            self._changed = True
 
     def set_all(self, speeds_mm_s: NDArray) -> None:
         """Command every robot at once from an ``(n, 2)`` array."""
@@ -140,8 +146,8 @@ class Robot:
     @property
     def encoders(self) -> tuple[int, int]:
         """Raw, unwrapped wheel counters in pulses of 0.08 mm since the world began."""
-        left, right = np.floor(self._sim._drive.pulses[self.index]).astype(np.int64).tolist()
-        return (left, right)
+        left, right = self._sim._drive.pulses[self.index].tolist()
+        return (math.floor(left), math.floor(right))  # (np.floor and an int64 cast, exactly)
 
     def proximity(self) -> list[int]:
         """8 IR proximity readings 0..1023 from the latest 20 ms sensing tick."""

@@ -44,3 +44,20 @@ def test_bumper_fires_only_for_unexplained_watched_sensors() -> None:
     mask[2] = True
     assert not bumper_sees(readings, THRESHOLDS, mask)
     assert not bumper_sees([900, 0, 0, 0, 0, 0, 0, 0], THRESHOLDS, None)  # sensor 0 unwatched
+
+
+def test_the_compiled_check_answers_as_the_numpy_reference() -> None:
+
+    scenario = load_scenario("paper-table1")
+    fast = KnownMap.from_scenario(scenario)
+    ref = KnownMap(fast.edges, reference=True)
+    rng = np.random.default_rng(5)
+    seen = 0
+    for _ in range(400):
+        pose = (rng.uniform(0, scenario.width), rng.uniform(0, scenario.height), rng.uniform(-4, 4))
+        mates = rng.uniform(0, [scenario.width, scenario.height], size=(rng.integers(0, 6), 2))
+        for others in (None, mates, pose[:2] + rng.normal(0, 60, size=(3, 2))):
+            got, want = fast.explained(pose, others), ref.explained(pose, others)
+            assert got.dtype == want.dtype and np.array_equal(got, want), (pose, others)
+            seen += int(want.sum())
+    assert seen > 100  # the poses came near walls, obstacles and teammates

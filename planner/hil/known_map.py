@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -22,10 +23,14 @@ FAN_DEG = (-15.0, 0.0, 15.0)
 
 
 class KnownMap:
-    """The walls and obstacle edges of a scenario as segments ``(E, 2, 2)``, mm."""
+    """The walls and obstacle edges of a scenario as segments ``(E, 2, 2)``, mm.
 
-    def __init__(self, edges: NDArray[np.float64]) -> None:
-        self.edges = np.asarray(edges, dtype=float).reshape(-1, 2, 2)
+    :meth:`explained` runs one compiled pass (``reference=True``: the numpy code it was
+    written from, kept as the tested reference; the answers are the same)."""
+
+    def __init__(self, edges: NDArray[np.float64], reference: bool = False) -> None:
+        self.edges = np.ascontiguousarray(np.asarray(edges, dtype=float).reshape(-1, 2, 2))
+        self.reference = reference
 
     @classmethod
     def from_scenario(cls, scenario: Any) -> KnownMap:
@@ -40,6 +45,12 @@ class KnownMap:
     ) -> NDArray[np.bool_]:
         """Per IR sensor: does a known edge, or a teammate's disc (centres ``(k, 2)``, mm,
         from their odometry), lie within its view's mask range?"""
+        if not self.reference:
+            centres = np.zeros((0, 2)) if teammates is None else np.asarray(teammates, float)
+            return _explained(
+                float(pose[0]), float(pose[1]), float(pose[2]), self.edges,
+                np.ascontiguousarray(centres.reshape(-1, 2)), _POLAR, _DIRECTION, _FAN,
+            )  # fmt: skip
         x, y, heading = pose
         polar = heading + np.radians(IR_POLAR_DEG)
         origins = np.stack(
@@ -76,6 +87,44 @@ def _rays_meet_discs(
     t0, t1 = (-b - root) / (2.0 * a), (-b + root) / (2.0 * a)
     meets = (disc >= 0.0) & (t1 >= 0.0) & (t0 <= 1.0)
     return meets.any(axis=(1, 2))
+
+
+_POLAR = np.radians(IR_POLAR_DEG)
+_DIRECTION = np.radians(IR_DIRECTION_DEG)
+_FAN = np.radians(FAN_DEG)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _explained(x, y, heading, edges, centres, polar, direction, fan):  # noqa: ANN001, ANN202
+    """:meth:`KnownMap.explained` in one pass, with the reference's arithmetic."""
+    seen = np.zeros(polar.shape[0], dtype=np.bool_)
+    r2 = BODY_RADIUS_MM**2
+    for k in range(polar.shape[0]):
+        px = x + BODY_RADIUS_MM * np.cos(heading + polar[k])
+        py = y + BODY_RADIUS_MM * np.sin(heading + polar[k])
+        for f in range(fan.shape[0]):
+            angle = heading + direction[k] + fan[f]
+            rx, ry = np.cos(angle) * MASK_RANGE_MM, np.sin(angle) * MASK_RANGE_MM
+            for e in range(edges.shape[0]):
+                ax, ay = edges[e, 0, 0], edges[e, 0, 1]
+                sx, sy = edges[e, 1, 0] - ax, edges[e, 1, 1] - ay
+                denom = rx * sy - ry * sx
+                qx, qy = ax - px, ay - py
+                t = (qx * sy - qy * sx) / denom
+                u = (qx * ry - qy * rx) / denom
+                if abs(denom) > 1e-12 and 0.0 <= t <= 1.0 and 0.0 <= u <= 1.0:
+                    seen[k] = True
+            for c in range(centres.shape[0]):
+                qx, qy = px - centres[c, 0], py - centres[c, 1]
+                a = rx * rx + ry * ry
+                b = 2.0 * (qx * rx + qy * ry)
+                cc = qx * qx + qy * qy - r2
+                disc = b * b - 4.0 * a * cc
+                root = np.sqrt(max(disc, 0.0))
+                t0, t1 = (-b - root) / (2.0 * a), (-b + root) / (2.0 * a)
+                if disc >= 0.0 and t1 >= 0.0 and t0 <= 1.0:
+                    seen[k] = True
+    return seen
 
 
 def bumper_sees(
