@@ -23,14 +23,8 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("khsim", "firmware_emu", "planner")
-
-# Cycles that other branches are removing right now; the lead deletes each entry when the
-# fix is merged (a listed cycle that no longer exists fails test_allowed_cycles_still_exist).
-ALLOWED_CYCLES: set = set()  # (empty: every known cycle is gone)
 
 CLI = ("khsim.cli", "khsim.__main__", "khsim.commands", "khsim.benchmarks")  # the top layer
 BASE = (
@@ -194,17 +188,7 @@ def test_the_cycle_finder_finds_cycles() -> None:
 
 
 def test_no_import_cycles() -> None:
-    found = [c for c in CYCLES if frozenset(c) not in ALLOWED_CYCLES]
-    assert not found, "import cycles:\n" + "\n".join(" -> ".join(_a_cycle(c)) for c in found)
-
-
-@pytest.mark.parametrize(
-    "allowed", sorted(ALLOWED_CYCLES, key=sorted), ids=lambda c: " <-> ".join(sorted(c))
-)
-def test_allowed_cycles_still_exist(allowed: frozenset[str]) -> None:
-    assert allowed in {frozenset(c) for c in CYCLES}, (
-        f"{' <-> '.join(sorted(allowed))} is no longer a cycle: remove it from ALLOWED_CYCLES"
-    )
+    assert not CYCLES, "import cycles:\n" + "\n".join(" -> ".join(_a_cycle(c)) for c in CYCLES)
 
 
 def _modules(within: tuple[str, ...], but: tuple[str, ...] = ()) -> list[str]:
