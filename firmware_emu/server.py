@@ -320,16 +320,7 @@ class Server:
     def teleport(self, robot_id: int, x_mm: float, y_mm: float, heading_rad: float) -> None:
         """Put a robot somewhere else (stopped); its wheel counters are kept."""
         self._check_robot(robot_id)
-        values = (float(x_mm), float(y_mm), float(heading_rad))
-        if not all(math.isfinite(v) for v in values):
-            raise ServerControlError(f"teleport needs finite numbers, not {values!r}")
-
-        def place(sim: Any) -> None:
-            sim.robots[robot_id].place(*values)
-            text = f"teleported to ({values[0]:.1f}, {values[1]:.1f}) mm"
-            self._event("teleport", text + f", {math.degrees(values[2]):.1f} deg", robot_id)
-
-        self.call(place)
+        self.call(teleporter(robot_id, (x_mm, y_mm, heading_rad), self._event))
 
     def drive(self, robot_id: int, left: int, right: int) -> bytes:
         """Set a robot's wheel speeds (speed units, as ``D``) from outside its link; refused
@@ -525,6 +516,23 @@ class Server:
         for _, fut in calls:
             if fut.set_running_or_notify_cancel():
                 fut.set_exception(RuntimeError("server stopped"))
+
+
+def teleporter(
+    robot_id: int, pose: tuple[float, float, float], event: Callable[[str, str, int], None]
+) -> Callable[[Any], None]:
+    """Check a teleport to ``pose`` (x_mm, y_mm, heading_rad) and return what does it in
+    the loop thread, ``fn(sim)``, reporting it through ``event(kind, text, robot_id)``."""
+    values = tuple(float(v) for v in pose)
+    if not all(math.isfinite(v) for v in values):
+        raise ServerControlError(f"teleport needs finite numbers, not {values!r}")
+
+    def place(sim: Any) -> None:
+        sim.robots[robot_id].place(*values)
+        text = f"teleported to ({values[0]:.1f}, {values[1]:.1f}) mm"
+        event("teleport", text + f", {math.degrees(values[2]):.1f} deg", robot_id)
+
+    return place
 
 
 def _build_transports(

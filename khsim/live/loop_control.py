@@ -14,7 +14,6 @@ paces the run at ``speedup`` x real time (None: as fast as it goes)::
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from collections import deque
@@ -23,7 +22,7 @@ from concurrent.futures import Future
 from typing import Any
 
 from firmware_emu.clock import MAX_SPEEDUP
-from firmware_emu.server import MAX_STEP_TICKS, ServerControlError
+from firmware_emu.server import MAX_STEP_TICKS, ServerControlError, teleporter
 
 PACED_SLICE_TICKS = 2  # paced: step 20 ms at a time, so a viewer sees smooth motion
 WAIT_S = 0.1  # paused: how often the wait checks for Ctrl-C
@@ -177,16 +176,7 @@ class LoopControl:
         n = len(self.sim.robots)
         if not (isinstance(robot_id, int) and 0 <= robot_id < n):
             raise ServerControlError(f"no robot {robot_id!r} (robots 0..{n - 1})")
-        values = (float(x_mm), float(y_mm), float(heading_rad))
-        if not all(math.isfinite(v) for v in values):
-            raise ServerControlError(f"teleport needs finite numbers, not {values!r}")
-
-        def place(sim: Any) -> None:
-            sim.robots[robot_id].place(*values)
-            text = f"teleported to ({values[0]:.1f}, {values[1]:.1f}) mm"
-            self._event("teleport", text + f", {math.degrees(values[2]):.1f} deg", robot_id)
-
-        self.call(place)
+        self.call(teleporter(robot_id, (x_mm, y_mm, heading_rad), self._event))
 
     @property
     def on_event(self) -> Callable[[str, str, int | None, float], None] | None:

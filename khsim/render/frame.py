@@ -89,14 +89,8 @@ class FrameBuilder:
         n = len(scenario.robots)
         self.scenario = scenario
         self.time = 0.0
-        self.poses = np.array(
-            [(r.start[0], r.start[1], math.radians(r.start[2])) for r in scenario.robots],
-            dtype=float,
-        ).reshape(n, 3)
-        self.goals = np.array(
-            [r.goal if r.goal is not None else (np.nan, np.nan) for r in scenario.robots],
-            dtype=float,
-        ).reshape(n, 2)
+        self.poses = np.array(scenario.start_poses(), dtype=float).reshape(n, 3)
+        self.goals = np.array(scenario.goal_points(), dtype=float).reshape(n, 2)
         self.proximity: np.ndarray | None = None
         self._trails = _Trails(n, trail_min_step_mm)
         self._trails.add(self.poses[:, :2])

@@ -8,6 +8,7 @@ writes or checks a file.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 Point = tuple[float, float]
@@ -46,3 +47,11 @@ class Scenario:
     source: str = "<dict>"  # path, "builtin:NAME" or "<dict>"
     text: str | None = field(default=None, compare=False)  # original TOML text, if any
     description: str = ""  # one line, from the file's optional `description`
+
+    def start_poses(self) -> list[tuple[float, float, float]]:
+        """Every robot's start pose as (x_mm, y_mm, heading_rad)."""
+        return [(r.start[0], r.start[1], math.radians(r.start[2])) for r in self.robots]
+
+    def goal_points(self) -> list[Point]:
+        """Every robot's goal (x_mm, y_mm); NaN, NaN where a robot has none."""
+        return [r.goal if r.goal is not None else (math.nan, math.nan) for r in self.robots]

@@ -129,9 +129,7 @@ def load_timeline(path: str | Path) -> Timeline:
 def _read_messages(rec: Any, tl: Timeline) -> None:
     scenario = tl.scenario
     n = len(scenario.robots)
-    starts = np.array(
-        [(r.start[0], r.start[1], math.radians(r.start[2])) for r in scenario.robots]
-    ).reshape(n, 3)
+    starts = np.array(scenario.start_poses()).reshape(n, 3)
     series = {
         "poses": _Series(n, 3, "<f4", starts),
         "proximity": _Series(n, 8, "<u2"),

@@ -100,14 +100,8 @@ class LiveState:
         self.scenario = scenario
         self.n = n
         self.lock = threading.Lock()
-        self.poses = np.array(
-            [(r.start[0], r.start[1], math.radians(r.start[2])) for r in scenario.robots],
-            dtype=float,
-        ).reshape(n, 3)
-        self.goals = np.array(
-            [r.goal if r.goal is not None else (math.nan, math.nan) for r in scenario.robots],
-            dtype=float,
-        ).reshape(n, 2)
+        self.poses = np.array(scenario.start_poses(), dtype=float).reshape(n, 3)
+        self.goals = np.array(scenario.goal_points(), dtype=float).reshape(n, 2)
         self.proximity = np.zeros((n, 8), dtype=np.uint16)
         self.ambient = np.zeros((n, 8), dtype=np.uint16)
         self.encoders = np.zeros((n, 2), dtype=np.int32)

@@ -4,7 +4,6 @@ trivial :class:`StraightLinePlanner`)."""
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -18,7 +17,7 @@ from planner.names import Algorithm, Variant
 
 def scenario_starts(scenario: Any) -> list[tuple[float, float, float]]:
     """The scenario's start poses as odometry origins (mm, mm, rad)."""
-    return [(r.start[0], r.start[1], math.radians(r.start[2])) for r in scenario.robots]
+    return scenario.start_poses()
 
 
 class StraightLinePlanner:
