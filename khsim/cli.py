@@ -39,8 +39,13 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "_main", None):
         parser.print_help()
         return 2
+    from khsim.signals import interrupt_on_sigterm
+
     try:
-        return int(args._main(args) or 0)
+        # Ctrl-C, SIGTERM and SIGHUP become KeyboardInterrupt, held back while a record is
+        # written or a compiled kernel runs (commands may install their own stop handler)
+        with interrupt_on_sigterm():
+            return int(args._main(args) or 0)
     except KhsimError as err:
         print(f"khsim: error: {err}", file=sys.stderr)
         return 2

@@ -49,28 +49,35 @@ def handling(handler: Handler) -> Iterator[dict[int, Any]]:
 
 class WriteGate:
     """Defers the ``KeyboardInterrupt`` of :func:`interrupt_on_sigterm`'s handler while the
-    main thread is inside an MCAP write, so an interrupt never leaves half a record."""
+    main thread is inside a section that must not be cut: an MCAP write (an interrupt would
+    leave half a record) or a compiled (numba) kernel (a ``KeyboardInterrupt`` raised while
+    its dispatcher runs surfaces as ``SystemError``). :meth:`enter` / :meth:`leave` count
+    the main thread's sections only (Python runs signal handlers in the main thread, and
+    the deferred interrupt must be raised there); other threads' calls are no-ops."""
 
     def __init__(self) -> None:
         self.depth = 0
         self.pending: int | None = None
 
-    @contextlib.contextmanager
-    def closed(self) -> Iterator[None]:
-        if not in_main_thread():
-            yield
-            return
-        self.depth += 1
-        try:
-            yield
-        finally:
-            self.leave()
+    def enter(self) -> None:
+        if _get_ident() == _MAIN:
+            self.depth += 1
 
     def leave(self) -> None:
+        if _get_ident() != _MAIN:
+            return
         self.depth -= 1
         if self.depth == 0 and self.pending is not None:
             signum, self.pending = self.pending, None
             raise KeyboardInterrupt(f"signal {signum}")
+
+    @contextlib.contextmanager
+    def closed(self) -> Iterator[None]:
+        self.enter()
+        try:
+            yield
+        finally:
+            self.leave()
 
     def handler(self, signum: int, _frame: object) -> None:
         if self.depth:
@@ -79,7 +86,9 @@ class WriteGate:
         raise KeyboardInterrupt(f"signal {signum}")
 
 
-WRITE_GATE = WriteGate()  # the recorder's (khsim.recording.writer)
+_get_ident = threading.get_ident
+_MAIN = threading.main_thread().ident
+WRITE_GATE = WriteGate()  # the recorder's writes and the compiled kernels of the hot paths
 
 
 @contextlib.contextmanager

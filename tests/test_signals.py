@@ -59,3 +59,39 @@ def test_interrupt_on_sigterm_turns_sigterm_into_keyboard_interrupt() -> None:
     with pytest.raises(KeyboardInterrupt, match="signal 15"), interrupt_on_sigterm():
         signal.raise_signal(signal.SIGTERM)
     assert signal.getsignal(signal.SIGTERM) == before  # restored
+
+
+def test_a_stop_signal_inside_the_compiled_sensing_is_a_clean_interrupt() -> None:
+    """A KeyboardInterrupt raised while a numba dispatcher runs surfaced as SystemError
+    (seen 3 times in 30 SIGTERMs to a wandering simulation); the gate holds it until the
+    sensing tick is done."""
+    import random
+    import subprocess
+    import sys
+    import time
+
+    child = (
+        "from khsim.scenario import load_scenario\n"
+        "from khsim.simulation import Simulation\n"
+        "from khsim.wander import Wanderer\n"
+        "from khsim.signals import interrupt_on_sigterm\n"
+        "sim = Simulation(load_scenario('paper-table1'), seed=1)\n"
+        "sim.add_tick_callback(Wanderer(sim))\n"
+        "print('READY', flush=True)\n"
+        "try:\n"
+        "    with interrupt_on_sigterm():\n"
+        "        while True:\n"
+        "            sim.step(0.1)\n"
+        "except KeyboardInterrupt:\n"
+        "    print('INTERRUPTED', flush=True)\n"
+    )
+    rng = random.Random(4)
+    for _ in range(12):
+        proc = subprocess.Popen(
+            [sys.executable, "-c", child], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        assert proc.stdout.readline().strip() == "READY"
+        time.sleep(rng.uniform(0.02, 0.2))
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+        assert "INTERRUPTED" in out and "SystemError" not in err, err[-400:]

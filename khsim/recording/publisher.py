@@ -190,7 +190,7 @@ class Publisher:
 
     def write(self, topic: str, message: JSON, t: float) -> None:
         """Publish ``message`` on ``topic`` at ``t`` (seconds on the run's timeline)."""
-        _GATE.depth += 1  # (inlined _GATE.closed(): this is the hot path)
+        _GATE.enter()  # (not _GATE.closed(): this is the hot path)
         try:
             with self._lock:
                 if self.closed:

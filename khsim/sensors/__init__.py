@@ -32,6 +32,7 @@ from khsim.sensors.ambient import AmbientSensors
 from khsim.sensors.contact import HULL_MARGIN_MM, StartInside
 from khsim.sensors.culling import PAD_MM, CullingGrids, StaticField, sample_fractions
 from khsim.sensors.ir import FAN, RAY_LENGTH_MM, IRSensors
+from khsim.signals import WRITE_GATE
 
 RayTest = Callable[[NDArray, NDArray], NDArray]
 # A ray that passes the grid test is cast only if it comes this close to a wall or an
@@ -192,8 +193,17 @@ class SensorSuite:
         """Proximity ``(n, 8)`` and ambient ``(n, 8)`` readings for robot poses ``(n, 3)``,
         casting with ``rays`` (a ``World``, or one ray-test function for every ray).
 
-        The arrays may be read-only views; copy them before changing them.
+        The arrays may be read-only views; copy them before changing them. A stop signal
+        (Ctrl-C, SIGTERM under ``khsim.signals.interrupt_on_sigterm``) that lands in the
+        compiled kernels is raised when sensing is done (:data:`khsim.signals.WRITE_GATE`).
         """
+        WRITE_GATE.enter()
+        try:
+            return self._sense(poses, rays)
+        finally:
+            WRITE_GATE.leave()
+
+    def _sense(self, poses: NDArray, rays: RayCaster | RayTest) -> tuple[NDArray, NDArray]:
         ir_noise, prox = self.ir.noise.next()
         amb_noise, amb = self.ambient.noise.next()
         if self.n <= QUICK_CHECK_MAX and self.cull and not self._lights and self._quiet(poses):

@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from khsim.body import BODY_RADIUS_MM, IR_DIRECTION_DEG, IR_POLAR_DEG
+from khsim.signals import WRITE_GATE
 from planner.geometry import cross2, polygon_edges
 
 MASK_RANGE_MM = 70.0  # beyond this a white wall reads under ~110, below every threshold
@@ -47,10 +48,14 @@ class KnownMap:
         from their odometry), lie within its view's mask range?"""
         if not self.reference:
             centres = np.zeros((0, 2)) if teammates is None else np.asarray(teammates, float)
-            return _explained(
-                float(pose[0]), float(pose[1]), float(pose[2]), self.edges,
-                np.ascontiguousarray(centres.reshape(-1, 2)), _POLAR, _DIRECTION, _FAN,
-            )  # fmt: skip
+            WRITE_GATE.enter()  # a stop signal lands after the kernel, not inside it
+            try:
+                return _explained(
+                    float(pose[0]), float(pose[1]), float(pose[2]), self.edges,
+                    np.ascontiguousarray(centres.reshape(-1, 2)), _POLAR, _DIRECTION, _FAN,
+                )  # fmt: skip
+            finally:
+                WRITE_GATE.leave()
         x, y, heading = pose
         polar = heading + np.radians(IR_POLAR_DEG)
         origins = np.stack(
