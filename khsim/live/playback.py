@@ -27,11 +27,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mcap.reader import make_reader
 from mcap.records import Channel, Message, Schema
 
 from khsim.live.server import ChannelSpec, LiveServer
-from khsim.recording.reader import RecordingReadError, iter_records_tolerant, open_recording
+from khsim.recording.reader import RecordingReadError, iter_raw_messages, open_recording
 
 STATE_TOPICS = ("/scene", "/planner/markers")
 WAIT_S = 0.05  # the loop's longest sleep (stays responsive to requests)
@@ -48,12 +47,12 @@ class Raw:
 class _Index:
     """What one pass over the file tells: channels, time range, the sparse state."""
 
-    def __init__(self, path: Path, complete: bool) -> None:
+    def __init__(self, path: Path) -> None:
         self.channels: dict[str, ChannelSpec] = {}
         self.first = self.last = None
         self.count = 0
         self.state: list[tuple[int, tuple[str, tuple[str, ...]], bytes]] = []
-        for schema, channel, message in _records(path, complete, 0):
+        for schema, channel, message in _records(path, 0):
             if channel.topic not in self.channels:
                 self.channels[channel.topic] = _spec(schema, channel)
             t = message.log_time
@@ -92,27 +91,10 @@ def _entity_ids(data: bytes) -> tuple[str, ...]:
         return ()
 
 
-def _records(path: Path, complete: bool, start_ns: int) -> Iterator[tuple[Any, Channel, Message]]:
+def _records(path: Path, start_ns: int) -> Iterator[tuple[Any, Channel, Message]]:
     """(schema, channel, message) from ``start_ns`` on: log-time order through the index of
     a finalised file, file order for a file cut short (read up to its last whole record)."""
-    if complete:
-        with open(path, "rb") as f:
-            try:
-                yield from make_reader(f).iter_messages(start_time=start_ns, log_time_order=True)
-            except Exception as err:  # a damaged chunk or index
-                raise RecordingReadError(f"{path}: damaged MCAP data ({err})") from err
-        return
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    for record in iter_records_tolerant(path):
-        if isinstance(record, Schema):
-            schemas[record.id] = record
-        elif isinstance(record, Channel):
-            channels[record.id] = record
-        elif isinstance(record, Message) and record.log_time >= start_ns:
-            channel = channels.get(record.channel_id)
-            if channel is not None:
-                yield schemas.get(channel.schema_id), channel, record
+    return iter_raw_messages(path, start_ns=start_ns, skip_unknown_channels=True)
 
 
 class Player:
@@ -121,10 +103,9 @@ class Player:
     def __init__(self, path: str | Path, host: str, port: int) -> None:
         from foxglove.websocket import PlaybackState  # noqa: F401 - fail early without the SDK
 
-        rec = open_recording(path)  # a missing, damaged or non-MCAP file: a clear error
+        open_recording(path)  # a missing, damaged or non-MCAP file: a clear error
         self.path = Path(path)
-        self.complete = rec.complete
-        self.index = _Index(self.path, rec.complete)
+        self.index = _Index(self.path)
         self.first, self.last = int(self.index.first), int(self.index.last)
         self.live = LiveServer(
             host,
@@ -248,8 +229,7 @@ class Player:
     def _stream_from(self, ns: int) -> Iterator[Raw]:
         if self._stream is None:
             self._stream = (
-                Raw(c.topic, m.log_time, bytes(m.data))
-                for _s, c, m in _records(self.path, self.complete, ns)
+                Raw(c.topic, m.log_time, bytes(m.data)) for _s, c, m in _records(self.path, ns)
             )
         return self._stream
 

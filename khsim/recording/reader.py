@@ -96,13 +96,31 @@ def read_messages(
     file is indexed, else in file order."""
     path = Path(path)
     _check(path)
+    for schema, channel, message in iter_raw_messages(path, topics):
+        yield _decode(schema, channel, message)
+
+
+def iter_raw_messages(
+    path: str | Path,
+    topics: Iterable[str] | None = None,
+    *,
+    start_ns: int = 0,
+    log_time_order: bool = True,
+    skip_unknown_channels: bool = False,
+) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    """``(schema, channel, message)`` records from ``start_ns`` on: through the index of a
+    finalised file (in log-time order unless told not to), in file order for a file cut short (up to
+    its last whole record). A message on a channel never declared is damage (an error),
+    or skipped with ``skip_unknown_channels``."""
+    path = Path(path)
     wanted = set(topics) if topics is not None else None
     if is_finalised(path):
         with open(path, "rb") as f:
             reader = make_reader(f)
             try:
-                for schema, channel, message in reader.iter_messages(topics=wanted):
-                    yield _decode(schema, channel, message)
+                yield from reader.iter_messages(
+                    topics=wanted, start_time=start_ns or None, log_time_order=log_time_order
+                )
             except RecordingReadError:
                 raise
             except Exception as err:  # a damaged chunk, index or message in a footed file
@@ -115,12 +133,14 @@ def read_messages(
             schemas[record.id] = record
         elif isinstance(record, Channel):
             channels[record.id] = record
-        elif isinstance(record, Message):
+        elif isinstance(record, Message) and record.log_time >= start_ns:
             channel = channels.get(record.channel_id)
             if channel is None:
+                if skip_unknown_channels:
+                    continue
                 raise _corrupt(path, f"message on unknown channel {record.channel_id}")
             if wanted is None or channel.topic in wanted:
-                yield _decode(schemas.get(channel.schema_id), channel, record)
+                yield schemas.get(channel.schema_id), channel, record
 
 
 def _corrupt(path: Path, err: object) -> RecordingReadError:
