@@ -139,6 +139,10 @@ class Clock(ABC):
         """Seconds the loop may wait for input before the clock needs it; None: no limit."""
 
     @abstractmethod
+    def pending(self, link: int) -> bool:
+        """Whether ``link`` has an exchange whose reply is not out yet."""
+
+    @abstractmethod
     def drop_link(self, link: int) -> None:
         """Forget the pending exchanges of a link whose client went away."""
 
@@ -239,6 +243,9 @@ class RealtimeClock(Clock):
         if self._pending:
             next_tick = min(next_tick, self._pending[0][0] - RELEASE_SPIN_S)
         return max(0.0, next_tick - wall)
+
+    def pending(self, link: int) -> bool:
+        return any(p[2] == link for p in self._pending)
 
     def drop_link(self, link: int) -> None:
         self._pending = [p for p in self._pending if p[2] != link]
@@ -377,6 +384,9 @@ class VirtualClock(Clock):
         quiet = self._last_activity + self.window
         capped = self._gathering_since + MAX_GATHER_WINDOWS * self.window
         return max(0.0, min(quiet, capped) - wall)
+
+    def pending(self, link: int) -> bool:
+        return link in self._pending_by_link
 
     def drop_link(self, link: int) -> None:
         self._pending = [p for p in self._pending if p[2] != link]

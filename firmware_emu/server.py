@@ -82,7 +82,8 @@ class RobotLink:
     firmware: Firmware
     transport: Transport
     command_len: int = 0  # bytes received since this link's last reply (the next command)
-    exchanges: int = field(default=0)
+    exchanges: int = field(default=0)  # replies sent
+    received: int = 0  # bytes received, in all
 
 
 class Server:
@@ -133,6 +134,7 @@ class Server:
         self._readers: dict[int, RobotLink] = {}
         self._probing: list[RobotLink] = []  # links whose transport asked to be probed
         self._queued = False  # a reply was queued by the clock in this loop turn
+        self._inline: threading.RLock | None = None  # set by start_inline (see there)
         try:
             self._transports = _build_transports(transport, n, link, tcp_host, tcp_port)
             for i, (robot, tr) in enumerate(zip(sim.robots, self._transports, strict=True)):
@@ -191,6 +193,7 @@ class Server:
     # -- running -------------------------------------------------------------------------
     def start(self) -> Server:
         """Run the loop in a background thread (returns at once)."""
+        self._refuse_inline("start")
         if self._thread is None:
             self._thread = threading.Thread(target=self.serve_forever, name="khsim-serve")
             self._thread.daemon = True
@@ -199,6 +202,7 @@ class Server:
 
     def serve_forever(self) -> None:
         """Run the loop in this thread until :meth:`stop` (or :meth:`request_stop`)."""
+        self._refuse_inline("serve_forever")
         self._loop_done.clear()
         self._loop_thread_id = threading.get_ident()
         self.clock.start(time.monotonic())
@@ -213,6 +217,40 @@ class Server:
             self._loop_thread_id = None
             self._fail_calls()
             self._loop_done.set()
+
+    # -- running in the client's thread (firmware_emu.inline) -----------------------------
+    def start_inline(self) -> Server:
+        """Serve with no loop thread: the loop turns only in :meth:`pump_until`, which a
+        single-threaded client in this process calls whenever it waits for a reply (see
+        :mod:`firmware_emu.inline`). Other threads may still :meth:`call` (and so pause,
+        teleport, ...): they take turns with the pump on one lock."""
+        if self._thread is not None or self._loop_thread_id is not None:
+            raise ServerControlError("the server loop already runs in a thread")
+        if self._inline is None:
+            self._inline = threading.RLock()
+            self.clock.start(time.monotonic())
+            self.clock.note_clients(self._clients())
+        return self
+
+    def pump_until(self, done: Callable[[], bool], timeout: float) -> bool:
+        """Inline serving: turn the loop in this thread until ``done()`` is true (True) or
+        ``timeout`` seconds have passed or the server was stopped (False)."""
+        lock = self._inline
+        if lock is None:
+            raise ServerControlError("pump_until needs start_inline()")
+        deadline = _monotonic() + timeout
+        while True:
+            with lock:
+                if done():
+                    return True
+                left = deadline - _monotonic()
+                if left <= 0 or self._stop:
+                    return False
+                self._iterate(left)
+
+    def _refuse_inline(self, what: str) -> None:
+        if self._inline is not None:
+            raise ServerControlError(f"{what}: this server is served inline (start_inline)")
 
     def _wake_on_signals(self) -> int | None:
         """In the main thread, make every signal also wake the loop's select(): a stop
@@ -267,7 +305,11 @@ class Server:
             os.write(self._wake_w, b"\0")
 
     def call(self, fn: Callable[[Any], Any], timeout: float | None = 10.0) -> Any:
-        """Run ``fn(sim)`` in the loop thread and return its result (directly if no loop)."""
+        """Run ``fn(sim)`` in the loop thread and return its result (directly if no loop;
+        between two turns of the pump if served inline)."""
+        if self._inline is not None:
+            with self._inline:
+                return fn(self.sim)
         running = self._loop_thread_id is not None
         if not running or self._loop_thread_id == threading.get_ident():
             return fn(self.sim)
@@ -383,13 +425,16 @@ class Server:
             writers = {fd: lk for lk in self.links for fd in lk.transport.write_fds()}
         return self._rfds, self._readers, writers
 
-    def _iterate(self) -> None:
+    def _iterate(self, limit: float | None = None) -> None:
+        """One loop turn; ``limit``: the longest its select() may wait (s)."""
         if self.clock.behind():
             self._catch_up()
             return
         rfds, readers, writers = self._watched()
         wall = _monotonic()
         timeout = self._timeout(wall)
+        if limit is not None and (timeout is None or timeout > limit):
+            timeout = limit
         rlist, wlist, _ = select.select(rfds, writers, _NO_FDS, timeout)
         now = _monotonic()
         self._queued = False
@@ -459,6 +504,7 @@ class Server:
         data = got.data
         if not data:
             return False
+        lk.received += len(data)
         if self.on_exchange is not None:
             self.on_exchange(lk.robot_id, "rx", data, self.sim_time(), time.time())
         if data.count(b"\r") + data.count(b"\n") <= 1 and data[-1] in b"\r\n":

@@ -1,9 +1,11 @@
 """World, emulators and the HIL executive in one process: ``khsim run SCENARIO --planner``.
 
-The emulator server (``firmware_emu.server.Server``) runs in its own thread with the
-virtual clock and serves every robot over a pty (default) or the in-process transport
-(``--fast``); the executive drives those links exactly as ``khsim drive`` drives real
-ports. Nothing here touches the robots except through their serial links; the world is
+The emulator server (``firmware_emu.server.Server``) runs with the virtual clock and
+serves every robot over a pty (default) or the in-process transport (``--fast``); the
+executive drives those links exactly as ``khsim drive`` drives real ports. No loop thread
+runs: the server is served inline (``firmware_emu.inline``), its loop turning in the
+executive's thread whenever the executive waits for a reply, so the two never take turns
+on the GIL. Nothing here touches the robots except through their serial links; the world is
 only *watched* (a per-tick hook in the server's loop thread) to judge the run by the
 robots' true poses: minimum robot-robot separation, minimum clearance to obstacles and
 walls, and contact events. With the virtual clock the whole run is deterministic by seed.
@@ -231,11 +233,12 @@ def run_planned(
     the executive's IR bumper treats as known. ``on_exchange`` is the server's hook
     (``robot, direction, data, t_sim, t_wall``, called in its loop thread).
     """
+    from firmware_emu.inline import InlinePort
     from firmware_emu.server import Server
     from khsim.recording.planner_hooks import PlannerRecorder, chain
     from planner.hil.executive import Executive, ExecutiveConfig
     from planner.hil.factory import scenario_starts
-    from planner.hil.khepera import Khepera
+    from planner.hil.khepera import Khepera, open_port
     from planner.hil.known_map import KnownMap
 
     if transport not in ("inproc", "pty"):
@@ -261,9 +264,14 @@ def run_planned(
         hook = None
         if session is not None:
             hook = PlannerRecorder(session.recorder, server.sim_time, planner_name(planner))
-        server.start()
+        server.start_inline()  # the executive's waits turn the server loop (see inline)
         for i, port in enumerate(server.ports):
-            link = server.client(i, timeout) if transport == "inproc" else port
+            raw = (
+                server.client(i, timeout)
+                if transport == "inproc"
+                else open_port(port, baud, timeout)
+            )
+            link = stack.enter_context(InlinePort(raw, server, i))
             robots.append(stack.enter_context(Khepera(link, baud=baud, timeout=timeout)))
         executive = Executive(
             robots,

@@ -14,7 +14,9 @@ For each: ``wall_s`` (the run, process start-up and imports excluded), ``realtim
 (simulated / wall seconds), ``compute_s`` (the same run's work done alone: a fresh world
 with one firmware per robot stepped through the same ticks, fed the same serial commands
 at the same ticks, no I/O and no threads; plus the planner's own time, measured around
-its calls in the run) and ``ratio`` = wall / compute. The serve case's commands come from
+its calls in the run) and ``ratio`` = wall / compute. The commands and their ticks come
+from a second run of the same seed with an observer on the server (the timed run has
+none; the two runs must agree, or the benchmark fails). The serve case's commands come from
 a second, recorded serve run of the same clients (its compute), so its wall is not charged
 for the recorder.
 """
@@ -122,19 +124,24 @@ def _planned_case(transport: str, seed: int) -> dict:
     scenario = load_scenario(SCENARIO)
     build_planner(scenario, "ipso-igsa", "geodesic", seed).next_waypoints  # noqa: B018 - warm
     planner = _Timed(build_planner(scenario, "ipso-igsa", "geodesic", seed))
-    rx: list[tuple[float, int, bytes]] = []
     t0 = time.perf_counter()
-    run = run_planned(
+    run = run_planned(scenario, planner, transport=transport, baud=BAUD, seed=seed)
+    wall = time.perf_counter() - t0
+    # The commands the world was fed, and when: from a second run of the same seed (the
+    # same run, deterministic), so the timed run carries no observer.
+    rx: list[tuple[float, int, bytes]] = []
+    again = run_planned(
         scenario,
-        planner,
-        transport=transport,
+        build_planner(scenario, "ipso-igsa", "geodesic", seed),
+        transport="inproc",
         baud=BAUD,
         seed=seed,
         on_exchange=lambda robot, d, data, t_sim, _w: (
             rx.append((t_sim, robot, data)) if d == "rx" else None
         ),
     )
-    wall = time.perf_counter() - t0
+    if again.sim_time != run.sim_time or again.result.steps != run.result.steps:
+        raise RuntimeError("the same seed gave another run: the benchmark's compute is void")
     world_s = _world_alone(scenario, seed, rx, run.sim_time, watch=True)
     return _row(
         transport,

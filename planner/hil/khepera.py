@@ -165,7 +165,7 @@ class Khepera:
         self.failures = 0  # attempts that timed out or came back garbled
         if isinstance(port, str):
             self.port_name = port
-            self._ser = _open_port(port, baud, timeout)
+            self._ser = open_port(port, baud, timeout)
             self._owns = True
         else:
             self.port_name = str(getattr(port, "port", port))
@@ -397,7 +397,9 @@ class Khepera:
         self.set_position_target(cl + round(left / MM_PER_PULSE), cr + round(right / MM_PER_PULSE))
 
 
-def _open_port(port: str, baud: int, timeout: float) -> Any:
+def open_port(port: str, baud: int, timeout: float) -> Any:
+    """Open a serial port (a device path or a pyserial URL) as a Khepera II talks: 8 data
+    bits, no parity, 2 stop bits; a clear :class:`KheperaError` if it cannot be opened."""
     import serial  # pyserial
 
     try:
