@@ -6,7 +6,7 @@ executive drives those links exactly as ``khsim drive`` drives real ports. No lo
 runs: the server is served inline (``firmware_emu.inline``), its loop turning in the
 executive's thread whenever the executive waits for a reply, so the two never take turns
 on the GIL. Nothing here touches the robots except through their serial links; the world is
-only *watched* (a per-tick hook in the server's loop thread) to judge the run by the
+only *watched* (a per-tick hook in the server's loop) to judge the run by the
 robots' true poses: minimum robot-robot separation, minimum clearance to obstacles and
 walls, and contact events. With the virtual clock the whole run is deterministic by seed.
 """
@@ -231,7 +231,7 @@ def run_planned(
     final metrics then go into its recorder. ``known_map`` (a
     ``planner.hil.known_map.KnownMap``; default: the scenario's walls and obstacles) is what
     the executive's IR bumper treats as known. ``on_exchange`` is the server's hook
-    (``robot, direction, data, t_sim, t_wall``, called in its loop thread).
+    (``robot, direction, data, t_sim, t_wall``, called in its loop).
     """
     from firmware_emu.inline import InlinePort
     from firmware_emu.server import Server
