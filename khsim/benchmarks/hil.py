@@ -15,8 +15,10 @@ For each: ``wall_s`` (the run, process start-up and imports excluded), ``realtim
 with one firmware per robot stepped through the same ticks, fed the same serial commands
 at the same ticks, no I/O and no threads; plus the planner's own time, measured around
 its calls in the run) and ``ratio`` = wall / compute. The commands and their ticks come
-from a second run of the same seed with an observer on the server (the timed run has
-none; the two runs must agree, or the benchmark fails). The serve case's commands come from
+from one more run of the same seed with an observer on the server (the timed runs have
+none; the runs must agree, or the benchmark fails). With ``--repeat N`` the planned cases
+are timed N times and their world alone N times; the fastest of each counts (the
+least disturbed by the host), so the ratio compares best with best. The serve case's commands come from
 a second, recorded serve run of the same clients (its compute), so its wall is not charged
 for the recorder.
 """
@@ -56,6 +58,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="serve-threads: rounds per robot, %(type)s",
     )
     parser.add_argument(
+        "--repeat",
+        type=argtypes.int_in(1, 20),
+        default=1,
+        help="in-process and pty cases: timed runs (and world-alone runs) each; the fastest "
+        "of each counts, %(type)s",
+    )
+    parser.add_argument(
         "--cases", nargs="+", choices=CASES, default=list(CASES), help="cases to run (all)"
     )
 
@@ -66,7 +75,7 @@ def main(args: argparse.Namespace) -> int:
         if case.startswith("serve-"):
             rows.append(_serve_case(args.seed, args.rounds, case))
         else:
-            rows.append(_planned_case(case, args.seed))
+            rows.append(_planned_case(case, args.seed, args.repeat))
     for row in rows:
         if args.json:
             print(json.dumps(row))
@@ -116,21 +125,16 @@ class _Timed:
             self.seconds += time.perf_counter() - t0
 
 
-def _planned_case(transport: str, seed: int) -> dict:
+def _planned_case(transport: str, seed: int, repeat: int = 1) -> dict:
     from khsim.planned_run import run_planned
     from khsim.scenario import load_scenario
     from planner.hil.factory import build_planner
 
     scenario = load_scenario(SCENARIO)
-    build_planner(scenario, "ipso-igsa", "geodesic", seed).next_waypoints  # noqa: B018 - warm
-    planner = _Timed(build_planner(scenario, "ipso-igsa", "geodesic", seed))
-    t0 = time.perf_counter()
-    run = run_planned(scenario, planner, transport=transport, baud=BAUD, seed=seed)
-    wall = time.perf_counter() - t0
-    # The commands the world was fed, and when: from a second run of the same seed (the
-    # same run, deterministic), so the timed run carries no observer.
+    # The commands the world is fed, and when: from a run of the same seed with an observer
+    # (the same run, deterministic), so the timed runs carry none.
     rx: list[tuple[float, int, bytes]] = []
-    again = run_planned(
+    first = run_planned(
         scenario,
         build_planner(scenario, "ipso-igsa", "geodesic", seed),
         transport="inproc",
@@ -140,16 +144,25 @@ def _planned_case(transport: str, seed: int) -> dict:
             rx.append((t_sim, robot, data)) if d == "rx" else None
         ),
     )
-    if again.sim_time != run.sim_time or again.result.steps != run.result.steps:
-        raise RuntimeError("the same seed gave another run: the benchmark's compute is void")
-    world_s = _world_alone(scenario, seed, rx, run.sim_time, watch=True)
+    walls, planning, worlds = [], [], []
+    for _ in range(repeat):  # timed run and world alone in turn: both see the same host
+        planner = _Timed(build_planner(scenario, "ipso-igsa", "geodesic", seed))
+        t0 = time.perf_counter()
+        run = run_planned(scenario, planner, transport=transport, baud=BAUD, seed=seed)
+        walls.append(time.perf_counter() - t0)
+        planning.append(planner.seconds)
+        if run.sim_time != first.sim_time or run.result.steps != first.result.steps:
+            raise RuntimeError("the same seed gave another run: the benchmark's compute is void")
+        worlds.append(_world_alone(scenario, seed, rx, run.sim_time, watch=True))
+    world_s = min(worlds)
     return _row(
         transport,
         run.sim_time,
-        wall,
-        world_s + planner.seconds,
+        min(walls),
+        world_s + min(planning),
         world_s=world_s,
-        planning_s=planner.seconds,
+        planning_s=min(planning),
+        repeat=repeat,
         steps=run.result.steps,
         success=run.result.success,
     )
