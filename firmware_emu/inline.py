@@ -93,6 +93,9 @@ class InlinePort:
 
     @property
     def in_waiting(self) -> int:
+        """Bytes that can be read without waiting, once the reply to the last write is out
+        (on a real line it would have come meanwhile)."""
+        self._serve()
         return self._port.in_waiting
 
     def reset_input_buffer(self) -> None:

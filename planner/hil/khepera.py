@@ -235,12 +235,12 @@ class Khepera:
             raise KheperaLinkLost(self.port_name, err) from None
 
     def _read_line(self) -> bytes:
-        """One reply line, read in as few calls as the port allows: the first byte (waiting
-        up to the timeout), then whatever has arrived, until LF (pyserial's ``read_until``
-        reads a byte per call: two system calls per byte). Bytes after the LF are stale by
-        the next command, which clears the input anyway."""
+        """One reply line, read in as few calls as the port allows: what has arrived, or
+        else the first byte (waiting up to the timeout), then whatever has arrived, until LF
+        (pyserial's ``read_until`` reads a byte per call: two system calls per byte). Bytes
+        after the LF are stale by the next command, which clears the input anyway."""
         ser = self._ser
-        buf = ser.read(1)
+        buf = ser.read(min(ser.in_waiting, MAX_REPLY_BYTES) or 1)
         deadline = time.monotonic() + (self.timeout or 0.0)
         while buf and not buf.endswith(b"\n") and len(buf) < MAX_REPLY_BYTES:
             more = ser.read(min(max(1, ser.in_waiting), MAX_REPLY_BYTES - len(buf)))
