@@ -14,13 +14,14 @@ For each: ``wall_s`` (the run, process start-up and imports excluded), ``realtim
 (simulated / wall seconds), ``compute_s`` (the same run's work done alone: a fresh world
 with one firmware per robot stepped through the same ticks, fed the same serial commands
 at the same ticks, no I/O and no threads; plus the planner's own time, measured around
-its calls in the run) and ``ratio`` = wall / compute. The commands and their ticks come
-from one more run of the same seed with an observer on the server (the timed runs have
-none; the runs must agree, or the benchmark fails). With ``--repeat N`` the planned cases
-are timed N times and their world alone N times; the fastest of each counts (the
-least disturbed by the host), so the ratio compares best with best. The serve case's commands come from
-a second, recorded serve run of the same clients (its compute), so its wall is not charged
-for the recorder.
+its calls in the run) and ``ratio`` = wall / compute.
+
+The planned cases' commands and their ticks come from one more run of the same seed with
+an observer on the server (the timed runs have none; the runs must agree, or the benchmark
+fails). With ``--repeat N`` they are timed N times, each followed by its world alone; the
+fastest of each counts (the least disturbed by the host), so the ratio compares best with
+best. The serve cases' commands come from a second, recorded serve run of the same
+clients (its compute), so their wall is not charged for the recorder.
 """
 
 from __future__ import annotations
