@@ -46,14 +46,9 @@ live_address.bounded = "[HOST:]PORT, port 0 to 65535"  # (its own range check, f
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add ``--live`` and ``--live-wait``."""
-    parser.add_argument(
-        "--live",
-        nargs="?",
-        type=live_address,
-        const=(DEFAULT_HOST, DEFAULT_PORT),
-        default=None,
-        metavar="[HOST:]PORT",
-        help="serve the run live to Foxglove over WebSocket (default 127.0.0.1:8765; "
+    _add_live(
+        parser,
+        "serve the run live to Foxglove over WebSocket (default 127.0.0.1:8765; "
         "0 picks a free port); see docs/live.md",
     )
     parser.add_argument(
@@ -65,6 +60,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def add_playback_argument(parser: argparse.ArgumentParser) -> None:
     """``khsim replay``'s ``--live [HOST:]PORT``."""
+    _add_live(
+        parser,
+        "serve the recording to Foxglove with playback controls (play, pause, seek, "
+        "speed) until Ctrl-C (default 127.0.0.1:8765; 0 picks a free port)",
+    )
+
+
+def _add_live(parser: argparse.ArgumentParser, help_text: str) -> None:
+    """``--live [HOST:]PORT`` (bare: the default address), with its help."""
     parser.add_argument(
         "--live",
         nargs="?",
@@ -72,8 +76,7 @@ def add_playback_argument(parser: argparse.ArgumentParser) -> None:
         const=(DEFAULT_HOST, DEFAULT_PORT),
         default=None,
         metavar="[HOST:]PORT",
-        help="serve the recording to Foxglove with playback controls (play, pause, seek, "
-        "speed) until Ctrl-C (default 127.0.0.1:8765; 0 picks a free port)",
+        help=help_text,
     )
 
 
