@@ -37,6 +37,18 @@ All robots share one clock. Two modes:
     simulation steps in whole 10 ms control ticks, so it trails ``T`` by less than one
     tick and the remainder carries over to the next exchange (no rounding drift).
     With no serial traffic virtual time stands still (KiKS's convention).
+
+    *Sending early* (``lookahead=True``, ``khsim serve --independent-clients``): no
+    command that has not arrived yet can end before ``T + MIN_EXCHANGE_BITS`` (it starts
+    at ``T`` or later and takes at least one command byte and a 3-byte reply). So a
+    pending reply that ends before that bound completes next whatever else arrives, and
+    its bytes may be sent at once (:meth:`VirtualClock.send_early`); ``T`` still moves
+    to its end only in its turn. The server reads nothing more from its link until then,
+    so the next command there is answered from the same world, at the same ``T``, as if
+    the reply had gone out in its turn. That holds only for a client of that link that
+    acts on that link's replies alone (one process or thread per robot): a client that
+    read an early reply from one robot and then wrote to another could start a command
+    before the reply it acted on had ended. So it is asked for, never assumed.
 """
 
 from __future__ import annotations
@@ -65,6 +77,9 @@ MAX_GATHER_WINDOWS = 5
 # exchange at 115200 baud). Costs a little CPU per paced exchange; ticks are not spun for.
 RELEASE_SPIN_S = 0.0004
 CLOCK_MODES = ("realtime", "virtual")
+MIN_REPLY_BYTES = 3  # the shortest reply line: a letter and CR LF
+# Virtual: the shortest exchange a command can make (one byte charged, the shortest reply).
+MIN_EXCHANGE_BITS = wire_bits(1, MIN_REPLY_BYTES)
 
 
 class ClockError(KhsimError):
@@ -73,11 +88,13 @@ class ClockError(KhsimError):
 
 @dataclass(frozen=True)
 class Release:
-    """A reply whose exchange has ended: send ``data`` on ``link``; ``t`` is clock time (s)."""
+    """A reply whose exchange has ended: send ``data`` on ``link``; ``t`` is clock time (s).
+    ``sent``: its bytes already went out early (see ``Clock.send_early``); it only ends now."""
 
     link: int
     data: bytes
     t: float
+    sent: bool = False
 
 
 class Clock(ABC):
@@ -129,6 +146,11 @@ class Clock(ABC):
     @abstractmethod
     def pop_due(self, wall: float) -> list[Release]:
         """Replies to send now (the server steps the simulation first, see ``take_ticks``)."""
+
+    def send_early(self, wall: float) -> list[Release]:
+        """Replies whose bytes may go out now, before their exchange ends (each still comes
+        from ``pop_due`` in its turn, with ``sent`` set); see the module docstring."""
+        return []
 
     @abstractmethod
     def take_ticks(self, wall: float) -> int:
@@ -261,7 +283,9 @@ class VirtualClock(Clock):
 
     kind = "virtual"
 
-    def __init__(self, baud: int, window: float = DEFAULT_WINDOW_S, links: int = 2) -> None:
+    def __init__(
+        self, baud: int, window: float = DEFAULT_WINDOW_S, links: int = 2, lookahead: bool = False
+    ) -> None:
         if check_baud(baud) == 0:
             raise ClockError(
                 "the virtual clock needs a baud rate: it advances by wire time, "
@@ -280,6 +304,9 @@ class VirtualClock(Clock):
         self._seq = itertools.count()
         self._last_activity = 0.0
         self._gathering_since: float | None = None  # wall time the oldest pending arrived
+        self.lookahead = lookahead
+        self._sent: set[int] = set()  # seq of each pending exchange whose reply went out early
+        self.sent_early = 0  # replies sent early, in all
 
     def start(self, wall: float) -> None:
         self._last_activity = wall
@@ -338,19 +365,49 @@ class VirtualClock(Clock):
         self.bits = max(self.bits, end)
         out = []
         while self._pending and self._pending[0][0] == end:
-            _, _, link, reply = heapq.heappop(self._pending)
+            _, seq, link, reply = heapq.heappop(self._pending)
             self._forget_one(link)
-            out.append(Release(link, reply, self.elapsed()))
+            out.append(Release(link, reply, self.elapsed(), self._was_sent(seq)))
         self._last_activity = wall
         self._gathering_since = wall if self._pending else None
         return out
 
     def _release_all(self) -> list[Release]:
         """Paused: whatever is pending goes out now, at the current time."""
-        out = [Release(link, reply, self.elapsed()) for _, _, link, reply in sorted(self._pending)]
+        t = self.elapsed()
+        out = [
+            Release(lk, reply, t, self._was_sent(seq))
+            for _, seq, lk, reply in sorted(self._pending)
+        ]
         self._pending.clear()
         self._pending_by_link.clear()
         self._gathering_since = None
+        return out
+
+    def _was_sent(self, seq: int) -> bool:
+        if seq in self._sent:
+            self._sent.remove(seq)
+            return True
+        return False
+
+    def send_early(self, wall: float) -> list[Release]:
+        """Lookahead: the pending replies that end before any command still to come can
+        (``T + MIN_EXCHANGE_BITS``), each the only exchange pending on its link, not sent
+        yet. The server sends them and reads nothing more from their links until
+        ``pop_due`` ends them."""
+        if not self.lookahead or self.paused or not self._pending:
+            return []
+        horizon = self.bits + MIN_EXCHANGE_BITS
+        if self._pending[0][0] >= horizon:
+            return []  # the usual case: the next exchange ends later
+        out = []
+        for end, seq, link, reply in sorted(self._pending):
+            if end >= horizon:
+                break
+            if seq not in self._sent and self._pending_by_link[link] == 1:
+                self._sent.add(seq)
+                out.append(Release(link, reply, end / self.baud))
+        self.sent_early += len(out)
         return out
 
     def _forget_one(self, link: int) -> None:
@@ -378,7 +435,6 @@ class VirtualClock(Clock):
             return None
         if self.paused:
             return 0.0
-            return None
         if self.gathered(wall):
             return 0.0
         quiet = self._last_activity + self.window
@@ -389,6 +445,7 @@ class VirtualClock(Clock):
         return link in self._pending_by_link
 
     def drop_link(self, link: int) -> None:
+        self._sent -= {p[1] for p in self._pending if p[2] == link}
         self._pending = [p for p in self._pending if p[2] != link]
         heapq.heapify(self._pending)
         self._busy.pop(link, None)
@@ -401,13 +458,22 @@ class VirtualClock(Clock):
 
 
 def make_clock(
-    kind: str, baud: int, speedup: float = 1.0, window: float = DEFAULT_WINDOW_S, links: int = 2
+    kind: str,
+    baud: int,
+    speedup: float = 1.0,
+    window: float = DEFAULT_WINDOW_S,
+    links: int = 2,
+    lookahead: bool = False,
 ) -> Clock:
     """Build the clock named ``kind`` ("realtime" or "virtual")."""
     if kind == "realtime":
+        if lookahead:
+            raise ClockError(
+                "independent clients (sending replies early) apply to the virtual clock only"
+            )
         return RealtimeClock(baud, speedup)
     if kind == "virtual":
         if speedup != 1.0:
             raise ClockError("--speedup applies to the realtime clock only")
-        return VirtualClock(baud, window, links)
+        return VirtualClock(baud, window, links, lookahead)
     raise ClockError(f"unknown clock {kind!r}: choose one of {', '.join(CLOCK_MODES)}")

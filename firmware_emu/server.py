@@ -101,6 +101,7 @@ class Server:
         tcp_host: str = "127.0.0.1",
         tcp_port: int = 0,
         window: float = DEFAULT_WINDOW_S,
+        independent_clients: bool = False,
         on_exchange: ExchangeHook | None = None,
         on_step: StepHook | None = None,
         on_event: EventHook | None = None,
@@ -110,7 +111,7 @@ class Server:
         self.own_sim = own_sim
         self.baud = baud
         n = len(sim.robots)
-        self.clock = make_clock(clock, baud, speedup, window, links=n)
+        self.clock = make_clock(clock, baud, speedup, window, n, independent_clients)
         # Only the virtual clock needs to hear of input that completed no command.
         self._note_input = type(self.clock).note_input is not Clock.note_input
         self.on_exchange = on_exchange
@@ -134,6 +135,8 @@ class Server:
         self._readers: dict[int, RobotLink] = {}
         self._probing: list[RobotLink] = []  # links whose transport asked to be probed
         self._queued = False  # a reply was queued by the clock in this loop turn
+        # Links whose reply went out early (Clock.send_early): not read until it is due.
+        self._held: set[int] = set()
         self._inline: threading.RLock | None = None  # set by start_inline (see there)
         try:
             self._transports = _build_transports(transport, n, link, tcp_host, tcp_port)
@@ -400,7 +403,7 @@ class Server:
         probing = _NO_LINKS
         for lk in self.links:
             wait = lk.transport.probe_in(wall)
-            if wait is not None:
+            if wait is not None and lk.robot_id not in self._held:
                 probing = [*probing, lk]
                 if best is None or wait < best:
                     best = wait
@@ -412,13 +415,20 @@ class Server:
         map are rebuilt only when some transport's fds changed (most turns reuse them)."""
         key: list[int] = []  # every link's read fds, each list ended by -1 (not an fd)
         wfds: list[int] = []
+        held = self._held
         for lk in self.links:
-            key += lk.transport.read_fds()
+            if lk.robot_id not in held:  # (a held link is not read: its reply is not due)
+                key += lk.transport.read_fds()
             key.append(-1)
             wfds += lk.transport.write_fds()
         if key != self._read_key:
             self._read_key = key
-            self._readers = {fd: lk for lk in self.links for fd in lk.transport.read_fds()}
+            self._readers = {
+                fd: lk
+                for lk in self.links
+                if lk.robot_id not in held
+                for fd in lk.transport.read_fds()
+            }
             self._rfds = [self._wake_r, *self._readers]
         writers = _NO_WRITERS
         if wfds:
@@ -479,14 +489,28 @@ class Server:
         # Replies go out before the world steps on: the reply was computed when its command
         # arrived, and the client's next command is read only after this step anyway.
         clock = self.clock
-        for rel in clock.pop_due(now):
-            self._send(self.links[rel.link], rel.data, rel.t)
+        due = clock.pop_due(now)
+        for rel in due:
+            lk = self.links[rel.link]
+            if rel.sent:  # its bytes went out early: it ends now, and its link is read again
+                self._held.discard(rel.link)
+                self._sent(lk, rel.data, rel.t)
+            else:
+                self._send(lk, rel.data, rel.t)
+        if due:  # the next replies to end may be known now (before the world steps on)
+            for rel in clock.send_early(now):
+                self._held.add(rel.link)
+                self.links[rel.link].transport.send(rel.data)
         self._step_due(now)
 
     def _send(self, lk: RobotLink, data: bytes, t: float | None) -> None:
         """Send one reply; ``t`` is its clock time (None: now, asked only if observed)."""
-        lk.exchanges += 1
         lk.transport.send(data)
+        self._sent(lk, data, t)
+
+    def _sent(self, lk: RobotLink, data: bytes, t: float | None) -> None:
+        """Count a reply whose exchange has ended and tell the observer, at clock time ``t``."""
+        lk.exchanges += 1
         if self.on_exchange is not None:
             t = self.clock.elapsed() if t is None else t
             self.on_exchange(lk.robot_id, "tx", data, self._sim_t0 + t, time.time())

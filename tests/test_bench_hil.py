@@ -11,10 +11,12 @@ import sys
 
 def test_bench_hil_serve_case_prints_its_fields() -> None:
     cmd = [sys.executable, "-m", "khsim.cli", "bench", "hil", "--json"]
-    cmd += ["--cases", "serve-threads", "--rounds", "20"]
+    cmd += ["--cases", "serve-threads", "--rounds", "20", "--independent", "both"]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=240, check=True).stdout
-    (row,) = [json.loads(line) for line in out.splitlines()]
-    assert row["case"] == "serve-threads"
+    plain, row = [json.loads(line) for line in out.splitlines()]
+    assert (plain["case"], plain["independent_clients"]) == ("serve-threads", False)
+    assert (row["case"], row["independent_clients"]) == ("serve-threads", True)
+    assert plain["exchanges"] == row["exchanges"]
     assert set(row) >= {"realtime_factor", "compute_s", "wall_s", "ratio", "sim_s"}
     assert row["exchanges"] == 6 * (20 + 2 + 1)  # reads, speed sets, the final stop
     # the recorded twin run was the same traffic; its overlaps depend on how the client

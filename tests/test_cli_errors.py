@@ -41,6 +41,7 @@ def fails(capsys: pytest.CaptureFixture[str], argv: list[str], expect: str) -> s
         (["serve", "empty", "--seed", "-1"], "a seed must be >= 0"),
         (["serve", "empty", "--window-ms", "-5"], "--window-ms: must be >= 0"),
         (["serve", "empty", "--baud", "7"], "baud rate 7 is outside 300..4000000"),
+        (["serve", "empty", "--independent-clients"], "apply to the virtual clock only"),
         (["drive", "--scenario", "empty", "--timeout", "-1"], "--timeout: must be a positive"),
         (["drive", "--scenario", "empty", "--max-steps", "0"], "--max-steps: must be a positive"),
         (["tap", "--device", "/dev/ptmx", "--seconds", "-1"], "--seconds: must be a positive"),

@@ -10,6 +10,9 @@ Cases (paper-table1, 6 robots, 9600 baud, virtual clock, IPSO-IGSA geodesic, see
   looping ``D`` / ``N`` / ``H`` (a wander);
 * ``serve-processes``: the same clients, one process per robot.
 
+``--independent both`` gives each serve case twice, without and with
+``--independent-clients`` (replies that must end next sent early; the same timeline).
+
 For each: ``wall_s`` (the run, process start-up and imports excluded), ``realtime_factor``
 (simulated / wall seconds), ``compute_s`` (the same run's work done alone: a fresh world
 with one firmware per robot stepped through the same ticks, fed the same serial commands
@@ -20,8 +23,12 @@ The planned cases' commands and their ticks come from one more run of the same s
 an observer on the server (the timed runs have none; the runs must agree, or the benchmark
 fails). With ``--repeat N`` they are timed N times, each followed by its world alone; the
 fastest of each counts (the least disturbed by the host), so the ratio compares best with
-best. The serve cases' commands come from a second, recorded serve run of the same
-clients (its compute), so their wall is not charged for the recorder.
+best. The serve cases' commands come from one more, recorded serve run of the same
+clients (its compute), so their wall is not charged for the recorder; ``--repeat N`` times
+their serve run N times (the fastest counts). Each client closes its port when it is done,
+as a client process does when it ends. The serve runs use ``--independent-clients`` (their
+clients are one per robot, see ``firmware_emu.clock``); ``--independent no`` or ``both``
+runs them without it too.
 """
 
 from __future__ import annotations
@@ -62,8 +69,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--repeat",
         type=argtypes.int_in(1, 20),
         default=1,
-        help="in-process and pty cases: timed runs (and world-alone runs) each; the fastest "
-        "of each counts, %(type)s",
+        help="timed runs per case (planned cases: each followed by its world alone); the "
+        "fastest of each counts, %(type)s",
+    )
+    parser.add_argument(
+        "--independent",
+        choices=("yes", "no", "both"),
+        default="yes",
+        help="serve cases: run khsim serve with --independent-clients (its clients are one "
+        "per robot), without, or both in turn (default yes)",
     )
     parser.add_argument(
         "--cases", nargs="+", choices=CASES, default=list(CASES), help="cases to run (all)"
@@ -72,17 +86,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     rows = []
+    modes = {"yes": (True,), "no": (False,), "both": (False, True)}[args.independent]
     for case in args.cases:
         if case.startswith("serve-"):
-            rows.append(_serve_case(args.seed, args.rounds, case))
+            rows += [_serve_case(args.seed, args.rounds, case, m, args.repeat) for m in modes]
         else:
             rows.append(_planned_case(case, args.seed, args.repeat))
     for row in rows:
         if args.json:
             print(json.dumps(row))
         else:
+            mode = " (independent clients)" if row.get("independent_clients") else ""
             print(
-                f"{row['case']:14s} {row['sim_s']:7.2f} s simulated in {row['wall_s']:6.2f} s "
+                f"{row['case'] + mode:37s} {row['sim_s']:7.2f} s simulated in {row['wall_s']:6.2f} s "
                 f"({row['realtime_factor']:5.1f}x real time); compute {row['compute_s']:6.2f} s;"
                 f" wall / compute {row['ratio']:.2f}"
             )
@@ -202,27 +218,45 @@ def _step_to(sim: Any, tick: int, truth: Any) -> None:
             truth(sim)
 
 
-def _serve_case(seed: int, rounds: int, case: str = "serve-threads") -> dict:
+def _serve_case(
+    seed: int, rounds: int, case: str = "serve-threads", independent: bool = True, repeat: int = 1
+) -> dict:
     from khsim.recording.reader import open_recording
     from khsim.scenario import load_scenario
 
     with tempfile.TemporaryDirectory(prefix="khsim-bench-hil-") as tmp:
         processes = case == "serve-processes"
-        wall, sim_s, exchanges = _serve_run(seed, rounds, None, processes)
+        runs = [_serve_run(seed, rounds, None, processes, independent) for _ in range(repeat)]
+        wall, sim_s, exchanges = min(runs)
         rec_path = Path(tmp) / "serve.mcap"
-        _, rec_sim_s, _ = _serve_run(seed, rounds, rec_path, processes)
+        _, rec_sim_s, _ = _serve_run(seed, rounds, rec_path, processes, independent)
         rx = _recorded_rx(open_recording(rec_path))
         compute = _world_alone(load_scenario(SCENARIO), seed, rx, rec_sim_s, watch=False)
-    return _row(case, sim_s, wall, compute, exchanges=exchanges, compute_sim_s=rec_sim_s)
+    return _row(
+        case,
+        sim_s,
+        wall,
+        compute,
+        exchanges=exchanges,
+        compute_sim_s=rec_sim_s,
+        independent_clients=independent,
+        repeat=repeat,
+    )
 
 
 def _serve_run(
-    seed: int, rounds: int, record: Path | None, processes: bool = False
+    seed: int,
+    rounds: int,
+    record: Path | None,
+    processes: bool = False,
+    independent: bool = True,
 ) -> tuple[float, float, int]:
     """(wall s, simulated s, exchanges) of a ``khsim serve`` driven by one client thread
     (or process) per robot."""
     cmd = [sys.executable, "-m", "khsim.cli", "serve", SCENARIO, "--clock", "virtual"]
     cmd += ["--baud", str(BAUD), "--seed", str(seed), "--json"]
+    if independent:
+        cmd.append("--independent-clients")
     if record is not None:
         cmd.append(f"--record={record}")
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -246,17 +280,25 @@ def _drive_threads(ports: list[str], rounds: int) -> float:
 
     links = [Khepera(p, baud=BAUD, timeout=10.0) for p in ports]
     threads = [
-        threading.Thread(target=_wander, args=(link, i, rounds)) for i, link in enumerate(links)
+        threading.Thread(target=_wander_and_close, args=(link, i, rounds))
+        for i, link in enumerate(links)
     ]
     t0 = time.perf_counter()
     for th in threads:
         th.start()
     for th in threads:
         th.join()
-    wall = time.perf_counter() - t0
-    for link in links:
-        link.close()
-    return wall
+    return time.perf_counter() - t0
+
+
+def _wander_and_close(robot: Any, index: int, rounds: int) -> None:
+    """A thread's client: its wander, then its port closed, as a client process's is when
+    it ends (a link left open with no client talking holds every later exchange up for the
+    gathering window, see firmware_emu.clock)."""
+    try:
+        _wander(robot, index, rounds)
+    finally:
+        robot.close()
 
 
 def _drive_processes(ports: list[str], rounds: int) -> float:

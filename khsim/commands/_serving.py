@@ -65,6 +65,13 @@ def add_server_arguments(parser: argparse.ArgumentParser, tcp_host_flag: str = "
         help="virtual clock: commands arriving within this many ms count as overlapping, %(type)s",
     )
     parser.add_argument(
+        "--independent-clients",
+        action="store_true",
+        help="virtual clock: each robot's client acts on that robot's replies alone (one "
+        "process or thread per robot); a reply that must end before any command still to "
+        "come is sent at once, the timeline unchanged (docs/clocks.md)",
+    )
+    parser.add_argument(
         "--seed", type=argtypes.seed, default=0, help="world seed (sensor noise), %(type)s"
     )
     parser.add_argument("--json", action="store_true", help="one JSON object per line")
@@ -75,7 +82,9 @@ def serve_world(args: argparse.Namespace) -> int:
     from firmware_emu.server import Server  # import PyBullet only when serving
 
     check_baud(args.baud)
-    make_clock(args.clock, args.baud, args.speedup, args.window_ms / 1000.0)  # fail early
+    window = args.window_ms / 1000.0
+    independent = args.independent_clients
+    make_clock(args.clock, args.baud, args.speedup, window, lookahead=independent)  # fail early
     if args.tcp is not None and args.link:
         raise KhsimError("--link is for ptys; it cannot be combined with --tcp")
     check_output_paths(args)  # before any pty, link or file is made
@@ -89,7 +98,8 @@ def serve_world(args: argparse.Namespace) -> int:
         link=args.link,
         tcp_host=args.host,
         tcp_port=args.tcp or 0,
-        window=args.window_ms / 1000.0,
+        window=window,
+        independent_clients=independent,
     )
     try:
         # the stop handler goes in after the recorder's: a stop signal ends the loop,
@@ -137,6 +147,7 @@ def _announce(server: Any, args: argparse.Namespace, session: Any = None) -> Non
             "baud": args.baud,
             "clock": args.clock,
             "speedup": args.speedup,
+            "independent_clients": args.independent_clients,
             "scenario": args.scenario,
         }
         _say(json.dumps(ready), args)
