@@ -78,6 +78,11 @@ def test_nothing_goes_out_early_unless_asked_paused_or_pipelined() -> None:
     assert paused.send_early(0.0) == []
     released = paused.pop_due(0.0)  # paused: everything goes out now, none of it early
     assert [(r.link, r.sent) for r in released] == [(1, False), (2, False)]
+    early = three_pending()  # paused after a reply went out early: it ends, not resent
+    early.pop_due(0.0)
+    assert [r.link for r in early.send_early(0.0)] == [1]
+    early.pause(0.0)
+    assert [(r.link, r.sent) for r in early.pop_due(0.0)] == [(1, True), (2, False)]
     piped = three_pending()
     piped.submit(1, 2, b"y" * 11, wall=0.0)  # a second command behind link 1's first
     piped.pop_due(0.0)
