@@ -152,6 +152,11 @@ class Clock(ABC):
         from ``pop_due`` in its turn, with ``sent`` set); see the module docstring."""
         return []
 
+    def end_early(self) -> list[Release]:
+        """At a stop: end now, in order, every pending exchange up to the last whose reply
+        went out early (its client has it, so the timeline and the recording must too)."""
+        return []
+
     @abstractmethod
     def take_ticks(self, wall: float) -> int:
         """How many 10 ms control ticks the simulation must run now (counted as run)."""
@@ -408,6 +413,20 @@ class VirtualClock(Clock):
                 self._sent.add(seq)
                 out.append(Release(link, reply, end / self.baud))
         self.sent_early += len(out)
+        return out
+
+    def end_early(self) -> list[Release]:
+        if not self._sent:
+            return []
+        last = max(end for end, seq, _, _ in self._pending if seq in self._sent)
+        out = []
+        while self._pending and self._pending[0][0] <= last:
+            end, seq, link, reply = heapq.heappop(self._pending)
+            self._forget_one(link)
+            self.bits = max(self.bits, end)
+            out.append(Release(link, reply, self.elapsed(), self._was_sent(seq)))
+        if not self._pending:
+            self._gathering_since = None
         return out
 
     def _forget_one(self, link: int) -> None:

@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from firmware_emu import decisions
-from firmware_emu.clock import DEFAULT_WINDOW_S, Clock, make_clock
+from firmware_emu.clock import DEFAULT_WINDOW_S, Clock, Release, make_clock
 from firmware_emu.decisions import MAX_CHARGED_COMMAND_BYTES
 from firmware_emu.firmware import Firmware
 from firmware_emu.pacing import DEFAULT_BAUD
@@ -214,6 +214,7 @@ class Server:
         try:
             while not self._stop:
                 self._iterate()
+            self._end_early()
         finally:
             if wakeup is not None:
                 signal.set_wakeup_fd(wakeup)
@@ -275,6 +276,9 @@ class Server:
     def stop(self) -> None:
         """Stop the loop and wait for its thread, if it runs in one."""
         self.request_stop()
+        if self._inline is not None and self.links:
+            with self._inline:
+                self._end_early()
         if self._loop_thread_id not in (None, threading.get_ident()):
             self._loop_done.wait()
         if self._thread is not None and self._thread is not threading.current_thread():
@@ -490,18 +494,32 @@ class Server:
         # arrived, and the client's next command is read only after this step anyway.
         clock = self.clock
         due = clock.pop_due(now)
-        for rel in due:
-            lk = self.links[rel.link]
-            if rel.sent:  # its bytes went out early: it ends now, and its link is read again
-                self._held.discard(rel.link)
-                self._sent(lk, rel.data, rel.t)
-            else:
-                self._send(lk, rel.data, rel.t)
+        self._end(due)
         if due:  # the next replies to end may be known now (before the world steps on)
             for rel in clock.send_early(now):
                 self._held.add(rel.link)
                 self.links[rel.link].transport.send(rel.data)
         self._step_due(now)
+
+    def _end(self, releases: list[Release]) -> None:
+        """End these exchanges: send each reply (or, if it went out early, read its link
+        again from now on) and tell the observer."""
+        for rel in releases:
+            lk = self.links[rel.link]
+            if rel.sent:
+                self._held.discard(rel.link)
+                self._sent(lk, rel.data, rel.t)
+            else:
+                self._send(lk, rel.data, rel.t)
+
+    def _end_early(self) -> None:
+        """At a stop: the exchanges whose replies went out early end now, in order, and the
+        world is stepped to the last (their clients may have read them and gone)."""
+        ended = self.clock.end_early()
+        if ended:
+            self._end(ended)
+            while self.clock.behind():
+                self._step_due(_monotonic())
 
     def _send(self, lk: RobotLink, data: bytes, t: float | None) -> None:
         """Send one reply; ``t`` is its clock time (None: now, asked only if observed)."""

@@ -100,6 +100,16 @@ def test_a_dropped_link_forgets_its_early_reply() -> None:
     assert not clock._sent
 
 
+def test_a_stop_ends_the_exchanges_whose_replies_went_out_early() -> None:
+    clock = three_pending()
+    assert clock.end_early() == []  # nothing went out early: nothing to end
+    clock.pop_due(0.0)
+    clock.send_early(0.0)
+    ended = clock.end_early()  # link 1's client has its reply: the exchange ends now
+    assert [(r.link, r.sent) for r in ended] == [(1, True)] and clock.bits == 143
+    assert clock.pending(2) and not clock.pending(1)  # link 2's reply is not out: kept
+
+
 def test_only_the_virtual_clock_sends_early() -> None:
     with pytest.raises(ClockError, match="virtual clock only"):
         make_clock("realtime", BAUD, lookahead=True)
@@ -154,7 +164,8 @@ def _threaded_run(independent: bool, transport: str, rounds: int = 40) -> dict[s
             th.start()
         for th in threads:
             th.join()
-        poses = srv.call(lambda sim: [tuple(r.pose) for r in sim.robots])
+        srv.stop()  # (early-sent replies the clients had end now, see Server._end_early)
+        poses = [tuple(r.pose) for r in srv.sim.robots]
         return {
             "links": [[e[1:] for e in log if e[0] == i] for i in range(6)],
             "poses": poses,
