@@ -17,6 +17,8 @@ def test_bench_hil_serve_case_prints_its_fields() -> None:
     assert (plain["case"], plain["independent_clients"]) == ("serve-threads", False)
     assert (row["case"], row["independent_clients"]) == ("serve-threads", True)
     assert plain["exchanges"] == row["exchanges"]
+    # where the wall went: the server loop's time on a CPU, the clients' CPU time
+    assert row["server_cpu_s"] > 0 and row["clients_cpu_s"] > 0
     assert set(row) >= {"realtime_factor", "compute_s", "wall_s", "ratio", "sim_s"}
     assert row["exchanges"] == 6 * (20 + 2 + 1)  # reads, speed sets, the final stop
     # the recorded twin run was the same traffic; its overlaps depend on how the client

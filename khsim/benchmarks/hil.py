@@ -26,7 +26,10 @@ fastest of each counts (the least disturbed by the host), so the ratio compares 
 best. The serve cases' commands come from one more, recorded serve run of the same
 clients (its compute), so their wall is not charged for the recorder; ``--repeat N`` times
 their serve run N times (the fastest counts). Each client closes its port when it is done,
-as a client process does when it ends. The serve runs use ``--independent-clients`` (their
+as a client process does when it ends. Serve rows also give ``server_cpu_s``, the seconds
+the server loop spent on a CPU during the clients' run (Linux: ``/proc/PID/schedstat``; the
+rest of its wall it waited for input), and ``clients_cpu_s``, the clients' CPU time in
+their loops, all together. The serve runs use ``--independent-clients`` (their
 clients are one per robot, see ``firmware_emu.clock``); ``--independent no`` or ``both``
 runs them without it too.
 """
@@ -42,6 +45,7 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -100,9 +104,15 @@ def main(args: argparse.Namespace) -> int:
             print(
                 f"{row['case'] + mode:37s} {row['sim_s']:7.2f} s simulated in {row['wall_s']:6.2f} s "
                 f"({row['realtime_factor']:5.1f}x real time); compute {row['compute_s']:6.2f} s;"
-                f" wall / compute {row['ratio']:.2f}"
+                f" wall / compute {row['ratio']:.2f}" + _cpu_text(row)
             )
     return 0
+
+
+def _cpu_text(row: dict) -> str:
+    if row.get("server_cpu_s") is None:
+        return ""
+    return f"; on a CPU: server {row['server_cpu_s']:.2f} s, clients {row['clients_cpu_s']:.2f} s"
 
 
 def _row(case: str, sim_s: float, wall_s: float, compute_s: float, **extra: Any) -> dict:
@@ -227,21 +237,32 @@ def _serve_case(
     with tempfile.TemporaryDirectory(prefix="khsim-bench-hil-") as tmp:
         processes = case == "serve-processes"
         runs = [_serve_run(seed, rounds, None, processes, independent) for _ in range(repeat)]
-        wall, sim_s, exchanges = min(runs)
+        best = min(runs, key=lambda r: r.wall)
         rec_path = Path(tmp) / "serve.mcap"
-        _, rec_sim_s, _ = _serve_run(seed, rounds, rec_path, processes, independent)
+        recorded = _serve_run(seed, rounds, rec_path, processes, independent)
         rx = _recorded_rx(open_recording(rec_path))
-        compute = _world_alone(load_scenario(SCENARIO), seed, rx, rec_sim_s, watch=False)
+        compute = _world_alone(load_scenario(SCENARIO), seed, rx, recorded.sim_s, watch=False)
     return _row(
         case,
-        sim_s,
-        wall,
+        best.sim_s,
+        best.wall,
         compute,
-        exchanges=exchanges,
-        compute_sim_s=rec_sim_s,
+        exchanges=best.exchanges,
+        compute_sim_s=recorded.sim_s,
+        server_cpu_s=best.server_cpu_s,
+        clients_cpu_s=best.clients_cpu_s,
         independent_clients=independent,
         repeat=repeat,
     )
+
+
+@dataclass(frozen=True)
+class _ServeRun:
+    wall: float  # s, from the clients' start to the last one's end
+    sim_s: float
+    exchanges: int
+    server_cpu_s: float | None  # the server loop's time on a CPU meanwhile (Linux)
+    clients_cpu_s: float  # the clients' CPU time in their loops, all together
 
 
 def _serve_run(
@@ -250,9 +271,8 @@ def _serve_run(
     record: Path | None,
     processes: bool = False,
     independent: bool = True,
-) -> tuple[float, float, int]:
-    """(wall s, simulated s, exchanges) of a ``khsim serve`` driven by one client thread
-    (or process) per robot."""
+) -> _ServeRun:
+    """A ``khsim serve`` driven by one client thread (or process) per robot."""
     cmd = [sys.executable, "-m", "khsim.cli", "serve", SCENARIO, "--clock", "virtual"]
     cmd += ["--baud", str(BAUD), "--seed", str(seed), "--json"]
     if independent:
@@ -262,7 +282,9 @@ def _serve_run(
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         ports = _ports(proc)
-        wall = (_drive_processes if processes else _drive_threads)(ports, rounds)
+        cpu0 = _on_cpu_s(proc.pid)
+        wall, clients_cpu = (_drive_processes if processes else _drive_threads)(ports, rounds)
+        cpu1 = _on_cpu_s(proc.pid)
         proc.terminate()
         out, err = proc.communicate(timeout=60)
     finally:
@@ -272,15 +294,29 @@ def _serve_run(
     last = json.loads(out.strip().splitlines()[-1])
     if not last.get("stopped"):
         raise RuntimeError(f"khsim serve did not stop cleanly: {err}")
-    return wall, float(last["sim_time_s"]), int(last["exchanges"])
+    server_cpu = None if cpu0 is None or cpu1 is None else cpu1 - cpu0
+    return _ServeRun(
+        wall, float(last["sim_time_s"]), int(last["exchanges"]), server_cpu, clients_cpu
+    )
 
 
-def _drive_threads(ports: list[str], rounds: int) -> float:
+def _on_cpu_s(pid: int) -> float | None:
+    """Seconds the main thread of process ``pid`` (the server loop) has run on a CPU, from
+    ``/proc/PID/schedstat`` (nanoseconds); None where there is no such file."""
+    try:
+        return int(Path(f"/proc/{pid}/schedstat").read_text().split()[0]) / 1e9
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _drive_threads(ports: list[str], rounds: int) -> tuple[float, float]:
+    """(wall s, the client threads' CPU s in all)."""
     from planner.hil import Khepera
 
     links = [Khepera(p, baud=BAUD, timeout=10.0) for p in ports]
+    cpu = [0.0] * len(links)
     threads = [
-        threading.Thread(target=_wander_and_close, args=(link, i, rounds))
+        threading.Thread(target=_wander_and_close, args=(link, i, rounds, cpu))
         for i, link in enumerate(links)
     ]
     t0 = time.perf_counter()
@@ -288,24 +324,28 @@ def _drive_threads(ports: list[str], rounds: int) -> float:
         th.start()
     for th in threads:
         th.join()
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, sum(cpu)
 
 
-def _wander_and_close(robot: Any, index: int, rounds: int) -> None:
+def _wander_and_close(robot: Any, index: int, rounds: int, cpu: list[float]) -> None:
     """A thread's client: its wander, then its port closed, as a client process's is when
     it ends (a link left open with no client talking holds every later exchange up for the
-    gathering window, see firmware_emu.clock)."""
+    gathering window, see firmware_emu.clock). Its CPU seconds go to ``cpu[index]``."""
+    t0 = time.thread_time()
     try:
         _wander(robot, index, rounds)
     finally:
         robot.close()
+        cpu[index] = time.thread_time() - t0
 
 
-def _drive_processes(ports: list[str], rounds: int) -> float:
+def _drive_processes(ports: list[str], rounds: int) -> tuple[float, float]:
+    """(wall s, the client processes' CPU s in all)."""
     ctx = multiprocessing.get_context("spawn")
     ready, go = ctx.Barrier(len(ports) + 1), ctx.Event()
+    cpu = ctx.Array("d", len(ports))
     procs = [
-        ctx.Process(target=_client_process, args=(p, i, rounds, ready, go))
+        ctx.Process(target=_client_process, args=(p, i, rounds, ready, go, cpu))
         for i, p in enumerate(ports)
     ]
     for pr in procs:
@@ -318,16 +358,18 @@ def _drive_processes(ports: list[str], rounds: int) -> float:
     wall = time.perf_counter() - t0
     if any(pr.exitcode != 0 for pr in procs):
         raise RuntimeError(f"a client process failed: {[pr.exitcode for pr in procs]}")
-    return wall
+    return wall, float(sum(cpu[:]))
 
 
-def _client_process(port: str, index: int, rounds: int, ready: Any, go: Any) -> None:
+def _client_process(port: str, index: int, rounds: int, ready: Any, go: Any, cpu: Any) -> None:
     from planner.hil import Khepera
 
     with Khepera(port, baud=BAUD, timeout=10.0) as robot:
         ready.wait(timeout=120)
         go.wait()
+        t0 = time.process_time()
         _wander(robot, index, rounds)
+        cpu[index] = time.process_time() - t0
 
 
 def _ports(proc: subprocess.Popen) -> list[str]:
