@@ -141,26 +141,7 @@ class SensorSuite:
         sensing tick that needs them."""
         one = np.zeros((1, 3))
         kernels.neighbours(np.zeros(2), np.ones(2), 1.0, 0.5)
-        kernels.plan_rays(
-            one,
-            np.ones(1),
-            np.zeros(1),
-            self._local,
-            self._samples,
-            self._edges,
-            self._boxes,
-            EXACT_MARGIN_MM,
-            HULL_MARGIN_MM,
-            self._grids,
-            self._grid_geometry,
-            self._table,
-            *_NO_PAIRS,
-            self._hit_radius,
-            BODY_RADIUS_MM,
-            RAY_LENGTH_MM,
-            self._z,
-            False,
-        )
+        self._plan_rays(one, np.ones(1), np.zeros(1), _NO_PAIRS, every=False)
         f = np.ones(1)
         kernels.response_bases(f, np.zeros(1, np.int64), self._offset, RAY_START_MM, 1.0)
         noise = np.zeros((1, IR_COUNT))
@@ -203,6 +184,33 @@ class SensorSuite:
         finally:
             WRITE_GATE.leave()
 
+    def _plan_rays(
+        self, poses: NDArray, c: NDArray, s: NDArray, pairs: tuple, every: bool
+    ) -> tuple:
+        """``kernels.plan_rays`` with this table's geometry: which rays to cast, for robots
+        at ``poses`` (headings' cos ``c`` and sin ``s``; ``pairs`` from
+        ``kernels.neighbours``); ``every``: plan every ray, culling none."""
+        return kernels.plan_rays(
+            poses,
+            c,
+            s,
+            self._local,
+            self._samples,
+            self._edges,
+            self._boxes,
+            EXACT_MARGIN_MM,
+            HULL_MARGIN_MM,
+            self._grids,
+            self._grid_geometry,
+            self._table,
+            *pairs,
+            self._hit_radius,
+            BODY_RADIUS_MM,
+            RAY_LENGTH_MM,
+            self._z,
+            every,
+        )
+
     def _sense(self, poses: NDArray, rays: RayCaster | RayTest) -> tuple[NDArray, NDArray]:
         ir_noise, prox = self.ir.noise.next()
         amb_noise, amb = self.ambient.noise.next()
@@ -218,28 +226,8 @@ class SensorSuite:
             )
         else:
             pi, pj, pt = _NO_PAIRS
-        robot, ray, start, end, n_static, n_robot, check = kernels.plan_rays(
-            poses,
-            c,
-            s,
-            self._local,
-            self._samples,
-            self._edges,
-            self._boxes,
-            EXACT_MARGIN_MM,
-            HULL_MARGIN_MM,
-            self._grids,
-            self._grid_geometry,
-            self._table,
-            pi,
-            pj,
-            pt,
-            self._hit_radius,
-            BODY_RADIUS_MM,
-            RAY_LENGTH_MM,
-            self._z,
-            not self.cull,
-        )
+        planned = self._plan_rays(poses, c, s, (pi, pj, pt), every=not self.cull)
+        robot, ray, start, end, n_static, n_robot, check = planned
         self._last_robot = robot
         lit, light_start, light_end, geometry = self._light_rays(poses)
         self.last_cast = n_static + n_robot
