@@ -28,9 +28,12 @@ readings) are estimated from the same data.
 Stored fit: the fit takes a few seconds, so its result for the default ray fan ships as
 ``khsim/data/ir_fit.json``. ``fit_ir_response`` uses it when its key (a sha256 over the
 data file's bytes, the fan, ``FIT_MODEL_VERSION`` and the numpy/scipy versions) matches,
-and fits live otherwise; floats are stored as shortest round-trip reprs, so the stored
-result is bit-identical to a live fit. After changing the data, the default fan, or the
-fitting code (then bump ``FIT_MODEL_VERSION``), regenerate it with::
+and fits live otherwise; floats are stored as shortest round-trip reprs. A live fit runs
+scipy's optimisers on BLAS, whose kernels differ between CPUs, so a live fit on another
+machine differs from the stored one in about the 6th digit of a parameter (its predicted
+readings by ~5e-4 reading units; the tests allow 0.05): every run uses the stored fit, so
+runs do not depend on the CPU. After changing the data, the default fan, or the fitting
+code (then bump ``FIT_MODEL_VERSION``), regenerate it with::
 
     python -m khsim.calibration --write-fit
 """

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -42,3 +43,50 @@ def test_two_processes_with_the_same_seed_give_identical_state():
     first, second = run(7), run(7)
     assert first == second
     assert run(8).split()[0] != first.split()[0]  # the seed matters
+
+
+# What another x86-64 CPU would change, emulated on this one: OpenBLAS's kernel for another
+# core type, none of numpy's dispatched SIMD paths (the baseline only), and numba's code for
+# a generic CPU. A run's state must not depend on any of them, or the README's figures (and
+# the recordings' messages) would differ from machine to machine.
+PLAN_SCRIPT = r"""
+import hashlib
+from khsim.scenario import load_scenario
+from planner.step_planner import PlannerConfig, StepPlanner
+
+res = StepPlanner(load_scenario("paper-table1"), PlannerConfig(variant="geodesic"), rng=1).run()
+print(hashlib.sha256(res.trajectories.tobytes()).hexdigest(), res.steps)
+"""
+
+
+def other_cpu_env() -> dict[str, str]:
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+    dispatched = [f for f in __cpu_dispatch__ if __cpu_features__.get(f)]
+    env = dict(os.environ, OPENBLAS_CORETYPE="Nehalem", NUMBA_CPU_NAME="generic")
+    env.pop("OPENBLAS_L2_SIZE", None)
+    if dispatched:
+        env["NPY_DISABLE_CPU_FEATURES"] = " ".join(dispatched)
+    return env
+
+
+def run_script(script: str, *args: str, env: dict[str, str] | None = None) -> str:
+    out = subprocess.run(
+        [sys.executable, "-c", script, *args],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=240,
+        env=env,
+    )
+    return out.stdout.strip().splitlines()[-1]
+
+
+def test_another_cpus_kernels_give_the_same_world_state():
+    assert run_script(SCRIPT, "7", env=other_cpu_env()) == run(7)
+
+
+def test_another_cpus_kernels_give_the_same_plan():
+    here, there = run_script(PLAN_SCRIPT), run_script(PLAN_SCRIPT, env=other_cpu_env())
+    assert here == there
+    assert int(here.split()[1]) > 0

@@ -91,10 +91,40 @@ REGENERATE = "stale khsim/data/ir_fit.json: run `python -m khsim.calibration --w
 
 
 def assert_same_fit(a, b) -> None:
-    """Every field bit-identical (same dtype and bytes, so -0.0 != 0.0 and NaN == NaN)."""
+    """Every field bit-identical (same dtype and bytes, so -0.0 != 0.0 and NaN == NaN): for
+    two fits that came from the same place (the stored file), on one machine."""
     for f in dataclasses.fields(a):
         x, y = np.asarray(getattr(a, f.name)), np.asarray(getattr(b, f.name))
         assert x.dtype == y.dtype and x.tobytes() == y.tobytes(), f.name
+
+
+# A live fit runs scipy's optimisers on BLAS, whose kernels differ from CPU to CPU (the
+# stored fit and a live one differ in the 6th digit of a parameter on another CPU, and in
+# their predictions by ~5e-4 reading units): fits made on different machines are compared
+# by what they predict, to 0.05 reading units (readings come in steps of 4, noise sigma ~5),
+# and by their parameters to 1e-3 relative.
+PREDICTION_TOL = 0.05  # reading units
+PARAMETER_RTOL = 1e-3
+DATA_RTOL = 1e-9  # fields computed from the data alone (no optimiser)
+_PARAMETERS = ("floor", "amplitude", "offset_mm", "power")
+_FROM_DATA = ("noise_std", "gain_spread", "day_std", "reach_mm")
+
+
+def assert_equivalent_fit(a, b, sensors=slice(None)) -> None:
+    """Two fits of the same data and fan, possibly made on different CPUs, agree (see above)."""
+    assert (a.fan_angles_deg, a.fan_weights) == (b.fan_angles_deg, b.fan_weights)
+    d = np.linspace(0.0, 100.0, 201)
+    for name in ("wall_reading", "fleet_reading"):
+        x, y = getattr(a, name)(d)[sensors], getattr(b, name)(d)[sensors]
+        assert np.max(np.abs(x - y)) < PREDICTION_TOL, name
+    for f in _PARAMETERS:
+        x, y = getattr(a, f)[sensors], getattr(b, f)[sensors]
+        np.testing.assert_allclose(x, y, rtol=PARAMETER_RTOL, err_msg=f)
+    for f in _FROM_DATA:
+        x, y = np.asarray(getattr(a, f)), np.asarray(getattr(b, f))
+        x, y = (x[sensors], y[sensors]) if x.ndim else (x, y)
+        np.testing.assert_allclose(x, y, rtol=DATA_RTOL, err_msg=f)
+    np.testing.assert_allclose(a.fit_rms[sensors], b.fit_rms[sensors], atol=1e-3)
 
 
 def test_shipped_fit_key_matches_the_data_fan_and_model():
@@ -103,12 +133,19 @@ def test_shipped_fit_key_matches_the_data_fan_and_model():
     assert calibrate(*FAN, shipped_data_bytes())[1], REGENERATE  # the stored fit is used
 
 
-def test_shipped_fit_is_bit_identical_to_a_live_fit():
+def test_shipped_fit_agrees_with_a_live_fit_on_this_cpu():
     cal, stored = calibrate(*FAN, shipped_data_bytes())
     assert stored
     live = fit_live(*FAN, shipped_data_bytes())
-    assert_same_fit(cal, live)  # else: bump FIT_MODEL_VERSION and regenerate (see REGENERATE)
-    assert_same_fit(calibration(), live)  # what every Simulation uses
+    assert_equivalent_fit(cal, live)  # else: bump FIT_MODEL_VERSION and regenerate (REGENERATE)
+    assert_same_fit(calibration(), cal)  # what every Simulation uses: the stored fit itself
+
+
+def test_the_tolerance_catches_a_changed_fit():
+    cal = calibration()
+    nudged = dataclasses.replace(cal, floor=cal.floor + np.eye(8)[3] * 0.2)
+    with pytest.raises(AssertionError):
+        assert_equivalent_fit(cal, nudged)
 
 
 def test_a_changed_fan_is_stale_and_fits_live():
@@ -130,7 +167,7 @@ def test_changed_data_is_stale_and_fits_live():
     cal, stored = calibrate(*FAN, data)
     assert not stored
     assert cal.floor[7] > calibration().floor[7] + 5  # the raised readings were fitted
-    assert np.array_equal(cal.floor[:7], calibration().floor[:7])  # other sensors: same data
+    assert_equivalent_fit(cal, calibration(), sensors=slice(0, 7))  # other sensors: same data
 
 
 def test_a_broken_or_foreign_fit_file_is_not_used(tmp_path):
