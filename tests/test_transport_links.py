@@ -144,14 +144,14 @@ def test_a_killed_servers_stale_link_is_replaced(tmp_path: Path) -> None:
     assert not os.path.lexists(link)
 
 
-def test_a_closed_claim_clears_its_record(tmp_path: Path) -> None:
+def test_a_closed_claim_removes_its_link_and_lock_file(tmp_path: Path) -> None:
     link = tmp_path / "k"
     claim = LinkClaim(str(link), "/dev/pts/9998")
     assert (tmp_path / "k.lock").read_text() == "/dev/pts/9998\n"
     claim.close()
     claim.close()  # idempotent
     assert not os.path.lexists(link)
-    assert (tmp_path / "k.lock").read_text() == ""
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # a clean stop leaves nothing
     # a user's own link made later at the same path, even to the same pty, is not ours
     link.symlink_to("/dev/pts/9998")
     with pytest.raises(TransportError, match="did not make"):
@@ -177,3 +177,19 @@ def test_tap_refuses_a_foreign_symlink(tmp_path: Path) -> None:
         SerialTap("loop://", 9600, rec, link=str(tmp_path / "t"))
     assert os.readlink(tmp_path / "t") == str(tmp_path / "elsewhere")
     assert not (tmp_path / "t.lock").exists()
+
+
+def test_a_lock_file_removed_while_being_locked_is_not_held(tmp_path: Path) -> None:
+    """The race a removed lock file opens: a claim that opened the old file and locks it
+    after a closing claim removed it must not go on holding a file no longer at the path."""
+    from firmware_emu.transports import links
+
+    lock_path = str(tmp_path / "k.lock")
+    first = LinkClaim(str(tmp_path / "k"), "/dev/pts/9998")
+    stale_fd = os.open(lock_path, os.O_RDWR)  # opened before the first claim closes
+    first.close()
+    assert not links._is_at(stale_fd, lock_path)  # what _lock checks after locking
+    os.close(stale_fd)
+    second = LinkClaim(str(tmp_path / "k"), "/dev/pts/9997")
+    assert links._is_at(second._lock_fd, lock_path)
+    second.close()

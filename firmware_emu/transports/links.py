@@ -13,9 +13,10 @@ made from anything else at that path:
 * any other file or symlink: refused and left untouched.
 
 A refused claim leaves no lock file behind (unless one was there before). Closing a
-claim removes the link if it still points at this claim's pty and clears the record;
-the lock file itself stays (removing it could let two processes lock different files of
-the same name).
+claim removes the link if it still points at this claim's pty, then removes the lock
+file while still holding its lock. A process that locks a lock file checks afterwards
+that the file it holds is still the one at that path (same inode), and starts again if
+it was removed meanwhile, so two processes never hold different files of the same name.
 """
 
 from __future__ import annotations
@@ -66,7 +67,7 @@ class LinkClaim:
                 os.unlink(self.path)
         with contextlib.suppress(OSError):
             os.ftruncate(self._lock_fd, 0)
-        self._release_lock(remove_file=False)
+        self._release_lock(remove_file=True)  # removed while locked: see the module's doc
 
     def _release_lock(self, remove_file: bool) -> None:
         if remove_file:
@@ -108,8 +109,30 @@ def _check_path(path: str, lock_path: str) -> str | None:
     return points_at
 
 
+_LOCK_ATTEMPTS = 10
+
+
 def _lock(path: str, lock_path: str) -> tuple[int, bool]:
-    """Open and lock ``lock_path``; (fd, whether this call created the file)."""
+    """Open and lock ``lock_path``; (fd, whether this call created the file). Retried when
+    the file was removed (by a closing claim) between opening and locking it."""
+    for _ in range(_LOCK_ATTEMPTS):
+        fd, created = _lock_once(path, lock_path)
+        if _is_at(fd, lock_path):
+            return fd, created
+        os.close(fd)
+    raise TransportError(f"cannot link {path}: {lock_path} keeps being replaced")
+
+
+def _is_at(fd: int, path: str) -> bool:
+    """Whether the open file ``fd`` is the file now at ``path``."""
+    try:
+        here, there = os.fstat(fd), os.stat(path, follow_symlinks=False)
+    except OSError:
+        return False
+    return (here.st_dev, here.st_ino) == (there.st_dev, there.st_ino)
+
+
+def _lock_once(path: str, lock_path: str) -> tuple[int, bool]:
     created = False
     try:
         try:
