@@ -93,3 +93,25 @@ K_MODE_PWM = 1  # PWM is not position control; kMatlab-style clients treat m as 
 # speed; time constant tau (s).
 PWM_NO_LOAD_SPEED_UNITS = float(MAX_SPEED_UNITS)  # about 1 m/s at full PWM
 PWM_TIME_CONSTANT_S = 0.05
+
+# What each command does, in a few words: how summaries label their exchange counts.
+COMMAND_NAMES: dict[str, str] = {
+    "A": "set speed gains",
+    "B": "version",
+    "C": "move to position",
+    "D": "set speed",
+    "E": "read speed",
+    "F": "set position gains",
+    "G": "set counters",
+    "H": "read counters",
+    "I": "read A/D",
+    "J": "set speed profile",
+    "K": "read motion status",
+    "L": "LED",
+    "N": "read proximity",
+    "O": "read ambient",
+    "P": "set PWM",
+    "R": "read bus",
+    "T": "turret",
+    "W": "write bus",
+}

@@ -71,3 +71,27 @@ def test_planner_needs_a_goal_for_every_robot() -> None:
             ),
             step_mm=-1,
         )
+
+
+def test_text_summary_shows_the_json_fields_in_one_style(
+    tmp_path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "hop.toml"
+    path.write_text(SCENARIO)
+    argv = ["run", str(path), "--planner", "ipso-igsa", "--seed", "3", "--fast"]
+    _, summary = _summary(capsys, [*argv, "--json"])
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    text = out[out.index("planning step") - 10 :]
+    steps = summary["steps"]
+    assert f": {steps} planning steps, all robots at their goals" in text
+    for i, err in enumerate(summary["true_goal_errors_mm"]):
+        assert f"robot {i}: goal error {summary['goal_errors_mm'][i]:.1f} mm" in text
+        assert f"(simulator {err:.1f} mm)" in text
+    assert f"{summary['true_min_separation_mm']:.1f} mm in the simulator" in text
+    assert f"serial exchanges: {summary['exchanges']} (" in text
+    assert f"K read motion status {summary['exchanges_by_command']['K']}" in text
+    assert f"simulated time: {summary['sim_time_s']:.2f} s" in text
+    assert "(simulator):" not in text  # no second style after the first
+    assert "0 robot contacts, 0 obstacle contacts" in text  # plurals
+    assert "1 safety stops" not in text and "1 planning steps" not in text

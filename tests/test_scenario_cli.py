@@ -18,7 +18,7 @@ def test_check_ok(tmp_path, capsys):
     path = tmp_path / "good.toml"
     path.write_text(GOOD, encoding="utf-8")
     assert main(["check", str(path)]) == 0
-    assert capsys.readouterr().out == f"{path}: ok (1 obstacles, 1 robots)\n"
+    assert capsys.readouterr().out == f"{path}: ok (1 obstacle, 1 robot)\n"
 
 
 def test_check_bad_file_exits_2_with_field_and_reason(tmp_path, capsys):
@@ -75,7 +75,7 @@ def test_check_reports_every_file_and_exits_2_if_any_failed(tmp_path, capsys):
     assert main(["check", str(bad), str(good), str(gone), "empty"]) == 2
     captured = capsys.readouterr()
     assert captured.out.splitlines() == [
-        f"{good}: ok (1 obstacles, 1 robots)",
+        f"{good}: ok (1 obstacle, 1 robot)",
         "empty: ok (0 obstacles, 4 robots)",
     ]
     assert captured.err.splitlines() == [

@@ -71,7 +71,7 @@ def main(args: argparse.Namespace) -> int:
     header = (
         f"{scenario.name}, {args.planner} ({args.variant}), seed {args.seed}, "
         + ("in-process links" if args.fast else "ptys")
-        + f", {args.baud} baud virtual clock, {run.sim_time:.2f} s simulated"
+        + f", {args.baud} baud, virtual clock"
     )
     print_summary(run.summary(), as_json, header=header)
     if sessions and sessions[0] is not None and not as_json:

@@ -8,6 +8,9 @@ import math
 import sys
 from typing import Any
 
+from firmware_emu.decisions import COMMAND_NAMES
+from khsim.commands._words import plural
+
 
 class StepPrinter:
     """The executive's ``on_step``: one short line (or JSON object) per planning step."""
@@ -37,47 +40,75 @@ class StepPrinter:
 
 
 def print_summary(summary: dict[str, Any], as_json: bool, header: str = "") -> None:
-    """The run's final summary, as text or as one JSON object."""
+    """The run's final summary, as text or as one JSON object: the same fields either way,
+    in one style (``name: value``), the odometry's view and the simulator's side by side."""
     if as_json:
         print(json.dumps({"event": "summary", **summary}), flush=True)
         return
-    out = sys.stdout
+    lines = [f"{header}: {plural(summary['steps'], 'planning step')}, {_verdict(summary)}"]
+    lines += _robot_lines(summary)
+    lines += _fleet_lines(summary)
+    print("\n".join(lines), flush=True)
+
+
+def _verdict(summary: dict[str, Any]) -> str:
+    if summary.get("interrupted"):
+        return "interrupted: all robots stopped"
     verdict = "all robots at their goals" if summary["success"] else "NOT all robots at goals"
     if summary.get("stalled"):
         verdict += " (stalled: nothing moved for many steps)"
-    if summary.get("interrupted"):
-        verdict = "interrupted: all robots stopped"
-    print(f"{header}: {summary['steps']} steps, {verdict}", file=out)
-    for i, (err, length, stops) in enumerate(
-        zip(
-            summary["goal_errors_mm"],
-            summary["path_lengths_mm"],
-            summary["safety_stops"],
-            strict=True,
+    return verdict
+
+
+def _robot_lines(summary: dict[str, Any]) -> list[str]:
+    """One line a robot: goal error (odometry, and the simulator's where known), path."""
+    n = len(summary["path_lengths_mm"])
+    truth = summary.get("true_goal_errors_mm", [None] * n)
+    odo_err = summary.get("odometry_errors_mm", [None] * n)
+    held = summary.get("withheld_drives", [0] * n)
+    lines = []
+    for i in range(n):
+        err = summary["goal_errors_mm"][i]
+        text = "no goal" if err is None else f"goal error {err:.1f} mm"
+        if err is not None and truth[i] is not None:
+            text += f" (simulator {truth[i]:.1f} mm)"
+        text += f", path {summary['path_lengths_mm'][i]:.1f} mm"
+        text += f", {plural(summary['safety_stops'][i], 'safety stop')}"
+        if held[i]:
+            text += f", {plural(held[i], 'drive')} withheld"
+        if odo_err[i] is not None:
+            text += f", odometry off by {odo_err[i]:.1f} mm"
+        lines.append(f"  robot {i}: {text}")
+    return lines
+
+
+def _fleet_lines(summary: dict[str, Any]) -> list[str]:
+    sep = _mm(summary["min_separation_mm"]) + " by odometry"
+    if "true_min_separation_mm" in summary:
+        sep += f", {_mm(summary['true_min_separation_mm'])} in the simulator"
+    collide = f"{plural(summary['collisions'], 'collision')} by odometry"
+    if "true_robot_contacts" in summary:
+        collide += (
+            f"; in the simulator {plural(summary['true_robot_contacts'], 'robot contact')}, "
+            f"{plural(summary['true_obstacle_contacts'], 'obstacle contact')}, "
+            f"min clearance to obstacles {_mm(summary['true_min_clearance_mm'])}"
         )
-    ):
-        err_txt = "no goal" if err is None else f"goal error {err:6.1f} mm"
-        held = summary.get("withheld_drives", [0] * (i + 1))[i]
-        held_txt = f" ({held} drives withheld)" if held else ""
-        print(
-            f"  robot {i}: {err_txt}, path {length:7.1f} mm, {stops} safety stops{held_txt}",
-            file=out,
-        )
-    sep = summary["min_separation_mm"]
-    sep_txt = "n/a" if sep is None else f"{sep:.1f} mm"
-    print(
-        f"  odometry: min separation {sep_txt}, {summary['collisions']} collisions; "
-        f"{summary['exchanges']} exchanges "
-        f"({', '.join(f'{k} {v}' for k, v in summary['exchanges_by_command'].items())}), "
-        f"line time {summary['line_time_s']:.2f} s",
-        file=out,
+    counts = ", ".join(
+        f"{k} {COMMAND_NAMES.get(k, '?')} {v}" for k, v in summary["exchanges_by_command"].items()
     )
-    for key, value in summary.items():
-        if key.startswith("true_"):
-            print(f"  {key[5:].replace('_', ' ')} (simulator): {value}", file=out)
-        elif key in ("odometry_errors_mm", "sim_time_s"):
-            print(f"  {key.replace('_', ' ')}: {value}", file=out)
-    out.flush()
+    lines = [
+        f"  min separation: {sep}",
+        f"  collisions: {collide}",
+        f"  serial exchanges: {summary['exchanges']} ({counts})",
+        f"  line time: {summary['line_time_s']:.2f} s (the wire time of every exchange)",
+    ]
+    if "sim_time_s" in summary:
+        lines.append(f"  simulated time: {summary['sim_time_s']:.2f} s")
+    return lines
+
+
+def _mm(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.1f} mm"
 
 
 def _num(v: Any) -> float | None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from khsim.commands._words import plural
 from khsim.errors import KhsimError
 from khsim.scenario import load_scenario
 
@@ -31,7 +32,8 @@ def main(args: argparse.Namespace) -> int:
             failed += 1
             print(f"khsim: error: {err}", file=sys.stderr, flush=True)
             continue
-        print(f"{source}: ok ({len(s.obstacles)} obstacles, {len(s.robots)} robots)", flush=True)
+        counts = f"{plural(len(s.obstacles), 'obstacle')}, {plural(len(s.robots), 'robot')}"
+        print(f"{source}: ok ({counts})", flush=True)
     if failed and len(args.scenarios) > 1:
         print(f"khsim: {failed} of {len(args.scenarios)} scenarios failed", file=sys.stderr)
     return 2 if failed else 0

@@ -145,7 +145,7 @@ def main(args: argparse.Namespace) -> int:
         "video": str(video_path),
         "stills": [str(p) for p in stills],
     }
-    print_summary(summary, args.json, header=f"{scenario.name}: {run.sim_time:.1f} s simulated")
+    print_summary(summary, args.json, header=scenario.name)
     if not args.json:
         print(f"recording: {mcap_path}\nvideo:     {video_path}\nstills:    {out / 'stills'}/")
     return exit_status(run.result)
