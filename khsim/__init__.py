@@ -10,9 +10,13 @@ Public API::
 
 from __future__ import annotations
 
+from importlib import metadata
 from typing import TYPE_CHECKING, Any
 
-__version__ = "0.1.0"
+try:  # one source: pyproject.toml's version, as installed
+    __version__ = metadata.version("khsim")
+except metadata.PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "0+unknown"
 __all__ = ["Simulation", "load_scenario", "Scenario", "__version__"]
 
 if TYPE_CHECKING:

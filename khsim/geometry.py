@@ -175,16 +175,27 @@ def _edges(polygons: Sequence[ArrayLike]) -> tuple[NDArray, NDArray]:
     return a, b
 
 
-def _point_segment_distance(pts: NDArray, a: NDArray, b: NDArray) -> NDArray:
-    """Distances from each point (n, 2) to each segment (e, 2) -> (n, e)."""
+def cross2(a: NDArray, b: NDArray) -> NDArray:
+    """z component of the 2-D cross product a × b."""
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def dot2(a: NDArray, b: NDArray) -> NDArray:
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
+
+
+def norm2(a: NDArray) -> NDArray:
+    return np.sqrt(a[..., 0] ** 2 + a[..., 1] ** 2)
+
+
+def point_segment_distance(p: NDArray, a: NDArray, b: NDArray) -> NDArray:
+    """Distance from points ``p`` to segments ``a``-``b`` (broadcast over leading axes)."""
     ab = b - a
-    len2 = np.einsum("ij,ij->i", ab, ab)
-    len2 = np.where(len2 > 0, len2, 1.0)
-    ap = pts[:, None, :] - a[None, :, :]
-    t = np.clip(np.einsum("nej,ej->ne", ap, ab) / len2, 0.0, 1.0)
-    closest = a[None, :, :] + t[..., None] * ab[None, :, :]
-    d = pts[:, None, :] - closest
-    return np.sqrt(np.einsum("nej,nej->ne", d, d))
+    ap = p - a
+    len2 = dot2(ab, ab)
+    t = np.clip(dot2(ap, ab) / np.where(len2 > 0, len2, 1.0), 0.0, 1.0)
+    d = ap - t[..., None] * ab
+    return norm2(d)
 
 
 def distance_to_polygons(
@@ -203,7 +214,8 @@ def distance_to_polygons(
         return out
     chunk = max(1, 2_000_000 // len(a))
     for s in range(0, len(pts), chunk):
-        out[s : s + chunk] = _point_segment_distance(pts[s : s + chunk], a, b).min(axis=1)
+        block = pts[s : s + chunk, None, :]
+        out[s : s + chunk] = point_segment_distance(block, a[None], b[None]).min(axis=1)
     inside = np.zeros(len(pts), dtype=bool)
     for poly in polygons:
         inside |= point_in_polygon(pts, poly)

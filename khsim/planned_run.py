@@ -108,7 +108,7 @@ class TruthWatch:
 
     def _clearance(self, xy: NDArray[np.float64]) -> NDArray[np.float64]:
         """Per robot: rim distance to the nearest obstacle edge or wall (mm)."""
-        from planner.geometry import point_segment_distance
+        from khsim.geometry import point_segment_distance
 
         s = self.scenario
         walls = np.minimum.reduce([xy[:, 0], s.width - xy[:, 0], xy[:, 1], s.height - xy[:, 1]])

@@ -3,7 +3,9 @@
 Every function broadcasts over leading axes, so one call tests all candidates of all
 robots against all relevant edges. Shapes are written ``(..., 2)`` for points.
 Polygon helpers that are not on the hot path (validity, triangulation, free-space pieces)
-live in :mod:`khsim.geometry` and are imported from there.
+live in :mod:`khsim.geometry` and are imported from there, as are the 2-D vector
+primitives and the point-to-segment distance (one definition for the simulator and the
+planner).
 """
 
 from __future__ import annotations
@@ -16,32 +18,9 @@ import shapely
 from numpy.typing import ArrayLike, NDArray
 from shapely.geometry import Polygon
 
-from khsim.geometry import as_ring
+from khsim.geometry import as_ring, cross2, dot2, norm2, point_segment_distance
 
 FAR = 1e12  # coordinate of the padding edges: never near anything
-
-
-def cross2(a: NDArray, b: NDArray) -> NDArray:
-    """z component of the 2-D cross product a × b."""
-    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-
-
-def dot2(a: NDArray, b: NDArray) -> NDArray:
-    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
-
-
-def norm2(a: NDArray) -> NDArray:
-    return np.sqrt(a[..., 0] ** 2 + a[..., 1] ** 2)
-
-
-def point_segment_distance(p: NDArray, a: NDArray, b: NDArray) -> NDArray:
-    """Distance from points ``p`` to segments ``a``-``b`` (broadcast)."""
-    ab = b - a
-    ap = p - a
-    len2 = dot2(ab, ab)
-    t = np.clip(dot2(ap, ab) / np.where(len2 > 0, len2, 1.0), 0.0, 1.0)
-    d = ap - t[..., None] * ab
-    return norm2(d)
 
 
 def segments_cross(p0: NDArray, p1: NDArray, q0: NDArray, q1: NDArray, eps: float = 0.0) -> NDArray:
