@@ -31,6 +31,14 @@ def test_quick_table1_writes_everything_and_resumes(tmp_path, capsys) -> None:
     assert summary["geodesic"]["ipso-igsa"]["mean_path_ratio"] <= 1.10
     report = (out / "report.md").read_text()
     assert "Table 3" in report and "21 / 25 / 31" in report and "Table 5" in report
+    # ours and the paper's values in columns of their own, with units and n; no step count
+    # beside a time; a caution under p-values from few runs; variants named for what they are
+    assert "\\|" not in report and "ours | paper" not in report
+    assert "| ipso-igsa (steps) | paper ipso-igsa (steps) |" in report
+    assert "| paper ipso-igsa (s) |" in report and "ipso-igsa time" not in report
+    assert "(n 1)" in report and "Caution: these p-values come from as few as 1 run " in report
+    assert "| geodesic fitness (shortest-path goal term) | ipso-igsa | 1 |" in report
+    assert "`paper`:" not in report and "`geodesic`:" not in report
     for name in ("fig14_uttd_per_step", "fig15_turns"):
         assert (out / f"{name}.png").stat().st_size > 1000
         assert (out / f"{name}.pdf").stat().st_size > 1000
