@@ -20,9 +20,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# Pages that other branches write. Links to them are accepted while they are missing;
-# the lead removes each entry once its branch is merged (then this set is empty).
-PENDING_PAGES: set = set()  # (empty: every page is in)
 
 # Built from pieces so that this file does not match itself.
 FORBIDDEN = ("../" + "shared", "shared" + "/docs", "shared" + "/data", "/work/" + "shared")
@@ -102,8 +99,6 @@ def check_link(page: Path, target: str) -> str | None:
         name = relative(dest)
     except ValueError:
         return f"{target} points outside the repository"
-    if name in PENDING_PAGES and not dest.exists():
-        return None  # written in another branch
     if not dest.exists():
         return f"{target}: {name} does not exist"
     if anchor and dest.suffix == ".md" and anchor not in anchors(dest):
@@ -143,7 +138,7 @@ def test_every_docs_page_named_in_the_sources_exists() -> None:
         ):
             continue
         for name in set(_DOCS_MENTION.findall(path.read_text(encoding="utf-8", errors="replace"))):
-            if not (ROOT / name).exists() and name not in PENDING_PAGES:
+            if not (ROOT / name).exists():
                 missing.append(f"{relative(path)} names {name}")
     assert not missing, "\n".join(missing)
 
