@@ -67,6 +67,9 @@ def _bench_list(text: str) -> list[str]:
     return wanted
 
 
+_bench_list.bounded = "names of benchmarks"  # not a number (for the CLI's bounds test)
+
+
 def _main_all(args: argparse.Namespace) -> int:
     _refuse_existing(args.out, args.overwrite)
     if args.overwrite:
