@@ -70,8 +70,9 @@ RAY_START_MM = 0.5  # rays start this far along their direction from the sensor 
 
 GAIN_CLIP_SIGMA = 2.0  # per-robot gains: N(1, gain_spread) clipped at this many sigmas
 SATURATED_MARGIN_SIGMA = 5.0  # where every day saturated, the lowest gain clears 1020 by this
-GAIN_NODES = 32
-NOISE_WINDOW = 8.0  # sigmas of reading noise summed exactly in expected_reading  # Gauss-Legendre nodes over the unclipped part of the gain distribution
+GAIN_NODES = 32  # Gauss-Legendre nodes over the unclipped part of the gain distribution
+NOISE_WINDOW = 8.0  # sigmas of reading noise summed exactly in expected_reading
+MIN_NOISE_STD = 1.0  # a fit's reading noise is never below this (the shipped data: 5.09)
 
 
 def load_calibration_data(path: str | Path | None = None) -> NDArray[np.float64]:
@@ -353,9 +354,27 @@ def fit_live(
 ) -> IRCalibration:
     """Fit the model to the data file bytes ``data`` for the given ray fan."""
     readings = parse_calibration_data(data)
+    d = np.arange(readings.shape[2]) * DATA_STEP_MM
+    return fit_readings(readings, d, fan_angles_deg, fan_weights, reach_mm)
+
+
+def fit_readings(
+    readings: NDArray,
+    distances_mm: NDArray,
+    fan_angles_deg: tuple[float, ...] = FAN_ANGLES_DEG,
+    fan_weights: tuple[float, ...] = FAN_WEIGHTS,
+    reach_mm: float = REACH_MM,
+) -> IRCalibration:
+    """The censored fleet fit (module docstring) of readings ``(days, 8, distances)`` (NaN:
+    not measured) taken with a wall at ``distances_mm`` (one per column).
+
+    One day cannot show a spread: its gain spread is 0 and its day-to-day std NaN. The
+    reading noise is never taken below ``MIN_NOISE_STD``.
+    """
+    d = np.asarray(distances_mm, dtype=float)
     mean = np.nanmean(readings, axis=0)  # (8, distances)
-    d = np.arange(mean.shape[1]) * DATA_STEP_MM
-    noise, spread = _noise_std(readings), _gain_spread(readings)
+    noise = max(_noise_std(readings), MIN_NOISE_STD)
+    spread = _gain_spread(readings) if len(readings) > 1 else np.zeros(IR_COUNT)
     fan = (reach_mm, fan_angles_deg, fan_weights)
     params = np.array(
         [_fit_sensor(d, readings[:, k], spread[k], noise, *fan) for k in range(IR_COUNT)]
@@ -364,7 +383,10 @@ def fit_live(
         [expected_reading(fan_wall(d, *params[k], *fan), spread[k], noise) for k in range(IR_COUNT)]
     )
     fit_rms = np.sqrt(np.nanmean((fleet - mean) ** 2, axis=1))
-    day_std = np.sqrt(np.nanmean(np.nanstd(readings, axis=0, ddof=1) ** 2, axis=1))
+    if len(readings) > 1:
+        day_std = np.sqrt(np.nanmean(np.nanstd(readings, axis=0, ddof=1) ** 2, axis=1))
+    else:
+        day_std = np.full(IR_COUNT, np.nan)
     return IRCalibration(
         floor=params[:, 0],
         amplitude=params[:, 1],

@@ -38,6 +38,7 @@ import orjson
 from khsim import __version__
 from khsim.recording import foxglove, messages
 from khsim.scenario import Scenario
+from khsim.scenario.profile import cached_profile
 from khsim.signals import WRITE_GATE as _GATE
 
 JSON = dict[str, Any]
@@ -59,6 +60,20 @@ def package_versions() -> dict[str, str]:
             versions[name] = "absent"
     versions["khsim"] = __version__
     return versions
+
+
+def profile_metadata(scenario: Scenario) -> list[JSON | None]:
+    """Per robot, the robot profile its IR model comes from (file as written, name,
+    sha256 of its bytes), or None for the built-in model."""
+    texts = dict(scenario.profiles)
+    out: list[JSON | None] = []
+    for name in scenario.robot_profiles():
+        if name is None:
+            out.append(None)
+            continue
+        prof = cached_profile(texts[name], name)
+        out.append({"profile": name, "name": prof.name, "sha256": prof.sha256})
+    return out
 
 
 @dataclass
@@ -87,6 +102,8 @@ class RunInfo:
             "command_line": json.dumps(self.command_line),
             "started_utc": self.started_utc,
         }
+        if sc is not None and sc.profiles:
+            meta["robot_profiles"] = json.dumps(profile_metadata(sc))
         meta.update({f"version.{k}": v for k, v in dict(package_versions()).items()})
         meta.update({str(k): str(v) for k, v in self.extra.items()})
         return meta

@@ -184,9 +184,14 @@ def scenario_from_json(text: str, toml_text: str | None = None) -> Scenario:
         for o in d.get("obstacles", [])
     )
     kwargs["robots"] = tuple(
-        RobotSpec(tuple(r["start"]), tuple(r["goal"]) if r.get("goal") is not None else None)
+        RobotSpec(
+            tuple(r["start"]),
+            tuple(r["goal"]) if r.get("goal") is not None else None,
+            r.get("profile"),
+        )
         for r in d.get("robots", [])
     )
+    kwargs["profiles"] = tuple((str(n), str(t)) for n, t in d.get("profiles", []))
     kwargs["lights"] = tuple(
         Light(tuple(x["position"]), float(x["height"])) for x in d.get("lights", [])
     )

@@ -22,6 +22,7 @@ from khsim.scenario.clutter import random_clutter
 from khsim.scenario.limits import MAX_FILE_BYTES
 from khsim.scenario.model import Scenario
 from khsim.scenario.parse import apply_scale, parse_mapping
+from khsim.scenario.profile import read_profile
 from khsim.scenario.validate import validate
 from khsim.scenario.write import scenario_to_toml
 
@@ -77,12 +78,36 @@ def list_builtin_scenarios() -> list[tuple[str, str]]:
 
 
 def parse_scenario(
-    raw: Mapping[str, Any], source: str, default_name: str = "scenario", text: str | None = None
+    raw: Mapping[str, Any],
+    source: str,
+    default_name: str = "scenario",
+    text: str | None = None,
+    base_dir: Path | None = None,
 ) -> Scenario:
-    """Check a TOML-shaped mapping, validate it and return it in millimetres."""
+    """Check a TOML-shaped mapping, validate it and return it in millimetres, with the
+    robot profiles it names read (relative names from ``base_dir``, default: the working
+    folder) and checked."""
     unscaled = parse_mapping(raw, source, default_name)
     validate(unscaled, source, mm_per_unit=unscaled.scale)
-    return dataclasses.replace(apply_scale(unscaled), source=source, text=text)
+    scenario = dataclasses.replace(apply_scale(unscaled), source=source, text=text)
+    return dataclasses.replace(scenario, profiles=_read_profiles(scenario, base_dir))
+
+
+def _read_profiles(scenario: Scenario, base_dir: Path | None) -> tuple[tuple[str, str], ...]:
+    """(name as written, text) of every profile the robots use, each read and checked."""
+    fields = {} if scenario.profile is None else {scenario.profile: "profile"}
+    for i, r in enumerate(scenario.robots):
+        if r.profile is not None:
+            fields.setdefault(r.profile, f"robot[{i}].profile")
+    out = []
+    for name in dict.fromkeys(p for p in scenario.robot_profiles() if p is not None):
+        path = Path(name).expanduser()
+        if not path.is_absolute():
+            path = (base_dir or Path.cwd()) / path
+        if not path.exists():
+            raise ScenarioError(scenario.source, fields[name], f"no such file: {path}")
+        out.append((name, read_profile(path).text))
+    return tuple(out)
 
 
 def _clutter(name: str, n_obstacles: int, n_robots: int, seed: int) -> Scenario:
@@ -106,7 +131,7 @@ def _builtin_files() -> dict[str, Any]:
 
 
 def _load_file(path: Path, label: str) -> Scenario:
-    return _load_text(read_scenario_text(path, label), label, path.stem)
+    return _load_text(read_scenario_text(path, label), label, path.stem, path.parent)
 
 
 def read_scenario_text(path: Path, label: str) -> str:
@@ -136,7 +161,7 @@ def read_scenario_text(path: Path, label: str) -> str:
         raise ScenarioError(label, "file", f"not UTF-8 text ({err.reason})") from None
 
 
-def _load_text(text: str, label: str, default_name: str) -> Scenario:
+def _load_text(text: str, label: str, default_name: str, base_dir: Path | None = None) -> Scenario:
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
@@ -147,4 +172,4 @@ def _load_text(text: str, label: str, default_name: str) -> Scenario:
         if m:
             reason += f" (column {m[2]})"
         raise ScenarioError(label, where, f"TOML syntax error: {reason}") from None
-    return parse_scenario(raw, label, default_name, text=text)
+    return parse_scenario(raw, label, default_name, text=text, base_dir=base_dir)

@@ -27,6 +27,7 @@ class Obstacle:
 class RobotSpec:
     start: tuple[float, float, float]  # x_mm, y_mm, heading_deg
     goal: Point | None = None
+    profile: str | None = None  # a robot profile file (khsim.scenario.profile), as written
 
 
 @dataclass(frozen=True)
@@ -47,10 +48,18 @@ class Scenario:
     source: str = "<dict>"  # path, "builtin:NAME" or "<dict>"
     text: str | None = field(default=None, compare=False)  # original TOML text, if any
     description: str = ""  # one line, from the file's optional `description`
+    profile: str | None = None  # the robots' default profile file, as written
+    # (profile as written, its TOML text) for every profile the robots use, read at load
+    profiles: tuple[tuple[str, str], ...] = field(default=(), compare=False)
 
     def start_poses(self) -> list[tuple[float, float, float]]:
         """Every robot's start pose as (x_mm, y_mm, heading_rad)."""
         return [(r.start[0], r.start[1], math.radians(r.start[2])) for r in self.robots]
+
+    def robot_profiles(self) -> list[str | None]:
+        """Every robot's profile file as written (its own, else the default); None: the
+        built-in IR model."""
+        return [r.profile or self.profile for r in self.robots]
 
     def goal_points(self) -> list[Point]:
         """Every robot's goal (x_mm, y_mm); NaN, NaN where a robot has none."""

@@ -38,7 +38,7 @@ from khsim.scenario.model import (
 from khsim.scenario.text import kind, limit_text, mm_text, number_text
 
 _REAL = (int, float)  # exact types (not bool) for the quick vertex pass
-TOP_KEYS = ("name", "description", "scale", "arena", "obstacle", "robot", "light")
+TOP_KEYS = ("name", "description", "scale", "arena", "obstacle", "robot", "light", "profile")
 
 
 def parse_mapping(raw: Any, source: str, default_name: str = "scenario") -> Scenario:
@@ -154,7 +154,18 @@ class _Parser:
             scale,
             self.source,
             description=description,
+            profile=self.profile(raw, "profile"),
         )
+
+    def profile(self, raw: Mapping[str, Any], fld: str) -> str | None:
+        """A robot profile file name (``khsim.scenario.profile``), or None."""
+        key = fld.rpartition(".")[2]
+        if key not in raw:
+            return None
+        name = self.string(raw[key], fld)
+        if not name.strip() or "\0" in name:
+            raise self.fail(fld, f"expected a profile file name, got {name!r}")
+        return name
 
     def vertex_total(self, obstacles: list[Any]) -> None:
         """All obstacles' vertices together within :data:`MAX_TOTAL_VERTICES`."""
@@ -195,7 +206,7 @@ class _Parser:
         return Obstacle(polygon, self.height(raw, where, scale, DEFAULT_OBSTACLE_HEIGHT_MM))
 
     def robot(self, raw: Any, where: str) -> RobotSpec:
-        self.keys(raw, where, ("start", "goal"), required=("start",))
+        self.keys(raw, where, ("start", "goal", "profile"), required=("start",))
         start = self.vector(raw["start"], f"{where}.start", (2, 3))
         if len(start) == 2:
             start = (*start, 0.0)
@@ -207,7 +218,7 @@ class _Parser:
             )
         goal = raw.get("goal")
         goal = None if goal is None else self.vector(goal, f"{where}.goal", (2,))
-        return RobotSpec(start, goal)
+        return RobotSpec(start, goal, self.profile(raw, f"{where}.profile"))
 
     def light(self, raw: Any, where: str, scale: float) -> Light:
         self.keys(raw, where, ("position", "height"), required=("position",))
@@ -248,8 +259,10 @@ def apply_scale(s: Scenario) -> Scenario:
         height=s.height * k,
         obstacles=tuple(Obstacle(tuple(pt(p) for p in o.polygon), o.height) for o in s.obstacles),
         robots=tuple(
-            RobotSpec(
-                (r.start[0] * k, r.start[1] * k, r.start[2]), None if r.goal is None else pt(r.goal)
+            dataclasses.replace(
+                r,
+                start=(r.start[0] * k, r.start[1] * k, r.start[2]),
+                goal=None if r.goal is None else pt(r.goal),
             )
             for r in s.robots
         ),

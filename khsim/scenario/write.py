@@ -16,6 +16,8 @@ def scenario_to_toml(s: Scenario) -> str:
         lines.append(f"description = {json.dumps(s.description)}")
     if s.scale != 1.0:
         lines.append(f"# written in millimetres; the original file had scale = {s.scale!r}")
+    if s.profile is not None:
+        lines.append(f"profile = {json.dumps(s.profile)}")
     lines += ["", "[arena]", f"width = {num(s.width)}", f"height = {num(s.height)}"]
     for o in s.obstacles:
         pts = ", ".join(f"[{num(x)}, {num(y)}]" for x, y in o.polygon)
@@ -24,6 +26,8 @@ def scenario_to_toml(s: Scenario) -> str:
         lines += ["", "[[robot]]", f"start = [{', '.join(num(v) for v in r.start)}]"]
         if r.goal is not None:
             lines.append(f"goal = [{num(r.goal[0])}, {num(r.goal[1])}]")
+        if r.profile is not None:
+            lines.append(f"profile = {json.dumps(r.profile)}")
     for light in s.lights:
         x, y = light.position
         lines += ["", "[[light]]", f"position = [{num(x)}, {num(y)}]"]

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from khsim.body import BODY_RADIUS_MM, IR_COUNT
 from khsim.calibration import RAY_START_MM, SATURATION, STEP
 from khsim.scenario import Scenario
+from khsim.scenario.profile import robot_calibrations
 from khsim.sensors import kernels
 from khsim.sensors.ambient import AmbientSensors
 from khsim.sensors.contact import HULL_MARGIN_MM, StartInside
@@ -103,7 +104,7 @@ class SensorSuite:
     ) -> None:
         n = len(scenario.robots)
         self.n = n
-        self.ir = IRSensors(n, z_mm, ir_rng, gain_rng)
+        self.ir = IRSensors(n, z_mm, ir_rng, gain_rng, robot_calibrations(scenario))
         self.ambient = AmbientSensors(n, scenario.lights, z_mm, ambient_rng)
         self.cull = bool(cull)
         self._z = z_mm
@@ -129,7 +130,8 @@ class SensorSuite:
         )
         a, c, neg_p, tail = (np.ascontiguousarray(v) for v in self.ir.ray_params)
         self._amplitude, self._offset, self._neg_p, self._tail = a, c, neg_p, tail
-        self._floor = np.ascontiguousarray(self.ir.cal.floor)
+        self._floor = np.ascontiguousarray(self.ir.floor)
+        self._noise_std = np.ascontiguousarray(self.ir.noise_std)
         self._weights = np.ascontiguousarray(self.ir.weights)
         self._gain = np.ascontiguousarray(self.ir.gain)
         self.last_cast = 0  # IR rays cast at the last sensing tick (the rest were culled)
@@ -143,7 +145,8 @@ class SensorSuite:
         kernels.neighbours(np.zeros(2), np.ones(2), 1.0, 0.5)
         self._plan_rays(one, np.ones(1), np.zeros(1), _NO_PAIRS, every=False)
         f = np.ones(1)
-        kernels.response_bases(f, np.zeros(1, np.int64), self._offset, RAY_START_MM, 1.0)
+        zero = np.zeros(1, np.int64)
+        kernels.response_bases(f, zero, zero, self._offset, RAY_START_MM, 1.0)
         noise = np.zeros((1, IR_COUNT))
         noise.flags.writeable = False  # as the noise block's rows are
         no_hits = np.zeros(0, np.int64)
@@ -158,7 +161,7 @@ class SensorSuite:
             self._weights,
             np.ones((1, IR_COUNT)),
             noise,
-            1.0,
+            self._noise_std,
             FAN,
             SATURATION,
             STEP,
@@ -280,15 +283,15 @@ class SensorSuite:
         return f, light
 
     def _readings(self, robot, ray, f, noise, quiet) -> NDArray[np.int64]:
-        hit, base = kernels.response_bases(f, ray, self._offset, RAY_START_MM, RAY_LENGTH_MM)
+        hit, base = kernels.response_bases(f, robot, ray, self._offset, RAY_START_MM, RAY_LENGTH_MM)
         if not len(hit):
             return quiet
-        rays = ray[hit]
-        power = np.power(base, self._neg_p[rays])
+        rays, robots = ray[hit], robot[hit]
+        power = np.power(base, self._neg_p[robots, rays])
         out = quiet.copy()
         kernels.readings(
             out,
-            robot[hit],
+            robots,
             rays,
             power,
             self._amplitude,
@@ -297,7 +300,7 @@ class SensorSuite:
             self._weights,
             self._gain,
             noise,
-            self.ir.cal.noise_std,
+            self._noise_std,
             FAN,
             SATURATION,
             STEP,

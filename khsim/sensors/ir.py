@@ -21,6 +21,8 @@ noise)``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -83,27 +85,52 @@ def quantise(value: NDArray) -> NDArray[np.int64]:
 
 
 class IRSensors:
-    """IR proximity of ``n`` robots: ray geometry in, readings out, all numpy."""
+    """IR proximity of ``n`` robots: ray geometry in, readings out, all numpy.
+
+    ``cals``: each robot's IR response (a robot profile's, ``khsim.scenario.profile``);
+    None, or None for a robot, is the built-in fit (:func:`calibration`). Every response
+    parameter is kept per robot and sensor, ``(n, 8)``.
+    """
 
     def __init__(
-        self, n: int, z_mm: float, noise_rng: np.random.Generator, gain_rng: np.random.Generator
+        self,
+        n: int,
+        z_mm: float,
+        noise_rng: np.random.Generator,
+        gain_rng: np.random.Generator,
+        cals: Sequence[IRCalibration | None] | None = None,
     ) -> None:
         self.n = n
-        self.cal = cal = calibration()
+        self.cal = calibration()  # the built-in fit
+        self.cals = [c or self.cal for c in (cals or [None] * n)]
+        if len(self.cals) != n:
+            raise ValueError(f"{len(self.cals)} IR calibrations for {n} robots")
         self.start_local, self.end_local = ray_frame()
         self._z = z_mm
         w = np.asarray(FAN_WEIGHTS, dtype=float)
         self.weights = w / w.sum()
         self.ray_sensor = np.repeat(np.arange(IR_COUNT), FAN)  # ray index in a robot -> sensor
-        self._a, self._c, self._neg_p = cal.amplitude, cal.offset_mm, -cal.power
+
+        def per_robot(name: str) -> NDArray[np.float64]:
+            return np.array([getattr(c, name) for c in self.cals], dtype=np.float64).reshape(
+                n, IR_COUNT
+            )
+
+        self.floor = per_robot("floor")
+        self._a, self._c, self._neg_p = per_robot("amplitude"), per_robot("offset_mm"), None
+        self._neg_p = -per_robot("power")
         self._tail = self._a * (REACH_MM + self._c) ** self._neg_p
+        self.noise_std = np.array([c.noise_std for c in self.cals], dtype=np.float64)
+        self._noise_col = self.noise_std[:, None]
         k = self.ray_sensor
-        self.ray_params = np.stack((self._a[k], self._c[k], self._neg_p[k], self._tail[k]))
+        self.ray_params = np.stack(
+            (self._a[:, k], self._c[:, k], self._neg_p[:, k], self._tail[:, k])
+        )
         # Per-robot, per-sensor gain: how far this robot's sensor drifts from the data
         # (that sensor's day-to-day spread in the data, clipped at 2 sigma).
         z = np.clip(gain_rng.standard_normal((n, IR_COUNT)), -GAIN_CLIP_SIGMA, GAIN_CLIP_SIGMA)
-        self.gain = 1.0 + cal.gain_spread * z
-        self._floor_gain = cal.floor * self.gain  # value * gain for a sensor that sees nothing
+        self.gain = 1.0 + per_robot("gain_spread") * z
+        self._floor_gain = self.floor * self.gain  # value * gain for a sensor that sees nothing
         self.noise = NoiseRows(noise_rng, (n, IR_COUNT), self.quiet)
 
     @property
@@ -128,7 +155,7 @@ class IRSensors:
 
     def quiet(self, noise: NDArray) -> NDArray[np.int64]:
         """Readings of sensors that see nothing, for standard normals ``noise`` ``(..., n, 8)``."""
-        return quantise(self._floor_gain + self.cal.noise_std * noise)
+        return quantise(self._floor_gain + self._noise_col * noise)
 
     def readings(self, fractions: NDArray, noise: NDArray | None = None) -> NDArray[np.int64]:
         """Readings ``(n, 8)`` from every ray's hit fraction ``(n * 8 * F,)`` (1.0 = nothing
@@ -138,29 +165,23 @@ class IRSensors:
         h = np.zeros(fractions.size)
         hit = np.flatnonzero(fractions < 1.0)  # the response is 0 for rays that hit nothing
         if hit.size:
-            h[hit] = self.ray_values(hit % RAYS_PER_ROBOT, fractions[hit])
+            h[hit] = self.ray_values(hit // RAYS_PER_ROBOT, hit % RAYS_PER_ROBOT, fractions[hit])
         return self.sensor_readings(h.reshape(-1, IR_COUNT, FAN), self.gain, noise)
 
-    def ray_values(self, ray: NDArray, fraction: NDArray) -> NDArray[np.float64]:
-        """Response ``h`` of hitting rays: robot-local ray indices ``ray``, hit fractions
-        ``fraction`` (< 1)."""
-        sensor = self.ray_sensor[ray]
+    def ray_values(self, robot: NDArray, ray: NDArray, fraction: NDArray) -> NDArray[np.float64]:
+        """Response ``h`` of hitting rays: robots ``robot``, robot-local ray indices ``ray``,
+        hit fractions ``fraction`` (< 1)."""
         x = RAY_START_MM + fraction * RAY_LENGTH_MM
-        a, c, neg_p, tail = (
-            self._a[sensor],
-            self._c[sensor],
-            self._neg_p[sensor],
-            self._tail[sensor],
-        )
+        a, c, neg_p, tail = (v[robot, ray] for v in self.ray_params)
         return np.maximum(a * (x + c) ** neg_p - tail, 0.0)
 
     def sensor_readings(self, h: NDArray, gain: NDArray, noise: NDArray) -> NDArray[np.int64]:
-        """Readings ``(m, 8)`` from ray responses ``h`` ``(m, 8, F)``, gains and noise ``(m, 8)``."""
+        """Readings ``(n, 8)`` from ray responses ``h`` ``(n, 8, F)``, gains and noise ``(n, 8)``."""
         w = self.weights
         weighted = h[..., 0] * w[0]
         for i in range(1, FAN):
             weighted = weighted + h[..., i] * w[i]
-        return quantise((self.cal.floor + weighted) * gain + self.cal.noise_std * noise)
+        return quantise((self.floor + weighted) * gain + self._noise_col * noise)
 
 
 __all__ = [

@@ -337,17 +337,17 @@ def plan_rays(
 
 @njit(cache=True)
 def response_bases(
-    f: NDArray, ray: NDArray, offset: NDArray, start: float, length: float
+    f: NDArray, robot: NDArray, ray: NDArray, offset: NDArray, start: float, length: float
 ) -> tuple[NDArray, NDArray]:
     """Indices of the rays that hit (``f < 1``) and their response base ``x + c``,
-    ``x = start + f * length``."""
+    ``x = start + f * length`` (``offset`` per robot and robot-local ray)."""
     hit = np.empty(len(f), np.int64)
     base = np.empty(len(f))
     count = 0
     for k in range(len(f)):
         if f[k] < 1.0:
             hit[count] = k
-            base[count] = start + f[k] * length + offset[ray[k]]
+            base[count] = start + f[k] * length + offset[robot[k], ray[k]]
             count += 1
     return hit[:count], base[:count]
 
@@ -364,19 +364,21 @@ def readings(
     weights: NDArray,
     gain: NDArray,
     noise: NDArray,
-    noise_std: float,
+    noise_std: NDArray,
     fan: int,
     saturation: float,
     step: int,
 ) -> None:
     """Recompute in ``out`` ``(n, 8)`` the readings of the sensors with hitting rays
-    (``robot``, ``ray``, numpy's ``power`` of the base, in any order)."""
+    (``robot``, ``ray``, numpy's ``power`` of the base, in any order); the response's
+    parameters per robot: ``amplitude``, ``tail`` ``(n, 8 F)``, ``floor`` ``(n, 8)``,
+    ``noise_std`` ``(n,)``."""
     n_sensors = out.shape[1]
     h = np.zeros((len(out), n_sensors, fan))
     touched = np.zeros((len(out), n_sensors), np.bool_)
     for k in range(len(robot)):
         q = ray[k]
-        value = amplitude[q] * power[k] - tail[q]
+        value = amplitude[robot[k], q] * power[k] - tail[robot[k], q]
         h[robot[k], q // fan, q % fan] = max(value, 0.0)
         touched[robot[k], q // fan] = True
     for i in range(len(out)):
@@ -385,6 +387,6 @@ def readings(
                 weighted = h[i, j, 0] * weights[0]
                 for r in range(1, fan):
                     weighted = weighted + h[i, j, r] * weights[r]
-                v = (floor[j] + weighted) * gain[i, j] + noise_std * noise[i, j]
+                v = (floor[i, j] + weighted) * gain[i, j] + noise_std[i] * noise[i, j]
                 v = min(max(v, 0.0), saturation)
                 out[i, j] = int(np.floor(v / step)) * step
