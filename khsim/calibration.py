@@ -40,6 +40,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import warnings
 from dataclasses import dataclass, fields
 from functools import lru_cache
 from importlib import resources
@@ -281,6 +282,15 @@ def _noise_std(data: NDArray) -> float:
     return float(np.sqrt(np.nanmean(e**2) / 1.5))
 
 
+def noise_estimate(data: NDArray) -> float:
+    """The reading noise of readings ``(days, 8, distances)`` as the fit takes it: from
+    the bumps of the curves (``_noise_std``), never below ``MIN_NOISE_STD`` (nor NaN)."""
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # too few distances: NaN
+        noise = _noise_std(data)
+    return max(noise, MIN_NOISE_STD) if np.isfinite(noise) else MIN_NOISE_STD
+
+
 def _gain_spread(data: NDArray) -> NDArray[np.float64]:
     """Per sensor, the std across days of each day's gain: the factor that best scales
     the mean of the days to that day's readings (least squares) at the distances where no
@@ -373,7 +383,7 @@ def fit_readings(
     """
     d = np.asarray(distances_mm, dtype=float)
     mean = np.nanmean(readings, axis=0)  # (8, distances)
-    noise = max(_noise_std(readings), MIN_NOISE_STD)
+    noise = noise_estimate(readings)
     spread = _gain_spread(readings) if len(readings) > 1 else np.zeros(IR_COUNT)
     fan = (reach_mm, fan_angles_deg, fan_weights)
     params = np.array(
