@@ -132,6 +132,7 @@ def check_output_paths(args: argparse.Namespace) -> None:
     overwrite = bool(getattr(args, "overwrite", False))
     if record not in (None, DEFAULT):
         refuse_existing(record, "--record", overwrite)
+    _check_ros2(args)
     if video is not None:
         from khsim.video import VideoError, check_video_path
 
@@ -172,7 +173,53 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--video-speed", type=speed_up, default=1.0, help="video speed-up, %(type)s (default 1)"
     )
+    add_ros2_arguments(
+        parser,
+        "--ros2",
+        "when the run ends, also export its recording as a "
+        "ROS 2 bag folder DIR (records to the default path unless --record)",
+    )
     add_overwrite_argument(parser)
+
+
+def add_ros2_arguments(parser: argparse.ArgumentParser, flag: str, help: str) -> None:
+    """Add ``flag DIR`` (a rosbag2 folder to write) and ``--ros2-storage``."""
+    parser.add_argument(flag, default=None, metavar="DIR", help=help)
+    parser.add_argument(
+        "--ros2-storage",
+        choices=("sqlite3", "mcap"),
+        default="sqlite3",
+        help="the ROS 2 bag's storage (default sqlite3)",
+    )
+
+
+def export_ros2_bag(recording: str | Path, out: str, storage: str, overwrite: bool) -> dict:
+    """Export a finalised recording as a ROS 2 bag; one line on stderr says what."""
+    from khsim.recording.reader import open_recording
+    from khsim.recording.ros2 import export_ros2
+
+    done = export_ros2(open_recording(recording), out, storage, overwrite)
+    n = sum(t["count"] for t in done["topics"].values())
+    print(
+        f"ros2 bag   {out} ({storage}, {n} messages on {len(done['topics'])} topics)",
+        file=sys.stderr,
+        flush=True,
+    )
+    return done
+
+
+def _check_ros2(args: argparse.Namespace) -> None:
+    out = getattr(args, "ros2", None)
+    if out is None:
+        return
+    from khsim.recording.ros2_bag import Ros2ExportError, typestore
+
+    typestore()  # rosbags is installed
+    p = Path(out)
+    if (p.exists() or p.is_symlink()) and not (getattr(args, "overwrite", False) and p.is_dir()):
+        raise Ros2ExportError(
+            f"{p}: already exists (pass --overwrite to replace a bag folder); nothing was written"
+        )
 
 
 @contextlib.contextmanager
@@ -189,7 +236,10 @@ def recording_for(
     yields None when there is nothing to do."""
     from khsim.argtypes import parse_size
 
+    ros2 = getattr(args, "ros2", None)
     record = getattr(args, "record", None)
+    if ros2 is not None and record is None:
+        record = DEFAULT  # the bag is exported from the recording
     video = getattr(args, "video", None)
     check_output_paths(args)  # before the recording file or a live server is made
     with contextlib.ExitStack() as stack:
@@ -205,7 +255,15 @@ def recording_for(
         session = stack.enter_context(
             _record(args, sim, path, size, clock_mode, server, baud, sinks)
         )
-        yield session
+        try:
+            yield session
+        except KeyboardInterrupt:
+            stack.close()  # the recording is finalised (status interrupted): export it too
+            if ros2 is not None and path is not None:
+                export_ros2_bag(path, ros2, args.ros2_storage, bool(args.overwrite))
+            raise
+    if ros2 is not None and path is not None:
+        export_ros2_bag(path, ros2, args.ros2_storage, bool(getattr(args, "overwrite", False)))
 
 
 def _record(

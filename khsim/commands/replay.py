@@ -69,8 +69,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scenario", default=None, help="scenario for recordings without one attached (e.g. taps)"
     )
+    from khsim.commands._record_options import add_ros2_arguments
+
+    add_ros2_arguments(
+        parser, "--export-ros2", "write the recording as a ROS 2 bag folder DIR (docs/recording.md)"
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--overwrite", action="store_true", help="replace an existing --video file")
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an existing --video file or --export-ros2 bag folder",
+    )
     from khsim.live.options import add_playback_argument
 
     add_playback_argument(parser)
@@ -122,6 +131,11 @@ def main(args: argparse.Namespace) -> int:
             view=args.view,
         )
         out["stills"] = [str(p) for p in paths]
+    if args.export_ros2:
+        from khsim.commands._record_options import export_ros2_bag
+
+        done = export_ros2_bag(rec.path, args.export_ros2, args.ros2_storage, args.overwrite)
+        out["ros2"] = done
     if args.resimulate:
         scenario = None
         if args.scenario:
