@@ -252,7 +252,8 @@ def _fit_sensor(
 
     lo = np.array([0.0, 0.0, np.log(0.2), 0.2])
     hi = np.array([4.0, np.log(1e8), np.log(60.0), 6.0])
-    x0 = np.array([np.nanmin(mean[-4:]) / 100.0, np.log(3000.0), np.log(5.0), 1.2])
+    far = mean[~np.isnan(mean)][-4:]  # the last 4 measured distances
+    x0 = np.array([np.min(far) / 100.0, np.log(3000.0), np.log(5.0), 1.2])
     x = least_squares(residual, x0, bounds=(lo, hi), x_scale="jac").x
     if censored.any() and shortfall(x).min() < 0.0:
         x = minimize(
@@ -381,6 +382,12 @@ def fit_readings(
     One day cannot show a spread: its gain spread is 0 and its day-to-day std NaN. The
     reading noise is never taken below ``MIN_NOISE_STD``.
     """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a distance no day measured: NaN
+        return _fit_readings(readings, distances_mm, fan_angles_deg, fan_weights, reach_mm)
+
+
+def _fit_readings(readings, distances_mm, fan_angles_deg, fan_weights, reach_mm) -> IRCalibration:
     d = np.asarray(distances_mm, dtype=float)
     mean = np.nanmean(readings, axis=0)  # (8, distances)
     noise = noise_estimate(readings)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import base64
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -159,7 +160,9 @@ def thin_data(values: NDArray, noise_std: float) -> list[str]:
     """Why each sensor's readings cannot be fitted (empty: they can): too few distances,
     saturated everywhere, or a mean curve that rises with distance beyond the noise."""
     problems = []
-    mean = np.nanmean(values, axis=0) if len(values) else np.full((IR_COUNT, 0), np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # distances no day measured: NaN
+        mean = np.nanmean(values, axis=0)
     tolerance = max(MIN_RISE_TOLERANCE, RISE_NOISE_SIGMAS * noise_std)
     for k in range(IR_COUNT):
         measured = np.isfinite(values[:, k]).any(axis=0)
@@ -191,7 +194,9 @@ def thin_data(values: NDArray, noise_std: float) -> list[str]:
 def rms_against(cal: IRCalibration, readings: Readings) -> NDArray[np.float64]:
     """Per sensor, the RMS over the measured distances of the model's expected fleet
     reading (``cal``'s gain spread and noise) minus the mean of the days."""
-    mean = np.nanmean(readings.values, axis=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # distances no day measured: NaN
+        mean = np.nanmean(readings.values, axis=0)
     m = cal.model(readings.distances_mm)
     fleet = np.stack(
         [expected_reading(m[k], cal.gain_spread[k], cal.noise_std) for k in range(IR_COUNT)]

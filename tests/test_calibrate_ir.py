@@ -289,3 +289,17 @@ def test_calibrate_from_tap_recordings_of_an_emulated_robot(tmp_path: Path) -> N
     truth = calibration().wall_reading(distances) * gain[:, None]
     fitted = prof.ir.wall_reading(distances)
     assert np.all(np.abs(fitted - truth) < 3 * calibration().noise_std + 0.05 * truth)
+
+
+def test_a_sensor_measured_at_fewer_distances_is_fitted_on_those(tmp_path: Path) -> None:
+    day = json.loads(DATA.read_text().splitlines()[0])
+    day["sensor4"] = day["sensor4"][:6]  # 0..50 mm only
+    (tmp_path / "short.jsonl").write_text(json.dumps(day) + "\n")
+    proc = khsim("calibrate", "ir", "short.jsonl", "--out", "p.toml", cwd=tmp_path)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr  # no warnings either
+    row = next(line.split() for line in proc.stdout.splitlines() if line.split()[:1] == ["4"])
+    assert row[1] == "6" and float(row[2]) < 10.0
+    cal = read_profile(tmp_path / "p.toml").ir
+    np.testing.assert_array_less(
+        np.abs(cal.wall_reading(np.arange(0, 51, 10.0))[4] - day["sensor4"]), 40
+    )
