@@ -303,3 +303,38 @@ def test_a_sensor_measured_at_fewer_distances_is_fitted_on_those(tmp_path: Path)
     np.testing.assert_array_less(
         np.abs(cal.wall_reading(np.arange(0, 51, 10.0))[4] - day["sensor4"]), 40
     )
+
+
+def test_resimulation_reads_with_the_recorded_profile(tmp_path: Path) -> None:
+    """A served run's N replies come from the profile; resimulating the recording (the
+    profile file gone) answers them identically, the built-in model does not."""
+    import dataclasses
+
+    from firmware_emu.server import Server
+    from khsim.recording.reader import open_recording
+    from khsim.recording.session import record_run
+    from khsim.replay import resimulate
+
+    _profile(tmp_path, "bright", floor=100.0, power=0.3)
+    scenario = load_scenario(_scenario(tmp_path, "bright.toml", None))
+    path = tmp_path / "served.mcap"
+    server = Server.from_scenario(
+        scenario, seed=2, transport="inproc", clock="virtual", baud=115200
+    )
+    try:
+        with record_run(server.sim, path, seed=2, clock_mode="virtual", baud=115200, server=server):
+            server.start()
+            client = server.client(0)
+            for k in range(12):
+                client.write(b"D,2,2\n" if k == 0 else b"N\n")
+                client.readline()
+            server.stop()
+    finally:
+        server.close()
+    (tmp_path / "bright.toml").unlink()
+    rec = open_recording(path)
+    same = resimulate(rec)["robots"][0]
+    assert same["replies_identical"] == same["replies_compared"] == 12
+    plain = dataclasses.replace(rec.scenario, profile=None, profiles=())
+    other = resimulate(rec, plain)["robots"][0]
+    assert other["replies_identical"] <= 1  # only the D reply: every N differs
