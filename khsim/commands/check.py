@@ -31,11 +31,7 @@ def main(args: argparse.Namespace) -> int:
             failed += 1
             print(f"khsim: error: {err}", file=sys.stderr, flush=True)
             continue
-        profiles = f", profile {', '.join(n for n, _ in s.profiles)}" if s.profiles else ""
-        print(
-            f"{source}: ok ({len(s.obstacles)} obstacles, {len(s.robots)} robots{profiles})",
-            flush=True,
-        )
+        print(f"{source}: ok ({len(s.obstacles)} obstacles, {len(s.robots)} robots)", flush=True)
     if failed and len(args.scenarios) > 1:
         print(f"khsim: {failed} of {len(args.scenarios)} scenarios failed", file=sys.stderr)
     return 2 if failed else 0
