@@ -163,7 +163,7 @@ class Ros2Messages:
 
     def transform(
         self, t: float, parent: str, child: str, x: float, y: float, z: float, yaw: float
-    ):
+    ) -> Any:
         tf = self.t["geometry_msgs/msg/Transform"](
             translation=self.vector(x, y, z), rotation=self.quaternion(yaw)
         )
@@ -174,7 +174,10 @@ class Ros2Messages:
     def twist(self, v: float, w: float) -> Any:
         return self.t["geometry_msgs/msg/Twist"](linear=self.vector(v), angular=self.vector(z=w))
 
-    def odometry_msg(self, t, frame, child, x, y, yaw, v, w) -> Any:
+    def odometry_msg(
+        self, t: float, frame: str, child: str, x: float, y: float, yaw: float, v: float, w: float
+    ) -> Any:
+        """``nav_msgs/Odometry``: pose in ``frame``, twist (``v`` m/s, ``w`` rad/s) in ``child``."""
         pose = self.t["geometry_msgs/msg/Pose"](
             position=self.t["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=0.0),
             orientation=self.quaternion(yaw),
@@ -192,7 +195,7 @@ class Ros2Messages:
         return self.t["tf2_msgs/msg/TFMessage"](transforms=transforms)
 
     # -- one recorded message in, (topic, ROS message) out
-    def static_frames(self, t: float, first_poses: dict[int, tuple[float, float, float]]):
+    def static_frames(self, t: float, first_poses: dict[int, tuple[float, float, float]]) -> Any:
         """``/tf_static``: map -> each robot's odom (its first true pose), base_link -> IR."""
         out = []
         for i, (x, y, h) in sorted(first_poses.items()):
@@ -292,7 +295,16 @@ class Ros2Messages:
             markers.append(m)
         return self.t["visualization_msgs/msg/MarkerArray"](markers=markers)
 
-    def marker(self, t, ns, j, kind, centre_mm, size_mm) -> Any:
+    def marker(
+        self,
+        t: float,
+        ns: str,
+        j: int,
+        kind: int,
+        centre_mm: tuple[float, float, float],
+        size_mm: tuple[float, float, float],
+    ) -> Any:
+        """A ``visualization_msgs/Marker`` in ``map`` (every field set, as CDR needs)."""
         T = self.t
         grey = (0.3, 0.3, 0.34) if ns == "walls" else (0.45, 0.42, 0.40)
         return T["visualization_msgs/msg/Marker"](
@@ -340,7 +352,9 @@ def _wall_boxes(w: float, h: float) -> list[tuple[float, float, float, float]]:
     ]
 
 
-def prism_triangles(polygon, height_mm: float) -> list[tuple[float, float, float]]:
+def prism_triangles(
+    polygon: tuple[tuple[float, float], ...], height_mm: float
+) -> list[tuple[float, float, float]]:
     """An extruded polygon (concave ones too) as triangle vertices, mm: the sides and
     the top (a constrained Delaunay triangulation, so every triangle lies inside)."""
     import shapely
