@@ -280,3 +280,35 @@ def test_cli_export_and_ros2_on_a_run(recording, tmp_path) -> None:
     refused = _khsim("run", "empty", "--seconds", "0.5", "--ros2", "run-bag", cwd=tmp_path)
     assert refused.returncode == 2 and "run-bag: already exists" in refused.stderr
     assert not (tmp_path / "recordings").exists()  # refused before anything was written
+
+
+def test_a_drive_recording_gives_odometry_not_ground_truth(tmp_path) -> None:
+    """`khsim drive` records its odometry on /tf (clock mode drive-*): the bag calls it
+    odometry, relative to the first pose, and has no ground truth."""
+    from khsim.recording.planner_hooks import PlannerRecorder
+    from khsim.recording.writer import Recorder
+
+    scenario = load_scenario("empty")
+    path = tmp_path / "drive.mcap"
+    t = [0.0]
+    with Recorder(path, scenario, clock_mode="drive-virtual", baud=9600) as rec:
+        hook = PlannerRecorder(rec, lambda: t[0], "straight", record_poses=True)
+        starts = [(r.start[0], r.start[1], math.radians(r.start[2])) for r in scenario.robots]
+        hook.write_poses(starts)
+        t[0] = 1.5
+        moved = [(x + 100 * math.cos(h), y + 100 * math.sin(h), h + 0.5) for x, y, h in starts]
+        hook.write_poses(moved)
+    export_ros2(open_recording(path), tmp_path / "bag")
+    bag = _bag(tmp_path / "bag")
+    assert not any(t.endswith("ground_truth") for t in bag)
+    assert len(bag["/robot2/odom"]) == len(bag["/tf"]) == 2
+    odom = bag["/robot2/odom"][1][2]
+    assert odom.header.frame_id == "robot2/odom" and _stamp(odom) == 1_500_000_000
+    p = odom.pose.pose.position  # 100 mm straight ahead of where it started, turned 0.5 rad
+    assert (p.x, p.y) == (pytest.approx(0.1), pytest.approx(0.0, abs=1e-12))
+    yaw = 2 * math.atan2(odom.pose.pose.orientation.z, odom.pose.pose.orientation.w)
+    assert yaw == pytest.approx(0.5)
+    origin = next(
+        tr for tr in bag["/tf_static"][0][2].transforms if tr.child_frame_id == "robot2/odom"
+    )
+    assert origin.transform.translation.x == pytest.approx(starts[2][0] / 1000)

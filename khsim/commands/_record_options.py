@@ -132,7 +132,7 @@ def check_output_paths(args: argparse.Namespace) -> None:
     overwrite = bool(getattr(args, "overwrite", False))
     if record not in (None, DEFAULT):
         refuse_existing(record, "--record", overwrite)
-    _check_ros2(args)
+    check_ros2(args)
     if video is not None:
         from khsim.video import VideoError, check_video_path
 
@@ -208,7 +208,8 @@ def export_ros2_bag(recording: str | Path, out: str, storage: str, overwrite: bo
     return done
 
 
-def _check_ros2(args: argparse.Namespace) -> None:
+def check_ros2(args: argparse.Namespace) -> None:
+    """Refuse ``--ros2 DIR`` early: rosbags missing, or DIR there without ``--overwrite``."""
     out = getattr(args, "ros2", None)
     if out is None:
         return

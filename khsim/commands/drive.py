@@ -68,8 +68,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--overwrite", action="store_true", help="replace an existing --record file"
     )
-    from khsim.commands._record_options import add_live_arguments
+    from khsim.commands._record_options import add_live_arguments, add_ros2_arguments
 
+    add_ros2_arguments(
+        parser,
+        "--ros2",
+        "when the drive ends, also export its recording as a ROS 2 bag "
+        "folder DIR (records to the default path unless --record)",
+    )
     add_live_arguments(parser)
 
 
@@ -90,8 +96,11 @@ def main(args: argparse.Namespace) -> int:
     check_baud(args.baud)
     if args.clock == "virtual" and args.baud == 0:
         raise KhsimError("--clock virtual needs the line's baud rate (the server's --baud)")
-    from khsim.commands._record_options import record_path
+    from khsim.commands._record_options import DEFAULT, check_ros2, record_path
 
+    if args.ros2 is not None and args.record is None:
+        args.record = DEFAULT  # the bag is exported from the recording
+    check_ros2(args)
     # an existing --record file is refused before any port is opened or file made
     path = record_path(args.record, scenario.name, args.overwrite)
     planner = build_planner(scenario, args.algorithm, args.variant, args.seed, step_mm=args.step_mm)
@@ -126,6 +135,10 @@ def main(args: argparse.Namespace) -> int:
             if result.link_lost is not None:
                 hook.recorder.close(f"link lost: {result.link_lost.describe()}")
     print_summary(result.summary(), args.json, header=f"{scenario.name}, {args.algorithm}")
+    if args.ros2 is not None and path is not None:
+        from khsim.commands._record_options import export_ros2_bag
+
+        export_ros2_bag(path, args.ros2, args.ros2_storage, args.overwrite)
     return exit_status(result)
 
 

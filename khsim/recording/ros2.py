@@ -25,7 +25,9 @@ topic                           type                        from
 
 ``map -> robot<i>/odom`` is fixed at the robot's first recorded true pose: nothing
 localises the robot, so the odometry's drift shows as ``base_link`` (from the encoders)
-moving away from ``/robot<i>/ground_truth``. A Range's ``range`` is the wall distance at
+moving away from ``/robot<i>/ground_truth``. A ``khsim drive`` recording has no
+simulator: its ``/tf`` is the client's own odometry, so it becomes ``/robot<i>/odom`` and
+``/tf`` (relative to the first pose), and there is no ground truth. A Range's ``range`` is the wall distance at
 which a gain-1 sensor of the robot's model (its profile, else the built-in fit) reads
 the reading, per REP 117 ``+inf`` at or below the model's floor (nothing seen) and
 ``-inf`` when saturated (touching); the raw reading is on the ``/raw`` topic beside it.
@@ -135,9 +137,18 @@ class _Truth:
 class Ros2Messages:
     """ROS 2 messages (``rosbags`` types) from khsim's recorded ones."""
 
-    def __init__(self, types: Any, scenario: Scenario | None, n_robots: int) -> None:
+    def __init__(
+        self,
+        types: Any,
+        scenario: Scenario | None,
+        n_robots: int,
+        first_poses: dict[int, tuple[float, float, float]] | None = None,
+        tf_is_odometry: bool = False,
+    ) -> None:
         self.t = types.types
         self.scenario = scenario
+        self.first = first_poses or {}
+        self.tf_is_odometry = tf_is_odometry  # a drive's /tf: the client's odometry
         cals = robot_calibrations(scenario) if scenario is not None else [None] * n_robots
         from khsim.sensors.ir import calibration
 
@@ -210,18 +221,28 @@ class Ros2Messages:
         return self.tf_message(out)
 
     def from_tf(self, t: float, data: dict) -> Iterator[tuple[str, Any]]:
+        """Ground truth; or, for a drive (whose ``/tf`` is its odometry), the odometry in
+        each robot's odom frame and ``odom -> base_link``."""
+        transforms = []
         for tr in data["transforms"]:
             i = _robot_id(tr["child_frame_id"])
             if i is None:
                 continue
-            x, y = tr["translation"]["x"], tr["translation"]["y"]
-            q = tr["rotation"]
-            h = 2.0 * math.atan2(q["z"], q["w"])
+            x, y, h = _pose(tr)
+            if self.tf_is_odometry:
+                x, y, h = _relative(self.first.get(i, (0.0, 0.0, 0.0)), (x, y, h))
             v, w = self.truth.advance(i, x, y, h, t)
+            if not self.tf_is_odometry:
+                msg = self.odometry_msg(t, "map", base_frame(i), x, y, h, v, w)
+                yield f"/robot{i}/ground_truth", msg
+                continue
             yield (
-                f"/robot{i}/ground_truth",
-                self.odometry_msg(t, "map", base_frame(i), x, y, h, v, w),
+                f"/robot{i}/odom",
+                self.odometry_msg(t, odom_frame(i), base_frame(i), x, y, h, v, w),
             )
+            transforms.append(self.transform(t, odom_frame(i), base_frame(i), x, y, 0.0, h))
+        if transforms:
+            yield "/tf", self.tf_message(transforms)
 
     def from_encoders(self, t: float, data: dict) -> Iterator[tuple[str, Any]]:
         transforms = []
@@ -337,6 +358,21 @@ class Ros2Messages:
         )
 
 
+def _pose(tr: dict) -> tuple[float, float, float]:
+    """x, y (m) and yaw (rad) of a recorded ``foxglove.FrameTransform``."""
+    q = tr["rotation"]
+    return tr["translation"]["x"], tr["translation"]["y"], 2.0 * math.atan2(q["z"], q["w"])
+
+
+def _relative(
+    origin: tuple[float, float, float], pose: tuple[float, float, float]
+) -> tuple[float, float, float]:
+    """``pose`` in the frame whose origin (in the same frame as ``pose``) is ``origin``."""
+    dx, dy = pose[0] - origin[0], pose[1] - origin[1]
+    c, s = math.cos(origin[2]), math.sin(origin[2])
+    return c * dx + s * dy, -s * dx + c * dy, math.remainder(pose[2] - origin[2], math.tau)
+
+
 def _robot_id(frame: str) -> int | None:
     return int(frame[5:]) if frame.startswith("robot") and frame[5:].isdigit() else None
 
@@ -379,9 +415,10 @@ def export_ros2(
     scenario = rec.scenario
     first = _first_poses(rec)
     n = len(scenario.robots) if scenario is not None else max(first, default=-1) + 1
+    drive = rec.run_info.get("clock_mode", "").startswith("drive")
     bag = BagWriter(out, storage, overwrite)
     try:
-        conv = Ros2Messages(bag.types, scenario, max(n, 1))
+        conv = Ros2Messages(bag.types, scenario, max(n, 1), first, tf_is_odometry=drive)
         if scenario is not None:
             bag.write("/scene/markers", conv.scene(0.0), 0)
         if first:
@@ -411,17 +448,8 @@ def export_ros2(
 def _first_poses(rec: Recording) -> dict[int, tuple[float, float, float]]:
     """Each robot's first true pose on ``/tf`` (metres, radians)."""
     for m in rec.messages(["/tf"]):
-        out = {}
-        for tr in m.data["transforms"]:
-            i = _robot_id(tr["child_frame_id"])
-            if i is not None:
-                q = tr["rotation"]
-                out[i] = (
-                    tr["translation"]["x"],
-                    tr["translation"]["y"],
-                    2 * math.atan2(q["z"], q["w"]),
-                )
-        return out
+        ids = [(_robot_id(tr["child_frame_id"]), tr) for tr in m.data["transforms"]]
+        return {i: _pose(tr) for i, tr in ids if i is not None}
     return {}
 
 
