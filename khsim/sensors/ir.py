@@ -117,7 +117,7 @@ class IRSensors:
             )
 
         self.floor = per_robot("floor")
-        self._a, self._c, self._neg_p = per_robot("amplitude"), per_robot("offset_mm"), None
+        self._a, self._c = per_robot("amplitude"), per_robot("offset_mm")
         self._neg_p = -per_robot("power")
         self._tail = self._a * (REACH_MM + self._c) ** self._neg_p
         self.noise_std = np.array([c.noise_std for c in self.cals], dtype=np.float64)
