@@ -9,7 +9,8 @@ with heading ``h`` is at ``(x + (c px - s py), y + (s px + c py))`` in the world
 cos h, sin h``: real arithmetic, one numpy operation per term, so a point comes out with
 the same bits whichever robots and rays are computed together.
 
-Response: ``khsim.calibration`` (fitted to the real Khepera II data), times a per-robot,
+Response: ``khsim.calibration`` (fitted to the real Khepera II data; or, for a robot with
+a robot profile, ``khsim.scenario.profile``, the same model fitted to that robot), times a per-robot,
 per-sensor gain drawn once from that sensor's day-to-day spread in the data, plus
 Gaussian noise, quantised to steps of 4 and clipped to 0..1020 (the gain acts before the
 clip, so a sensor saturates at contact on every robot where the data always did). The ray
