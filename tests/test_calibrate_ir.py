@@ -209,6 +209,18 @@ def test_check_names_a_bad_profile_field(tmp_path: Path, edit, reason) -> None:
     assert proc.returncode == 2 and reason in proc.stderr and "Traceback" not in proc.stderr
 
 
+def test_a_profile_that_is_not_a_small_regular_file_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "big.toml").write_text("#" * 70_000)
+    (tmp_path / "folder.toml").mkdir()
+    for name, reason in [
+        ("big.toml", "big.toml: file: 70000 bytes; a profile may have at most 65536 (64 KiB)"),
+        ("folder.toml", "folder.toml: file: not a regular file (a directory)"),
+    ]:
+        with pytest.raises(ScenarioError) as err:
+            load_scenario(_scenario(tmp_path, name, None))
+        assert str(err.value).endswith(reason)
+
+
 def test_check_names_a_missing_profile(tmp_path: Path) -> None:
     scenario = _scenario(tmp_path, None, "gone.toml")
     proc = khsim("check", str(scenario), cwd=tmp_path.parent)  # relative to the scenario

@@ -79,8 +79,12 @@ def read_profile(path: str | Path) -> RobotProfile:
         data = read_regular(Path(path), MAX_PROFILE_BYTES)
     except FileNotFoundError:
         raise ScenarioError(label, "file", "no such file") from None
-    except (NotRegularFile, TooLarge) as err:
+    except NotRegularFile as err:
         raise ScenarioError(label, "file", str(err)) from None
+    except TooLarge as err:
+        size = f"more than {err.cap}" if err.size is None else str(err.size)
+        reason = f"{size} bytes; a profile may have at most {err.cap} ({err.cap // 1024} KiB)"
+        raise ScenarioError(label, "file", reason) from None
     except OSError as err:
         raise ScenarioError(label, "file", err.strerror or str(err)) from None
     try:
