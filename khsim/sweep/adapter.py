@@ -124,7 +124,8 @@ def load_scenario_source(source: dict[str, Any]) -> Any:
     if source.get("text") is None:
         return load_scenario(source["name"])
     label = source["label"]
-    return parse_scenario(tomllib.loads(source["text"]), label, Path(label).stem, source["text"])
+    text = source["text"]  # robot profiles: relative to the scenario file's folder
+    return parse_scenario(tomllib.loads(text), label, Path(label).stem, text, Path(label).parent)
 
 
 def _scenario(payload: dict[str, Any]) -> tuple[tuple, Any]:
