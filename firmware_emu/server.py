@@ -369,7 +369,7 @@ class Server:
     def teleport(self, robot_id: int, x_mm: float, y_mm: float, heading_rad: float) -> None:
         """Put a robot somewhere else (stopped); its wheel counters are kept."""
         self._check_robot(robot_id)
-        self.call(teleporter(robot_id, (x_mm, y_mm, heading_rad), self._event))
+        self.call(teleporter(self.sim.scenario, robot_id, (x_mm, y_mm, heading_rad), self._event))
 
     def drive(self, robot_id: int, left: int, right: int) -> bytes:
         """Set a robot's wheel speeds (speed units, as ``D``) from outside its link; refused
@@ -607,13 +607,21 @@ class Server:
 
 
 def teleporter(
-    robot_id: int, pose: tuple[float, float, float], event: Callable[[str, str, int], None]
+    scenario: Any,
+    robot_id: int,
+    pose: tuple[float, float, float],
+    event: Callable[[str, str, int], None],
 ) -> Callable[[Any], None]:
-    """Check a teleport to ``pose`` (x_mm, y_mm, heading_rad) and return what does it in
-    the loop thread, ``fn(sim)``, reporting it through ``event(kind, text, robot_id)``."""
-    values = tuple(float(v) for v in pose)
-    if not all(math.isfinite(v) for v in values):
-        raise ServerControlError(f"teleport needs finite numbers, not {values!r}")
+    """Check a teleport to ``pose`` (x_mm, y_mm, heading_rad) on ``scenario``'s table (the
+    one placement rule, :func:`khsim.scenario.placement.checked_pose`) and return what
+    does it in the loop thread, ``fn(sim)``, reporting it through ``event(kind, text,
+    robot_id)``."""
+    from khsim.scenario.placement import PlacementError, checked_pose
+
+    try:
+        values = checked_pose(scenario, robot_id, *pose)
+    except PlacementError as err:
+        raise ServerControlError(f"teleport refused: {err}") from None
 
     def place(sim: Any) -> None:
         sim.robots[robot_id].place(*values)

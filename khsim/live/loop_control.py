@@ -176,7 +176,7 @@ class LoopControl:
         n = len(self.sim.robots)
         if not (isinstance(robot_id, int) and 0 <= robot_id < n):
             raise ServerControlError(f"no robot {robot_id!r} (robots 0..{n - 1})")
-        self.call(teleporter(robot_id, (x_mm, y_mm, heading_rad), self._event))
+        self.call(teleporter(self.sim.scenario, robot_id, (x_mm, y_mm, heading_rad), self._event))
 
     @property
     def on_event(self) -> Callable[[str, str, int | None, float], None] | None:

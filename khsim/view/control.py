@@ -41,6 +41,7 @@ from khsim import events
 from khsim.body import MAX_SPEED_UNITS
 from khsim.errors import KhsimError, ScenarioError
 from khsim.scenario import Scenario
+from khsim.scenario.placement import PlacementError, checked_pose
 from khsim.steering import Steering, SteeringError
 from khsim.view import edit
 
@@ -86,10 +87,13 @@ class Throttle:
 
 
 def _finite(*values: Any) -> tuple[float, ...]:
+    """Numbers as JSON numbers only: a string, ``true`` or ``null`` is refused."""
+    if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in values):
+        raise ViewCommandError(f"expected numbers, got {values!r}")
     try:
         out = tuple(float(v) for v in values)
-    except (TypeError, ValueError):
-        raise ViewCommandError(f"expected numbers, got {values!r}") from None
+    except OverflowError:
+        raise ViewCommandError(f"expected numbers a float can hold, got {values!r}") from None
     if not all(math.isfinite(v) for v in out):
         raise ViewCommandError(f"expected finite numbers, got {values!r}")
     return out
@@ -150,9 +154,9 @@ class Controls:
             self.set_speed(None if speed is None else _speed(speed))
         elif op == "teleport":
             i = self._robot(args)
-            x, y, h = _finite(args.get("x"), args.get("y"), args.get("heading", 0.0))
-            self._check_place(i, x, y)
+            x, y, h = self._check_place(i, args.get("x"), args.get("y"), args.get("heading", 0.0))
             self.teleport(i, x, y, h)
+            return {"pose": [x, y, h]}
         elif op == "drive":
             i = self._robot(args)
             left, right = (int(v) for v in _finite(args.get("left"), args.get("right")))
@@ -172,11 +176,12 @@ class Controls:
             raise ViewCommandError(f"no robot {i!r} (robots 0..{n - 1})")
         return i
 
-    def _check_place(self, i: int, x: float, y: float) -> None:
+    def _check_place(self, i: int, x: Any, y: Any, heading: Any) -> tuple[float, float, float]:
+        """The one placement rule (:mod:`khsim.scenario.placement`); the pose to use."""
         try:
-            edit.check_position(self.scenario, (x, y))
-        except ScenarioError as err:
-            raise ViewCommandError(f"robot {i} cannot stand there: {err.reason}") from None
+            return checked_pose(self.scenario, i, x, y, heading)
+        except PlacementError as err:
+            raise ViewCommandError(str(err)) from None
 
     def pause(self) -> None:
         self.steering.pause()

@@ -67,13 +67,6 @@ def with_goal(scenario: Scenario, robot: int, xy: tuple[float, float]) -> Scenar
     return check(raw)[0]
 
 
-def check_position(scenario: Scenario, xy: tuple[float, float]) -> None:
-    """Refuse a place on the table where a robot cannot stand (a wall, an obstacle)."""
-    raw = draft(scenario)
-    raw["robot"] = [{"start": [float(xy[0]), float(xy[1]), 0.0]}]
-    check(raw)
-
-
 def save(raw: Any, name: str, folder: Path, overwrite: bool = False) -> Path:
     """Validate the draft and write it as ``folder/<name>.toml``; returns the path.
 

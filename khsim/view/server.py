@@ -428,7 +428,7 @@ class ViewServer:
             await self._reply(tab, msg, error=f"{op} failed: {err}")
             return
         if op == "teleport" and self.state is not None:
-            self.state.set_pose(msg["robot"], msg["x"], msg["y"], msg.get("heading", 0.0))
+            self.state.set_pose(msg["robot"], *result.pop("pose"))
             self.notify(FRAME)
         await self._reply(tab, msg, **result)
         for other in self.tabs:
