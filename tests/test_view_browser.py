@@ -540,3 +540,23 @@ def test_playback_of_broken_and_truncated_files_says_what_is_wrong(
     finally:
         server.close()
     assert tab.errors == []
+
+
+def test_the_page_uses_the_token_of_its_url_and_says_so_without_one(
+    tab: Tab, tmp_path: Path
+) -> None:
+    from khsim.view.server import ViewServer
+
+    server = ViewServer("edit", port=0, save_dir=tmp_path)
+    server.start()
+    try:
+        tab.page.goto(server.base_url)  # no ?token=...: nothing connects, the page says why
+        message = tab.page.locator("#message")
+        message.wait_for(state="visible")
+        assert "no session token" in message.inner_text()
+        assert not server.tabs
+        tab.page.goto(server.url)  # the printed URL: connected, edit mode
+        tab.wait("s.mode === 'edit' && s.connected")
+    finally:
+        server.close()
+    assert tab.errors == []

@@ -54,8 +54,14 @@ def served_view(speedup: float = 1.0) -> Iterator[tuple]:
         server.close()
 
 
+def _at(url: str, path: str) -> str:
+    """``path`` on the server whose URL (as printed, with the session token) is ``url``."""
+    base, _, query = url.partition("?")
+    return f"{base}{path}?{query}" if query else base + path
+
+
 def _ws_url(view) -> str:
-    return view.server.url.replace("http://", "ws://") + "ws"
+    return _at(view.server.url, "ws").replace("http://", "ws://")
 
 
 async def _first(ws, kind: str, timeout: float = 10.0):
@@ -97,12 +103,13 @@ def _raw_websocket(url: str) -> socket.socket:
     """A WebSocket handshake by hand, on a socket with a tiny receive buffer, that then
     never reads: the slowest tab there is."""
     host, port = url.split("//")[1].split("/")[0].split(":")
+    token = url.partition("?")[2]
     sock = socket.socket()
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
     sock.connect((host, int(port)))
     key = base64.b64encode(os.urandom(16)).decode()
     sock.sendall(
-        f"GET /ws HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\n"
+        f"GET /ws?{token} HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\n"
         f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n".encode()
     )
     reply = b""
@@ -193,7 +200,9 @@ def test_other_web_sites_are_refused() -> None:
             headers = {"Content-Type": "application/json"}
             if origin:
                 headers["Origin"] = origin
-            req = urllib.request.Request(url + path, body or json.dumps(draft).encode(), headers)
+            req = urllib.request.Request(
+                _at(url, path), body or json.dumps(draft).encode(), headers
+            )
             try:
                 with urllib.request.urlopen(req) as r:
                     return r.status, json.loads(r.read())
@@ -202,7 +211,7 @@ def test_other_web_sites_are_refused() -> None:
 
         assert post("api/check", "http://evil.example")[0] == 403
         assert post("api/save", "http://evil.example")[0] == 403
-        status, body = post("api/check", url.rstrip("/"))
+        status, body = post("api/check", server.base_url.rstrip("/"))
         assert status == 200 and body["ok"] and "[arena]" in body["toml"]
         assert post("api/check", None, b"{not json")[0] == 400
         status, body = post("api/check", None, b'{"scenario": {"arena": {"width": -1}}}')
@@ -211,15 +220,15 @@ def test_other_web_sites_are_refused() -> None:
         async def ws_from(origin: str) -> int:
             async with aiohttp.ClientSession() as s:
                 try:
-                    async with s.ws_connect(url + "ws", origin=origin):
+                    async with s.ws_connect(_at(url, "ws"), origin=origin):
                         return 101
                 except aiohttp.WSServerHandshakeError as err:
                     return err.status
 
         assert asyncio.run(ws_from("http://evil.example")) == 403
-        assert asyncio.run(ws_from(url.rstrip("/"))) == 101
+        assert asyncio.run(ws_from(server.base_url.rstrip("/"))) == 101
         with pytest.raises(urllib.error.HTTPError):
-            urllib.request.urlopen(url + "static/..%2fserver.py")
+            urllib.request.urlopen(_at(url, "static/..%2fserver.py"))
     finally:
         server.close()
 
@@ -248,7 +257,7 @@ def test_view_a_scenario_prints_the_url_first_then_what_serve_prints(tmp_path: P
         lines = [json.loads(proc.stdout.readline()) for _ in range(5)]
         with urllib.request.urlopen(url) as r:
             page = r.read().decode()
-        with urllib.request.urlopen(url + "static/view.js") as r:
+        with urllib.request.urlopen(_at(url, "static/view.js")) as r:
             assert r.headers["Content-Type"].startswith("text/javascript")
     finally:
         rc, out, err = _stop(proc)
@@ -290,7 +299,7 @@ def test_missing_and_broken_recordings(tmp_path: Path) -> None:
     proc, first = _start("view", "bad.mcap", "--port", "0", "--json", cwd=tmp_path)
     try:
         url = json.loads(first)["url"]
-        with urllib.request.urlopen(url + "api/timeline") as r:
+        with urllib.request.urlopen(_at(url, "api/timeline")) as r:
             data = r.read()
     finally:
         rc, _, err = _stop(proc)
@@ -313,7 +322,7 @@ def test_run_with_view_then_play_its_recording_back(tmp_path: Path) -> None:
     proc, first = _start("view", "run.mcap", "--port", "0", cwd=tmp_path)
     try:
         assert first.startswith("view: http://127.0.0.1:")
-        with urllib.request.urlopen(first.split()[1] + "api/timeline") as r:
+        with urllib.request.urlopen(_at(first.split()[1], "api/timeline")) as r:
             data = r.read()
     finally:
         rc, _, err = _stop(proc)

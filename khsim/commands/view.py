@@ -6,8 +6,9 @@
 * ``khsim view RUN.mcap``: playback of a recording (truncated ones too).
 * ``khsim view``: edit mode on a new, empty table (draw it, save it as a scenario).
 
-Prints the page's URL first (``--json``: ``{"url": "http://127.0.0.1:PORT/"}``), then
-what ``khsim serve`` prints; serves until Ctrl-C or SIGTERM.
+Prints the page's URL first, with the session's token (``--json``: ``{"url":
+"http://127.0.0.1:PORT/?token=..."}``; see :mod:`khsim.view.access`), then what ``khsim
+serve`` prints; serves until Ctrl-C or SIGTERM.
 """
 
 from __future__ import annotations
@@ -90,7 +91,7 @@ def _serve_page(args: argparse.Namespace, mode: str, timeline: object = None) ->
     stop = threading.Event()
     try:
         with call_on_signals(stop.set):  # before the URL is out: a client may stop us at once
-            announce(server.start(), args.json)
+            announce(server.start(), args.json, args.host)
             while not stop.wait(0.25):
                 pass
     finally:

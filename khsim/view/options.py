@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import sys
 from collections.abc import Iterator
 from typing import Any
 
@@ -135,13 +136,19 @@ def open_sinks(
         port=port,
         speed=getattr(args, "view_speed", 1.0),
     )
-    announce(view.start(), bool(getattr(args, "json", False)))
+    announce(view.start(), bool(getattr(args, "json", False)), view.server.host)
     try:
         yield [view.sink]
     finally:
         view.close()
 
 
-def announce(url: str, as_json: bool) -> None:
-    """Print where the page is (first, before what the command prints of its run)."""
+def announce(url: str, as_json: bool, host: str = DEFAULT_HOST) -> None:
+    """Print where the page is (first, before what the command prints of its run), with
+    its session token; warn on stderr when ``host`` is not a loopback address."""
+    from khsim.view.access import exposure_warning
+
     print(json.dumps({"url": url}) if as_json else f"view: {url}", flush=True)
+    warning = exposure_warning(host)
+    if warning:
+        print(warning, file=sys.stderr, flush=True)

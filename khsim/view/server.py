@@ -7,8 +7,10 @@ WebSocket server.
 
 Routes: ``/`` the page, ``/static/<file>`` its script and style, ``/ws`` the WebSocket,
 ``/api/timeline`` a recording's timeline (playback), ``POST /api/check`` and
-``POST /api/save`` (edit mode). Requests from another web site (an ``Origin`` that is
-not this server) are refused: a page elsewhere cannot steer the robots or write files.
+``POST /api/save`` (edit mode). :mod:`khsim.view.access` guards every route: the Host
+allow-list (no DNS rebinding), the session token in the printed URL (every route but the
+page and its static files) and the Origin check (a page elsewhere cannot steer the
+robots or write files).
 
 Each tab has a sender task that wakes when something changed and sends the newest state
 only (frames it had no time for are dropped, never queued); the publishing thread only
@@ -36,6 +38,7 @@ from khsim.errors import KhsimError, ScenarioError
 from khsim.scenario import Scenario
 from khsim.steering import SteeringError
 from khsim.view import edit
+from khsim.view.access import Access
 from khsim.view.control import Controls
 from khsim.view.frames import pack_frame, scene_json
 from khsim.view.state import FRAME, LiveState
@@ -99,7 +102,9 @@ class ViewServer:
         self.title = title or self.scenario.name
         self.tabs: set[_Tab] = set()
         self.malformed = 0  # malformed messages from pages, all tabs together
-        self.url = ""
+        self.access = Access(host)
+        self.url = ""  # with the session token: what to open
+        self.base_url = ""  # without it
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._runner: web.AppRunner | None = None
@@ -116,8 +121,10 @@ class ViewServer:
         """Bind (errors raise here, in the caller's thread), serve in a thread; the URL."""
         sock = _listen(self.host, self.port)
         self.port = sock.getsockname()[1]
+        self.access.port = self.port
         shown = f"[{self.host}]" if ":" in self.host else self.host
-        self.url = f"http://{shown}:{self.port}/"
+        self.base_url = f"http://{shown}:{self.port}/"
+        self.url = f"{self.base_url}?token={self.access.token}"
         self._loop = asyncio.new_event_loop()
         ready = threading.Event()
         failure: list[BaseException] = []
@@ -148,7 +155,7 @@ class ViewServer:
             loop.close()
 
     async def _setup(self, sock: socket.socket) -> None:
-        app = web.Application(client_max_size=MAX_MESSAGE)
+        app = web.Application(client_max_size=MAX_MESSAGE, middlewares=[self.access.middleware])
         app.router.add_get("/", self._index)
         app.router.add_get("/static/{name}", self._static_file)
         app.router.add_get("/ws", self._websocket)
@@ -251,7 +258,6 @@ class ViewServer:
         return web.Response(body=self._timeline_bytes, content_type="application/octet-stream")
 
     async def _body(self, request: web.Request) -> JSON:
-        _same_origin(request)
         try:
             body = await request.json()
         except (ValueError, UnicodeDecodeError):
@@ -287,7 +293,6 @@ class ViewServer:
     # ------------------------------------------------------------ WebSocket
 
     async def _websocket(self, request: web.Request) -> web.StreamResponse:
-        _same_origin(request)
         ws = web.WebSocketResponse(
             max_msg_size=MAX_MESSAGE, compress=False, writer_limit=64 * 1024, heartbeat=None
         )
@@ -448,14 +453,6 @@ class ViewServer:
         tab.malformed += 1
         if tab.malformed <= 5 or tab.malformed % 100 == 0:
             LOG.warning("view: ignored a malformed message from a page (%s)", why)
-
-
-def _same_origin(request: web.Request) -> None:
-    origin = request.headers.get("Origin")
-    if origin is None:
-        return
-    if origin.split("://", 1)[-1].rstrip("/") != request.host:
-        raise web.HTTPForbidden(text="requests from other web sites are refused")
 
 
 def _listen(host: str, port: int) -> socket.socket:

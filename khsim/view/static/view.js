@@ -49,6 +49,11 @@
     }
   }
 
+  // The session's token, from the URL `khsim view` printed (`/?token=...`): the socket,
+  // the timeline and edit mode's requests carry it; the server refuses them without it.
+  const TOKEN = new URLSearchParams(location.search).get("token") || "";
+  const TOKEN_HEADERS = { "X-Khsim-Token": TOKEN };
+
   // ------------------------------------------------------------------ state
   const V = {
     mode: "live", editing: false, scene: null, n: 0, title: "",
@@ -299,7 +304,8 @@
 
   // ------------------------------------------------------------------ live: the socket
   function connect() {
-    ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`);
+    if (!TOKEN) { showMessage("this address has no session token: open the URL that khsim printed (it ends in ?token=...)"); return; }
+    ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws?token=${encodeURIComponent(TOKEN)}`);
     ws.binaryType = "arraybuffer";
     ws.onopen = () => { V.connected = true; };
     ws.onmessage = (e) => (typeof e.data === "string" ? onText(JSON.parse(e.data)) : onFrame(e.data));
@@ -602,7 +608,7 @@
   }
   function syncArenaInputs() { $("ed-width").value = E.draft.arena.width; $("ed-height").value = E.draft.arena.height; }
   async function postJSON(url, body) {
-    const r = await fetch(url, { method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body) });
+    const r = await fetch(url, { method: "POST", headers: { "Content-Type": "application/json", ...TOKEN_HEADERS }, body: JSON.stringify(body) });
     if (!r.ok) return { ok: false, message: `${r.status}: ${await r.text()}`, field: "file" };
     return r.json();
   }
@@ -820,7 +826,7 @@
     V.mode = "playback";
     setBadge("loading", "paused");
     let buf;
-    try { buf = await (await fetch("/api/timeline")).arrayBuffer(); }
+    try { buf = await (await fetch("/api/timeline", { headers: TOKEN_HEADERS })).arrayBuffer(); }
     catch (err) { showMessage(`cannot load the recording: ${err}`); return; }
     const len = new DataView(buf).getUint32(0, true);
     const header = JSON.parse(new TextDecoder().decode(new Uint8Array(buf, 4, len)));
