@@ -9,8 +9,11 @@ The page sends the draft shaped like the TOML file (``name``, ``arena``, ``obsta
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
+import secrets
+import stat
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +21,7 @@ from khsim.errors import KhsimError, ScenarioError
 from khsim.scenario import Scenario, load_scenario, scenario_to_toml
 
 JSON = dict[str, Any]
-SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,79}$")
+SAFE_NAME = re.compile(r"\A[A-Za-z0-9][A-Za-z0-9._-]{0,79}\Z")  # \Z: no newline after
 
 
 class EditError(KhsimError):
@@ -67,26 +70,69 @@ def with_goal(scenario: Scenario, robot: int, xy: tuple[float, float]) -> Scenar
     return check(raw)[0]
 
 
-def save(raw: Any, name: str, folder: Path, overwrite: bool = False) -> Path:
+def save(raw: Any, name: Any, folder: Path, overwrite: Any = False) -> Path:
     """Validate the draft and write it as ``folder/<name>.toml``; returns the path.
 
-    ``name`` is a plain file name (letters, digits, ``.``, ``_``, ``-``; ``.toml`` is
-    added), never a path: a page cannot write outside ``folder``. An existing file is
-    kept unless ``overwrite``."""
-    name = str(name).removesuffix(".toml")
+    ``name`` is a plain file name (a string of letters, digits, ``.``, ``_``, ``-``;
+    ``.toml`` is added), never a path: a page cannot write outside ``folder``. An existing
+    file is kept unless ``overwrite`` (``True``, not a truthy string). A symbolic link of
+    that name is never written through (inside or out of the folder, dangling too). The
+    file appears whole or not at all: the text goes to a new file beside it first, which
+    then takes the name (:func:`_publish`)."""
+    if not isinstance(name, str):
+        raise EditError(f"file name must be a string, not {type(name).__name__} {name!r}")
+    if not isinstance(overwrite, bool):
+        raise EditError(f"overwrite must be true or false, not {overwrite!r}")
+    name = name.removesuffix(".toml")
     if not SAFE_NAME.match(name):
         raise EditError(
             f"file name {name!r}: use letters, digits, '.', '_' and '-' only (no folders)"
         )
     _, text = check(raw)
     path = folder / f"{name}.toml"
-    flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if overwrite else os.O_EXCL)
+    _refuse_existing(path, overwrite)
+    tmp = folder / f".{name}.{secrets.token_hex(6)}.tmp"
     try:
-        fd = os.open(path, flags, 0o644)
-    except FileExistsError:
-        raise EditError(f"{path}: already exists (tick 'overwrite' to replace it)") from None
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644)
     except OSError as err:
         raise EditError(f"{path}: cannot write: {err.strerror}") from None
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        f.write(text)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        _publish(tmp, path, overwrite)
+    except OSError as err:
+        raise EditError(f"{path}: cannot write: {err.strerror}") from None
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
     return path
+
+
+def _refuse_existing(path: Path, overwrite: bool) -> None:
+    """An existing ``path`` may be replaced only if it is a regular file and
+    ``overwrite``; a symbolic link never (``lstat``: the link itself is looked at)."""
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return
+    if stat.S_ISLNK(st.st_mode):
+        raise EditError(f"{path}: is a symbolic link: khsim does not write through links")
+    if not stat.S_ISREG(st.st_mode):
+        raise EditError(f"{path}: exists and is not a regular file")
+    if not overwrite:
+        raise EditError(f"{path}: already exists (tick 'overwrite' to replace it)")
+
+
+def _publish(tmp: Path, path: Path, overwrite: bool) -> None:
+    """Give the written file ``tmp`` the name ``path``: ``rename`` replaces an entry (a
+    link planted meanwhile is replaced, not followed); without ``overwrite``, ``link``
+    fails on any existing entry, so nothing is replaced."""
+    if overwrite:
+        os.replace(tmp, path)
+        return
+    try:
+        os.link(tmp, path, follow_symlinks=False)
+    except FileExistsError:
+        raise EditError(f"{path}: already exists (tick 'overwrite' to replace it)") from None

@@ -279,9 +279,9 @@ class ViewServer:
         try:
             path = edit.save(
                 body.get("scenario"),
-                str(body.get("name", "")),
+                body.get("name", ""),
                 self.save_dir,
-                bool(body.get("overwrite", False)),
+                body.get("overwrite", False),
             )
         except ScenarioError as err:
             return web.json_response(edit.error_json(err))
