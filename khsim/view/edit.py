@@ -77,8 +77,15 @@ def save(raw: Any, name: Any, folder: Path, overwrite: Any = False) -> Path:
     ``.toml`` is added), never a path: a page cannot write outside ``folder``. An existing
     file is kept unless ``overwrite`` (``True``, not a truthy string). A symbolic link of
     that name is never written through (inside or out of the folder, dangling too). The
-    file appears whole or not at all: the text goes to a new file beside it first, which
-    then takes the name (:func:`_publish`)."""
+    file appears whole or not at all (:func:`write`)."""
+    path = save_path(name, folder, overwrite)
+    _, text = check(raw)
+    write(path, text, overwrite)
+    return path
+
+
+def save_path(name: Any, folder: Path, overwrite: Any) -> Path:
+    """Where :func:`save` would write ``name`` (its checks before the draft's)."""
     if not isinstance(name, str):
         raise EditError(f"file name must be a string, not {type(name).__name__} {name!r}")
     if not isinstance(overwrite, bool):
@@ -88,10 +95,16 @@ def save(raw: Any, name: Any, folder: Path, overwrite: Any = False) -> Path:
         raise EditError(
             f"file name {name!r}: use letters, digits, '.', '_' and '-' only (no folders)"
         )
-    _, text = check(raw)
     path = folder / f"{name}.toml"
     _refuse_existing(path, overwrite)
-    tmp = folder / f".{name}.{secrets.token_hex(6)}.tmp"
+    return path
+
+
+def write(path: Path, text: str, overwrite: bool) -> None:
+    """Write ``text`` as ``path``: to a new file beside it first, which then takes the
+    name (:func:`_publish`); a link of that name is never followed."""
+    _refuse_existing(path, overwrite)
+    tmp = path.parent / f".{path.stem}.{secrets.token_hex(6)}.tmp"
     try:
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644)
     except OSError as err:
@@ -107,7 +120,6 @@ def save(raw: Any, name: Any, folder: Path, overwrite: Any = False) -> Path:
     finally:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
-    return path
 
 
 def _refuse_existing(path: Path, overwrite: bool) -> None:

@@ -7,7 +7,8 @@ WebSocket server.
 
 Routes: ``/`` the page, ``/static/<file>`` its script and style, ``/ws`` the WebSocket,
 ``/api/timeline`` a recording's timeline (playback), ``POST /api/check`` and
-``POST /api/save`` (edit mode). :mod:`khsim.view.access` guards every route: the Host
+``POST /api/save`` (edit mode: drafts are checked off the loop, bounded in time, by
+:mod:`khsim.view.checker`). :mod:`khsim.view.access` guards every route: the Host
 allow-list (no DNS rebinding), the session token in the printed URL (every route but the
 page and its static files) and the Origin check (a page elsewhere cannot steer the
 robots or write files).
@@ -39,6 +40,8 @@ from khsim.scenario import Scenario
 from khsim.steering import SteeringError
 from khsim.view import edit
 from khsim.view.access import Access
+from khsim.view.checker import TIMEOUT_S as CHECK_TIMEOUT_S
+from khsim.view.checker import DraftChecker
 from khsim.view.control import Controls
 from khsim.view.frames import pack_frame, scene_json
 from khsim.view.state import FRAME, LiveState
@@ -88,6 +91,7 @@ class ViewServer:
         port: int = 8080,
         save_dir: Path | None = None,
         title: str | None = None,
+        check_timeout_s: float = CHECK_TIMEOUT_S,
     ) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, not {mode!r}")
@@ -103,6 +107,7 @@ class ViewServer:
         self.tabs: set[_Tab] = set()
         self.malformed = 0  # malformed messages from pages, all tabs together
         self.access = Access(host)
+        self.checker = DraftChecker(check_timeout_s)
         self.url = ""  # with the session token: what to open
         self.base_url = ""  # without it
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -188,6 +193,7 @@ class ViewServer:
                 await tab.ws.close(code=1001, message=b"the run ended")
         if self._runner is not None:
             await self._runner.cleanup()
+        self.checker.close()
 
     # ------------------------------------------------------------ from the publishing thread
 
@@ -269,20 +275,23 @@ class ViewServer:
     async def _check(self, request: web.Request) -> web.StreamResponse:
         body = await self._body(request)
         try:
-            _, text = edit.check(body.get("scenario"))
+            _, text = await self.checker.run(edit.check, body.get("scenario"))
         except ScenarioError as err:
             return web.json_response(edit.error_json(err))
+        except KhsimError as err:
+            return web.json_response({"ok": False, "field": "file", "message": str(err)})
         return web.json_response({"ok": True, "toml": text})
 
     async def _save(self, request: web.Request) -> web.StreamResponse:
+        """The draft is checked in the checker's worker (bounded in time), then written
+        in another thread: one too slow to check is never written later."""
         body = await self._body(request)
+        overwrite = body.get("overwrite", False)
         try:
-            path = edit.save(
-                body.get("scenario"),
-                body.get("name", ""),
-                self.save_dir,
-                body.get("overwrite", False),
-            )
+            path = edit.save_path(body.get("name", ""), self.save_dir, overwrite)
+            _, text = await self.checker.run(edit.check, body.get("scenario"))
+            loop = asyncio.get_running_loop()
+            await loop.run_in_executor(None, edit.write, path, text, overwrite)
         except ScenarioError as err:
             return web.json_response(edit.error_json(err))
         except KhsimError as err:
