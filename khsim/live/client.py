@@ -57,14 +57,24 @@ class Received:
 class FoxgloveClient:
     """A connected viewer (see the module doc)."""
 
-    def __init__(self, url: str, *, timeout: float = 30.0, keep: bool = True) -> None:
+    def __init__(
+        self, url: str, *, timeout: float = 30.0, keep: bool = True, origin: str | None = None
+    ) -> None:
+        """``origin``: the ``Origin`` header a browser page would send (None: none, as a
+        native program)."""
         from websockets.sync.client import connect
 
         self.timeout = timeout
         self.keep = keep
         self._stack = contextlib.ExitStack()
         self.ws = self._stack.enter_context(
-            connect(url, subprotocols=[SUBPROTOCOL], max_size=None, open_timeout=timeout)
+            connect(
+                url,
+                subprotocols=[SUBPROTOCOL],
+                max_size=None,
+                open_timeout=timeout,
+                origin=origin,
+            )
         )
         self.info: JSON = {}
         self.channels: dict[str, JSON] = {}  # topic -> advertised channel

@@ -5,7 +5,9 @@
 picks a free port; ``--live 0.0.0.0:9000`` listens on every interface. The address is
 printed before anything else the command prints (``--json``: ``{"live": "ws://..."}``).
 ``--live-wait`` holds the run until a viewer subscribes, so a short run is not over
-before Foxglove has connected.
+before Foxglove has connected. ``--live-no-control`` serves the run to watch only (no
+services, no parameters); ``--live-origin ORIGIN`` lets one more web site's pages connect
+(:class:`khsim.live.guard.Origins` lists the others). Off loopback, a warning.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import time
 from collections.abc import Iterator
 from typing import Any
 
+from khsim.live.guard import origin_text
 from khsim.live.server import DEFAULT_HOST, DEFAULT_PORT, LiveError
 
 WAIT_POLL_S = 0.1
@@ -56,14 +59,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="with --live: start the run only once a Foxglove viewer has subscribed",
     )
+    parser.add_argument(
+        "--live-no-control",
+        action="store_true",
+        help="with --live: watching only, no pause, step, speed-up or teleport from "
+        "Foxglove (controls are on by default)",
+    )
+    _add_origin(parser)
 
 
 def add_playback_argument(parser: argparse.ArgumentParser) -> None:
-    """``khsim replay``'s ``--live [HOST:]PORT``."""
+    """``khsim replay``'s ``--live [HOST:]PORT`` and ``--live-origin``."""
     _add_live(
         parser,
         "serve the recording to Foxglove with playback controls (play, pause, seek, "
         "speed) until Ctrl-C (default 127.0.0.1:8765; 0 picks a free port)",
+    )
+    _add_origin(parser)
+
+
+def _add_origin(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--live-origin",
+        action="append",
+        type=origin_text,
+        default=[],
+        metavar="ORIGIN",
+        help="with --live: let browser pages of ORIGIN (scheme://host[:port]) connect too, "
+        "besides Foxglove's app, file:// and pages on localhost (repeatable; docs/live.md)",
     )
 
 
@@ -85,7 +108,7 @@ def serve_playback(args: argparse.Namespace) -> int:
     from khsim.live.playback import Player
     from khsim.signals import call_on_signals
 
-    player = Player(args.recording, *args.live)
+    player = Player(args.recording, *args.live, origins=getattr(args, "live_origin", ()))
     announce(player.url, args)
     if getattr(args, "json", False):
         ready = {"ready": True, "messages": player.index.count, "duration_s": player.duration_s}
@@ -135,10 +158,12 @@ def open_sinks(
     from khsim.live.server import FoxgloveSink, LiveServer
 
     controls = None
-    if server is not None and controllable(server):
+    wanted = not getattr(args, "live_no_control", False)
+    if wanted and server is not None and controllable(server):
         controls = Controls(server, robots=len(scenario.robots) if scenario else 0)
     name = f"khsim {scenario.name}" if scenario is not None else "khsim"
-    with LiveServer(*address, name=name, controls=controls) as live:
+    origins = getattr(args, "live_origin", ())
+    with LiveServer(*address, name=name, controls=controls, origins=origins) as live:
         announce(live.url, args)
         sink = FoxgloveSink(live)
         if getattr(args, "live_wait", False):
@@ -150,11 +175,34 @@ def open_sinks(
 
 
 def announce(url: str, args: argparse.Namespace) -> None:
-    """Say where the live server is (one JSON line with ``--json``)."""
+    """Say where the live server is (one JSON line with ``--json``); warn on stderr when
+    it listens beyond this machine."""
     if getattr(args, "json", False):
         print(json.dumps({"live": url}), flush=True)
     else:
         print(f"live: {url} (Foxglove: Open connection, Foxglove WebSocket)", flush=True)
+    host = (getattr(args, "live", None) or (DEFAULT_HOST, 0))[0]
+    if not is_loopback(host):
+        print(
+            f"khsim: warning: --live {host} is not a loopback address: any program that "
+            "can reach this machine can watch the run and, unless --live-no-control, "
+            "pause, step and teleport it; there is no authentication (browser pages "
+            "are held to the allowed origins only; docs/live.md)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` is reached from this machine only (127.0.0.0/8, ::1, localhost)."""
+    import ipaddress
+
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
 
 
 def _say_waiting(args: argparse.Namespace | None) -> None:

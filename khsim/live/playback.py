@@ -22,7 +22,7 @@ from __future__ import annotations
 import json
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -100,7 +100,7 @@ def _records(path: Path, start_ns: int) -> Iterator[tuple[Any, Channel, Message]
 class Player:
     """Serves one recording on ``host:port`` (see the module doc)."""
 
-    def __init__(self, path: str | Path, host: str, port: int) -> None:
+    def __init__(self, path: str | Path, host: str, port: int, origins: Iterable[str] = ()) -> None:
         from foxglove.websocket import PlaybackState  # noqa: F401 - fail early without the SDK
 
         open_recording(path)  # a missing, damaged or non-MCAP file: a clear error
@@ -113,6 +113,7 @@ class Player:
             name=f"khsim replay {self.path.name}",
             channels=self.index.channels.values(),
             playback_range=(self.first, self.last),
+            origins=origins,
         )
         self.live.on_playback = self._on_request
         self.live.on_subscribe = self._on_subscribe

@@ -5,7 +5,9 @@ one channel per topic of :data:`khsim.recording.schemas.TOPICS`, advertised with
 file's schema names and ``jsonschema`` schemas and ``json`` message encoding, so one
 Foxglove layout serves a recording and a live run. It binds 127.0.0.1 unless told
 otherwise; a port already in use is a :class:`LiveError` (a one-line CLI error) before
-anything else starts.
+anything else starts. What binds there is the :class:`~khsim.live.guard.OriginGuard`:
+browser pages of other web sites are refused, the rest is passed on to the SDK's server
+on a loopback address of its own.
 
 :class:`FoxgloveSink` is the :class:`~khsim.recording.publisher.Sink` that hands the
 publisher's JSON bytes (encoded once for every sink, the MCAP file included) to the
@@ -31,6 +33,7 @@ import foxglove
 from foxglove.websocket import Capability, ServerListener
 
 from khsim.errors import KhsimError
+from khsim.live.guard import OriginGuard, Origins, bind_error_text, hidden_loopback
 from khsim.recording.publisher import RunInfo, Sink
 from khsim.recording.schemas import TOPICS
 
@@ -117,8 +120,14 @@ class LiveServer:
         channels: Iterable[ChannelSpec] | None = None,
         controls: Any = None,
         playback_range: tuple[int, int] | None = None,
+        origins: Iterable[str] = (),
     ) -> None:
         self.host = host
+        try:  # the guard first: the user's address, and its errors (port in use, ...)
+            self.guard = OriginGuard(host, port, Origins(origins))
+        except OSError as err:
+            raise LiveError(_bind_error(host, port, RuntimeError(bind_error_text(err)))) from None
+        self.port = self.guard.port
         self.controls = controls
         self.on_playback: Callable[[Any], Any] | None = None
         self.on_subscribe: Callable[[str], None] | None = None  # a topic got a subscriber
@@ -130,11 +139,12 @@ class LiveServer:
         if controls is not None:
             capabilities += [Capability.Services, Capability.Parameters]
             services = controls.services()
+        inner = hidden_loopback()
         try:
             self.server = foxglove.start_server(
                 name=name,
-                host=host,
-                port=port,
+                host=inner,
+                port=0,
                 capabilities=capabilities,
                 server_listener=_Listener(self),
                 supported_encodings=["json"],
@@ -144,8 +154,9 @@ class LiveServer:
                 message_backlog_size=BACKLOG,
             )
         except (RuntimeError, OverflowError, ValueError) as err:
+            self.guard.close()
             raise LiveError(_bind_error(host, port, err)) from None
-        self.port = self.server.port
+        self.guard.start((inner, self.server.port))
         self.channels: dict[str, foxglove.Channel] = {}
         for spec in khsim_channels() if channels is None else channels:
             self.add_channel(spec)
@@ -190,6 +201,7 @@ class LiveServer:
         ``LINGER_S`` to reach the viewers. Idempotent."""
         if self.channels and self.subscriptions:
             time.sleep(LINGER_S)
+        self.guard.close()
         self.server.stop()
         for channel in self.channels.values():
             channel.close()
