@@ -6,7 +6,7 @@ foxglove-sdk 0.30.3 gives no hook on a connecting client's HTTP request (its
 ``id`` only), so the SDK's server listens on a loopback address of its own, and
 :class:`OriginGuard` listens where the user asked (``--live [HOST:]PORT``). The guard
 reads a connection's HTTP upgrade request (at most :data:`HEADER_LIMIT` bytes within
-:data:`HEADER_TIMEOUT_S`), refuses it with ``403`` unless its ``Origin`` is allowed
+:data:`HEADER_TIMEOUT_S`, :data:`MAX_PENDING` connections at once), refuses it with ``403`` unless its ``Origin`` is allowed
 (:class:`Origins`), and else passes the bytes both ways unchanged (the request itself
 first), with backpressure: a slow viewer is a slow socket to the SDK, which drops its
 oldest messages as before.
@@ -33,6 +33,7 @@ HEADER_LIMIT = 16 * 1024  # bytes of HTTP request a connection may send before i
 HEADER_TIMEOUT_S = 10.0  # ... and the seconds it has to send them
 CHUNK = 64 * 1024
 MAX_ORIGIN = 200  # characters of a --live-origin
+MAX_PENDING = 64  # connections still sending their request head; more are closed at once
 FOXGLOVE_ORIGINS = ("https://app.foxglove.dev", "https://studio.foxglove.dev")
 FILE_ORIGIN = "file://"  # the Foxglove desktop app's pages
 _LOCAL = re.compile(r"\Ahttps?://(localhost|127\.0\.0\.1|\[::1\])(:\d{1,5})?\Z")
@@ -127,6 +128,7 @@ class OriginGuard:
         self.port = self.sock.getsockname()[1]
         self.refused = 0  # connections refused for their Origin (or a bad request head)
         self.passed = 0
+        self._pending = 0  # connections whose request head is not read yet
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._target: tuple[str, int] = ("127.0.0.1", 0)
@@ -161,12 +163,19 @@ class OriginGuard:
             loop.close()
 
     async def _client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        if self._pending >= MAX_PENDING:
+            self.refused += 1
+            await _refuse(writer, 503, "Service Unavailable", "too many connections at once")
+            return
+        self._pending += 1
         try:
             head = await asyncio.wait_for(reader.readuntil(b"\r\n\r\n"), HEADER_TIMEOUT_S)
         except (asyncio.IncompleteReadError, asyncio.LimitOverrunError, TimeoutError, OSError):
             self.refused += 1
             await _refuse(writer, 400, "Bad Request", "no complete HTTP request head")
             return
+        finally:
+            self._pending -= 1
         origins = header_origins(head)
         if not self.origins.allows(origins):
             self.refused += 1
