@@ -31,7 +31,6 @@ from collections.abc import Iterable
 LOG = logging.getLogger("khsim.live")
 HEADER_LIMIT = 16 * 1024  # bytes of HTTP request a connection may send before it is let on
 HEADER_TIMEOUT_S = 10.0  # ... and the seconds it has to send them
-CHUNK = 64 * 1024
 MAX_ORIGIN = 200  # characters of a --live-origin
 MAX_PENDING = 64  # connections still sending their request head; more are closed at once
 FOXGLOVE_ORIGINS = ("https://app.foxglove.dev", "https://studio.foxglove.dev")
@@ -129,6 +128,7 @@ class OriginGuard:
         self.refused = 0  # connections refused for their Origin (or a bad request head)
         self.passed = 0
         self._pending = 0  # connections whose request head is not read yet
+        self._open: set[asyncio.BaseTransport] = set()  # every connection, both sides
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._target: tuple[str, int] = ("127.0.0.1", 0)
@@ -146,52 +146,17 @@ class OriginGuard:
     def _serve(self, ready: threading.Event) -> None:
         loop = self._loop
         asyncio.set_event_loop(loop)
-        server = loop.run_until_complete(
-            asyncio.start_server(self._client, sock=self.sock, limit=HEADER_LIMIT)
-        )
+        server = loop.run_until_complete(loop.create_server(lambda: _Client(self), sock=self.sock))
         ready.set()
         try:
             loop.run_forever()
         finally:
             server.close()
-            with contextlib.suppress(Exception):
-                loop.run_until_complete(server.wait_closed())
-            for task in asyncio.all_tasks(loop):
-                task.cancel()
+            for transport in list(self._open):
+                transport.abort()
             with contextlib.suppress(Exception):
                 loop.run_until_complete(asyncio.sleep(0))
             loop.close()
-
-    async def _client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        if self._pending >= MAX_PENDING:
-            self.refused += 1
-            await _refuse(writer, 503, "Service Unavailable", "too many connections at once")
-            return
-        self._pending += 1
-        try:
-            head = await asyncio.wait_for(reader.readuntil(b"\r\n\r\n"), HEADER_TIMEOUT_S)
-        except (asyncio.IncompleteReadError, asyncio.LimitOverrunError, TimeoutError, OSError):
-            self.refused += 1
-            await _refuse(writer, 400, "Bad Request", "no complete HTTP request head")
-            return
-        finally:
-            self._pending -= 1
-        origins = header_origins(head)
-        if not self.origins.allows(origins):
-            self.refused += 1
-            LOG.warning("live: refused a connection from Origin %s", ", ".join(origins))
-            await _refuse(
-                writer, 403, "Forbidden", "this web site may not connect (see docs/live.md)"
-            )
-            return
-        try:
-            up_reader, up_writer = await asyncio.open_connection(*self._target)
-        except OSError:
-            await _refuse(writer, 502, "Bad Gateway", "the live server is not there")
-            return
-        self.passed += 1
-        up_writer.write(head)
-        await asyncio.gather(_pipe(reader, up_writer), _pipe(up_reader, writer))
 
     def close(self) -> None:
         """Stop listening and drop every connection (idempotent)."""
@@ -206,30 +171,136 @@ class OriginGuard:
         self.sock.close()
 
 
-async def _pipe(src: asyncio.StreamReader, dst: asyncio.StreamWriter) -> None:
-    """Copy ``src`` to ``dst`` until either side ends; then close ``dst``."""
-    try:
-        while data := await src.read(CHUNK):
-            dst.write(data)
-            await dst.drain()
-    except (OSError, asyncio.IncompleteReadError):
-        pass
-    finally:
-        with contextlib.suppress(Exception):
-            dst.close()
+class _Client(asyncio.Protocol):
+    """One viewer's connection: its request head is read and judged, then its bytes go
+    to the SDK's server and back (:class:`_Upstream`), with backpressure both ways."""
+
+    def __init__(self, guard: OriginGuard) -> None:
+        self.guard = guard
+        self.transport: asyncio.Transport | None = None
+        self.peer: _Upstream | None = None
+        self.head = bytearray()
+        self.state = "head"  # head -> connecting -> relay, or closed
+        self._timer: asyncio.TimerHandle | None = None
+        self._pending = False
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport
+        self.guard._open.add(transport)
+        if self.guard._pending >= MAX_PENDING:
+            self._refuse(503, "Service Unavailable", "too many connections at once")
+            return
+        self.guard._pending += 1
+        self._pending = True
+        loop = asyncio.get_running_loop()
+        self._timer = loop.call_later(HEADER_TIMEOUT_S, self._head_done_or_refused)
+
+    def data_received(self, data: bytes) -> None:
+        if self.state == "relay":
+            self.peer.transport.write(data)
+        elif self.state == "connecting":
+            self.head += data
+        elif self.state == "head":
+            self.head += data
+            end = self.head.find(b"\r\n\r\n", 0, HEADER_LIMIT)
+            if end >= 0:
+                self._judge(bytes(self.head[: end + 4]))
+            elif len(self.head) >= HEADER_LIMIT:
+                self._head_done_or_refused()
+
+    def _head_done_or_refused(self) -> None:
+        """The head is over the size or time limit: refused (400)."""
+        if self.state == "head":
+            self._refuse(400, "Bad Request", "no complete HTTP request head")
+
+    def _judge(self, head: bytes) -> None:
+        self._end_pending()
+        origins = header_origins(head)
+        if not self.guard.origins.allows(origins):
+            LOG.warning("live: refused a connection from Origin %s", ", ".join(origins))
+            self._refuse(403, "Forbidden", "this web site may not connect (see docs/live.md)")
+            return
+        self.state = "connecting"
+        self.transport.pause_reading()
+        asyncio.ensure_future(self._connect())
+
+    async def _connect(self) -> None:
+        loop = asyncio.get_running_loop()
+        try:
+            _, peer = await loop.create_connection(lambda: _Upstream(self), *self.guard._target)
+        except OSError:
+            self._refuse(502, "Bad Gateway", "the live server is not there", count=False)
+            return
+        if self.state != "connecting":  # the viewer left meanwhile
+            peer.transport.close()
+            return
+        self.peer, self.state = peer, "relay"
+        self.guard.passed += 1
+        peer.transport.write(bytes(self.head))
+        self.head = bytearray()
+        self.transport.resume_reading()
+
+    def _refuse(self, code: int, reason: str, text: str, count: bool = True) -> None:
+        self._end_pending()
+        self.guard.refused += count
+        self.state = "closed"
+        body = (text + "\n").encode()
+        self.transport.write(
+            (
+                f"HTTP/1.1 {code} {reason}\r\nContent-Type: text/plain; charset=utf-8\r\n"
+                f"Content-Length: {len(body)}\r\nConnection: close\r\n\r\n"
+            ).encode()
+            + body
+        )
+        self.transport.close()
+
+    def _end_pending(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+        if self._pending:
+            self._pending = False
+            self.guard._pending -= 1
+
+    def pause_writing(self) -> None:  # the viewer is slow: stop reading from the SDK
+        if self.peer is not None:
+            self.peer.transport.pause_reading()
+
+    def resume_writing(self) -> None:
+        if self.peer is not None:
+            self.peer.transport.resume_reading()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._end_pending()
+        self.state = "closed"
+        self.guard._open.discard(self.transport)
+        if self.peer is not None:
+            self.peer.transport.close()
 
 
-async def _refuse(writer: asyncio.StreamWriter, code: int, reason: str, text: str) -> None:
-    body = (text + "\n").encode()
-    head = (
-        f"HTTP/1.1 {code} {reason}\r\nContent-Type: text/plain; charset=utf-8\r\n"
-        f"Content-Length: {len(body)}\r\nConnection: close\r\n\r\n"
-    ).encode()
-    with contextlib.suppress(Exception):
-        writer.write(head + body)
-        await asyncio.wait_for(writer.drain(), 1.0)
-    with contextlib.suppress(Exception):
-        writer.close()
+class _Upstream(asyncio.Protocol):
+    """The guard's connection to the SDK's server, for one viewer."""
+
+    def __init__(self, client: _Client) -> None:
+        self.client = client
+        self.transport: asyncio.Transport | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport
+        self.client.guard._open.add(transport)
+
+    def data_received(self, data: bytes) -> None:
+        self.client.transport.write(data)
+
+    def pause_writing(self) -> None:
+        self.client.transport.pause_reading()
+
+    def resume_writing(self) -> None:
+        self.client.transport.resume_reading()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self.client.guard._open.discard(self.transport)
+        self.client.transport.close()
 
 
 def bind_error_text(err: OSError) -> str:
