@@ -123,3 +123,25 @@ def test_a_small_draft_is_checked_and_saved_through_the_worker(
     assert checked["ok"] and saved["ok"], (checked, saved)
     assert (tmp_path / "small.toml").read_text() == checked["toml"]
     assert server.checker.done == 2 and server.checker.in_flight == 0
+
+
+def test_json_nested_too_deeply_is_a_clear_refusal_not_a_500(server: ViewServer) -> None:
+    deep = '{"scenario": {"arena": {"width": ' + "[" * 3000 + "]" * 3000 + ', "height": 5}}}'
+
+    async def go() -> tuple[int, str, str]:
+        async with aiohttp.ClientSession() as s:
+            headers = {**_headers(server), "Content-Type": "application/json"}
+            async with s.post(server.base_url + "api/check", data=deep, headers=headers) as r:
+                status, text = r.status, await r.text()
+            ws_url = server.base_url.replace("http://", "ws://") + f"ws?token={server.access.token}"
+            async with s.ws_connect(ws_url) as ws:
+                await ws.receive(timeout=30)  # hello
+                await ws.send_str('{"op": "select", "robot": ' + "[" * 3000 + "]" * 3000 + "}")
+                await ws.send_str('{"op": "pause", "id": 7}')
+                reply = json.loads((await ws.receive(timeout=30)).data)
+        return status, text, reply["type"]
+
+    status, text, after = asyncio.run(go())
+    assert status == 400 and "nested too deeply" in text
+    assert after == "reply"  # the socket outlived the deep message and answered the next
+    assert server.malformed == 1

@@ -268,6 +268,8 @@ class ViewServer:
             body = await request.json()
         except (ValueError, UnicodeDecodeError):
             raise web.HTTPBadRequest(text="expected a JSON body") from None
+        except RecursionError:
+            raise web.HTTPBadRequest(text="the JSON body is nested too deeply") from None
         if not isinstance(body, dict):
             raise web.HTTPBadRequest(text="expected a JSON object")
         return body
@@ -410,6 +412,9 @@ class ViewServer:
             msg = json.loads(text)
         except ValueError:
             self._malformed(tab, "not JSON")
+            return
+        except RecursionError:
+            self._malformed(tab, "JSON nested too deeply")
             return
         if not isinstance(msg, dict) or not isinstance(msg.get("op"), str):
             self._malformed(tab, "not an object with an 'op'")
