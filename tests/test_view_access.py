@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -144,4 +146,26 @@ def test_khsim_view_prints_the_tokened_url_and_warns_off_loopback(tmp_path: Path
         _, err = proc.communicate(timeout=30)
     assert first.startswith("view: http://0.0.0.0:") and "/?token=" in first
     assert "khsim: warning: --host 0.0.0.0" in err and "token" in err
+    assert "Traceback" not in err
+
+
+def test_khsim_view_open_hands_the_tokened_url_to_the_browser(tmp_path: Path) -> None:
+    opened = tmp_path / "opened.txt"
+    browser = (
+        f"{sys.executable} -c \"import sys; open({str(opened)!r}, 'w').write(sys.argv[1])\" %s"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "khsim", "view", "--port", "0", "--open", "--json"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+        env={**os.environ, "BROWSER": browser},
+    )  # fmt: skip
+    try:
+        url = json.loads(proc.stdout.readline())["url"]
+        end = time.monotonic() + 30
+        while not (opened.exists() and opened.read_text()) and time.monotonic() < end:
+            time.sleep(0.05)
+    finally:
+        proc.terminate()
+        _, err = proc.communicate(timeout=30)
+    assert "/?token=" in url and opened.read_text() == url
     assert "Traceback" not in err

@@ -46,6 +46,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--host", default=DEFAULT_HOST, help=f"the page's address (default {DEFAULT_HOST})"
     )
+    parser.add_argument(
+        "--open",
+        dest="view_open",
+        action="store_true",
+        help="open the printed URL (with its session token) in the default browser",
+    )
     add_speed_argument(parser)
     add_server_arguments(parser, tcp_host_flag="--tcp-host")
     add_record_arguments(parser)
@@ -91,7 +97,7 @@ def _serve_page(args: argparse.Namespace, mode: str, timeline: object = None) ->
     stop = threading.Event()
     try:
         with call_on_signals(stop.set):  # before the URL is out: a client may stop us at once
-            announce(server.start(), args.json, args.host)
+            announce(server.start(), args.json, args.host, open_browser=args.view_open)
             while not stop.wait(0.25):
                 pass
     finally:

@@ -136,19 +136,32 @@ def open_sinks(
         port=port,
         speed=getattr(args, "view_speed", 1.0),
     )
-    announce(view.start(), bool(getattr(args, "json", False)), view.server.host)
+    announce(
+        view.start(),
+        bool(getattr(args, "json", False)),
+        view.server.host,
+        open_browser=bool(getattr(args, "view_open", False)),
+    )
     try:
         yield [view.sink]
     finally:
         view.close()
 
 
-def announce(url: str, as_json: bool, host: str = DEFAULT_HOST) -> None:
+def announce(
+    url: str, as_json: bool, host: str = DEFAULT_HOST, *, open_browser: bool = False
+) -> None:
     """Print where the page is (first, before what the command prints of its run), with
-    its session token; warn on stderr when ``host`` is not a loopback address."""
+    its session token; warn on stderr when ``host`` is not a loopback address; with
+    ``open_browser`` (``khsim view --open``), open that URL in the user's browser."""
     from khsim.view.access import exposure_warning
 
     print(json.dumps({"url": url}) if as_json else f"view: {url}", flush=True)
     warning = exposure_warning(host)
     if warning:
         print(warning, file=sys.stderr, flush=True)
+    if open_browser:
+        import webbrowser
+
+        if not webbrowser.open(url):
+            print("khsim: warning: no browser could be opened: open the URL above", file=sys.stderr)
