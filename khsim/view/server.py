@@ -7,8 +7,11 @@ WebSocket server.
 
 Routes: ``/`` the page, ``/static/<file>`` its script and style, ``/ws`` the WebSocket,
 ``/api/timeline`` a recording's timeline (playback), ``POST /api/check`` and
-``POST /api/save`` (edit mode). Requests from another web site (an ``Origin`` that is
-not this server) are refused: a page elsewhere cannot steer the robots or write files.
+``POST /api/save`` (edit mode: drafts are checked off the loop, bounded in time, by
+:mod:`khsim.view.checker`). :mod:`khsim.view.access` guards every route: the Host
+allow-list (no DNS rebinding), the session token in the printed URL (every route but the
+page and its static files) and the Origin check (a page elsewhere cannot steer the
+robots or write files).
 
 Each tab has a sender task that wakes when something changed and sends the newest state
 only (frames it had no time for are dropped, never queued); the publishing thread only
@@ -36,6 +39,9 @@ from khsim.errors import KhsimError, ScenarioError
 from khsim.scenario import Scenario
 from khsim.steering import SteeringError
 from khsim.view import edit
+from khsim.view.access import Access
+from khsim.view.checker import TIMEOUT_S as CHECK_TIMEOUT_S
+from khsim.view.checker import DraftChecker
 from khsim.view.control import Controls
 from khsim.view.frames import pack_frame, scene_json
 from khsim.view.state import FRAME, LiveState
@@ -85,6 +91,7 @@ class ViewServer:
         port: int = 8080,
         save_dir: Path | None = None,
         title: str | None = None,
+        check_timeout_s: float = CHECK_TIMEOUT_S,
     ) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, not {mode!r}")
@@ -99,7 +106,10 @@ class ViewServer:
         self.title = title or self.scenario.name
         self.tabs: set[_Tab] = set()
         self.malformed = 0  # malformed messages from pages, all tabs together
-        self.url = ""
+        self.access = Access(host)
+        self.checker = DraftChecker(check_timeout_s)
+        self.url = ""  # with the session token: what to open
+        self.base_url = ""  # without it
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._runner: web.AppRunner | None = None
@@ -116,8 +126,10 @@ class ViewServer:
         """Bind (errors raise here, in the caller's thread), serve in a thread; the URL."""
         sock = _listen(self.host, self.port)
         self.port = sock.getsockname()[1]
+        self.access.port = self.port
         shown = f"[{self.host}]" if ":" in self.host else self.host
-        self.url = f"http://{shown}:{self.port}/"
+        self.base_url = f"http://{shown}:{self.port}/"
+        self.url = f"{self.base_url}?token={self.access.token}"
         self._loop = asyncio.new_event_loop()
         ready = threading.Event()
         failure: list[BaseException] = []
@@ -148,7 +160,7 @@ class ViewServer:
             loop.close()
 
     async def _setup(self, sock: socket.socket) -> None:
-        app = web.Application(client_max_size=MAX_MESSAGE)
+        app = web.Application(client_max_size=MAX_MESSAGE, middlewares=[self.access.middleware])
         app.router.add_get("/", self._index)
         app.router.add_get("/static/{name}", self._static_file)
         app.router.add_get("/ws", self._websocket)
@@ -181,6 +193,7 @@ class ViewServer:
                 await tab.ws.close(code=1001, message=b"the run ended")
         if self._runner is not None:
             await self._runner.cleanup()
+        self.checker.close()
 
     # ------------------------------------------------------------ from the publishing thread
 
@@ -251,11 +264,12 @@ class ViewServer:
         return web.Response(body=self._timeline_bytes, content_type="application/octet-stream")
 
     async def _body(self, request: web.Request) -> JSON:
-        _same_origin(request)
         try:
             body = await request.json()
         except (ValueError, UnicodeDecodeError):
             raise web.HTTPBadRequest(text="expected a JSON body") from None
+        except RecursionError:
+            raise web.HTTPBadRequest(text="the JSON body is nested too deeply") from None
         if not isinstance(body, dict):
             raise web.HTTPBadRequest(text="expected a JSON object")
         return body
@@ -263,20 +277,23 @@ class ViewServer:
     async def _check(self, request: web.Request) -> web.StreamResponse:
         body = await self._body(request)
         try:
-            _, text = edit.check(body.get("scenario"))
+            _, text = await self.checker.run(edit.check, body.get("scenario"))
         except ScenarioError as err:
             return web.json_response(edit.error_json(err))
+        except KhsimError as err:
+            return web.json_response({"ok": False, "field": "file", "message": str(err)})
         return web.json_response({"ok": True, "toml": text})
 
     async def _save(self, request: web.Request) -> web.StreamResponse:
+        """The draft is checked in the checker's worker (bounded in time), then written
+        in another thread: one too slow to check is never written later."""
         body = await self._body(request)
+        overwrite = body.get("overwrite", False)
         try:
-            path = edit.save(
-                body.get("scenario"),
-                str(body.get("name", "")),
-                self.save_dir,
-                bool(body.get("overwrite", False)),
-            )
+            path = edit.save_path(body.get("name", ""), self.save_dir, overwrite)
+            _, text = await self.checker.run(edit.check, body.get("scenario"))
+            loop = asyncio.get_running_loop()
+            await loop.run_in_executor(None, edit.write, path, text, overwrite)
         except ScenarioError as err:
             return web.json_response(edit.error_json(err))
         except KhsimError as err:
@@ -287,7 +304,6 @@ class ViewServer:
     # ------------------------------------------------------------ WebSocket
 
     async def _websocket(self, request: web.Request) -> web.StreamResponse:
-        _same_origin(request)
         ws = web.WebSocketResponse(
             max_msg_size=MAX_MESSAGE, compress=False, writer_limit=64 * 1024, heartbeat=None
         )
@@ -397,6 +413,9 @@ class ViewServer:
         except ValueError:
             self._malformed(tab, "not JSON")
             return
+        except RecursionError:
+            self._malformed(tab, "JSON nested too deeply")
+            return
         if not isinstance(msg, dict) or not isinstance(msg.get("op"), str):
             self._malformed(tab, "not an object with an 'op'")
             return
@@ -428,7 +447,7 @@ class ViewServer:
             await self._reply(tab, msg, error=f"{op} failed: {err}")
             return
         if op == "teleport" and self.state is not None:
-            self.state.set_pose(msg["robot"], msg["x"], msg["y"], msg.get("heading", 0.0))
+            self.state.set_pose(msg["robot"], *result.pop("pose"))
             self.notify(FRAME)
         await self._reply(tab, msg, **result)
         for other in self.tabs:
@@ -448,14 +467,6 @@ class ViewServer:
         tab.malformed += 1
         if tab.malformed <= 5 or tab.malformed % 100 == 0:
             LOG.warning("view: ignored a malformed message from a page (%s)", why)
-
-
-def _same_origin(request: web.Request) -> None:
-    origin = request.headers.get("Origin")
-    if origin is None:
-        return
-    if origin.split("://", 1)[-1].rstrip("/") != request.host:
-        raise web.HTTPForbidden(text="requests from other web sites are refused")
 
 
 def _listen(host: str, port: int) -> socket.socket:
