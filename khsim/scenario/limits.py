@@ -31,3 +31,8 @@ GOAL_SPACING_MM = 2 * BODY_RADIUS_MM
 # A scenario file: the largest legal content (100,000 vertices at about 24 bytes, 20,000
 # robots at about 40) is near 3 MB; tomllib parses about 1 MB/s.
 MAX_FILE_BYTES = 4 * 1024 * 1024
+
+# Nesting: arrays and inline tables within each other. A scenario needs 3 levels
+# (obstacle = [{ polygon = [[x, y]] }]); tomllib and every check that compares values
+# recurse once or twice per level, and Python's stack ends near 500 levels of TOML.
+MAX_NESTING = 32

@@ -18,6 +18,7 @@ from typing import Any
 
 from khsim.errors import ScenarioError
 from khsim.files import NotRegularFile, TooLarge, read_regular
+from khsim.scenario import toml_guard
 from khsim.scenario.clutter import random_clutter
 from khsim.scenario.limits import MAX_FILE_BYTES
 from khsim.scenario.model import Scenario
@@ -138,13 +139,7 @@ def read_scenario_text(path: Path, label: str) -> str:
 
 def _load_text(text: str, label: str, default_name: str) -> Scenario:
     try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        msg = str(err)
-        m = re.search(r"\(at line (\d+), column (\d+)\)", msg)
-        where = f"line {m[1]}" if m else "end of file" if "end of document" in msg else "toml"
-        reason = re.sub(r"\s*\(at (line \d+, column \d+|end of document)\)", "", msg)
-        if m:
-            reason += f" (column {m[2]})"
-        raise ScenarioError(label, where, f"TOML syntax error: {reason}") from None
+        raw = toml_guard.loads(text)
+    except toml_guard.TomlProblem as err:
+        raise ScenarioError(label, err.where, err.reason) from None
     return parse_scenario(raw, label, default_name, text=text)

@@ -36,6 +36,7 @@ from khsim.scenario.model import (
     Scenario,
 )
 from khsim.scenario.text import kind, limit_text, mm_text, number_text
+from khsim.scenario.toml_guard import check_nesting, nesting_reason
 
 _REAL = (int, float)  # exact types (not bool) for the quick vertex pass
 TOP_KEYS = ("name", "description", "scale", "arena", "obstacle", "robot", "light")
@@ -43,6 +44,9 @@ TOP_KEYS = ("name", "description", "scale", "arena", "obstacle", "robot", "light
 
 def parse_mapping(raw: Any, source: str, default_name: str = "scenario") -> Scenario:
     """Check ``raw`` (a parsed TOML document or a dict shaped like one) key by key."""
+    too_deep = check_nesting(raw)  # before any check compares (recurses into) values
+    if too_deep is not None:
+        raise ScenarioError(source, too_deep, nesting_reason())
     return _Parser(source).scenario(raw, default_name)
 
 
@@ -71,7 +75,12 @@ class _Parser:
     def number(self, value: Any, fld: str, positive: bool = False) -> float:
         if isinstance(value, bool) or not isinstance(value, numbers.Real):
             raise self.fail(fld, f"expected a number, got {kind(value)}")
-        v = float(value)
+        try:
+            v = float(value)
+        except OverflowError:  # an integer of hundreds of digits
+            raise self.fail(
+                fld, f"too large: an integer of {len(str(abs(value)))} digits"
+            ) from None
         if not math.isfinite(v):
             raise self.fail(fld, f"must be finite, got {v}")
         if positive and v <= 0:

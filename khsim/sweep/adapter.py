@@ -42,8 +42,7 @@ class Parameter:
     target: str  # "optimizer", "planner", "fitness", "executive", "run"
     field: str  # the dataclass field it sets (or the run option)
     kind: str  # "int", "float", "bool", "ints:N", "floats:N"
-    modes: tuple[str, ...] = MODES
-    minimum: float | None = None
+    modes: tuple[str, ...] = MODES  # its range: khsim.sweep.limits.value_range(name)
 
 
 def algorithms() -> tuple[str, ...]:
@@ -61,7 +60,6 @@ _NOT_GRID = {
     "executive": {"clock", "baud", "max_steps"},
 }
 _OPTIONAL_KINDS = {"goal_tol": "float", "gsa_frame": "float", "drive_speed": "int"}
-_MINIMUM = {"particles": 1, "iterations": 1, "step": 1e-9, "max_steps": 1, "robots": 1}
 
 
 @functools.cache
@@ -85,10 +83,10 @@ def parameters() -> dict[str, Parameter]:
                 continue
             name = _ALIASES.get(f.name, f.name)
             kind = _OPTIONAL_KINDS.get(f.name) or _kind_of(_default(f))
-            out[name] = Parameter(name, target, f.name, kind, modes, _MINIMUM.get(name))
-    out["robots"] = Parameter("robots", "run", "robots", "int", MODES, 1)
-    out["margin_mm"] = Parameter("margin_mm", "run", "margin_mm", "float", ("hil",), 0.0)
-    out["baud"] = Parameter("baud", "run", "baud", "int", ("hil",), 1)
+            out[name] = Parameter(name, target, f.name, kind, modes)
+    out["robots"] = Parameter("robots", "run", "robots", "int", MODES)
+    out["margin_mm"] = Parameter("margin_mm", "run", "margin_mm", "float", ("hil",))
+    out["baud"] = Parameter("baud", "run", "baud", "int", ("hil",))
     return out
 
 

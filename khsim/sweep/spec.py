@@ -26,13 +26,15 @@ from __future__ import annotations
 import math
 import re
 import string
-import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from khsim.errors import KhsimError
+from khsim.files import NotRegularFile, TooLarge, read_regular
+from khsim.scenario import toml_guard
+from khsim.sweep import limits
 
 TOP = (
     "name",
@@ -100,10 +102,7 @@ def load_sweep(source: str | Path) -> SweepSpec:
     path = Path(source)
     label = str(source)
     if path.is_file():
-        try:
-            text = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as err:
-            raise SweepError(label, "file", _reason(err)) from None
+        text = _read(path, label)
         return parse_sweep(_toml(text, label), label, path.stem, str(path.parent))
     builtin = builtin_sweeps().get(label)
     if builtin is not None:
@@ -115,21 +114,26 @@ def load_sweep(source: str | Path) -> SweepSpec:
     raise SweepError(label, "file", f"no such file or built-in sweep (built-ins: {known})")
 
 
-def _reason(err: Exception) -> str:
-    if isinstance(err, UnicodeDecodeError):
-        return f"not UTF-8 text ({err.reason})"
-    return getattr(err, "strerror", None) or str(err)
+def _read(path: Path, label: str) -> str:
+    """The text of a sweep file: a regular file of at most 4 MiB, UTF-8."""
+    cap = limits.MAX_FILE_BYTES
+    try:
+        return read_regular(path, cap).decode("utf-8")
+    except TooLarge as err:
+        size = f"more than {cap}" if err.size is None else str(err.size)
+        reason = f"{size} bytes; a sweep file may have at most {cap} ({cap // 2**20} MiB)"
+    except UnicodeDecodeError as err:
+        reason = f"not UTF-8 text ({err.reason})"
+    except (NotRegularFile, OSError) as err:
+        reason = (None if isinstance(err, NotRegularFile) else err.strerror) or str(err)
+    raise SweepError(label, "file", reason)
 
 
 def _toml(text: str, label: str) -> dict[str, Any]:
     try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        msg = str(err)
-        m = re.search(r"\(at line (\d+), column (\d+)\)", msg)
-        where = f"line {m[1]}" if m else "end of file" if "end of document" in msg else "toml"
-        reason = re.sub(r"\s*\(at (line \d+, column \d+|end of document)\)", "", msg)
-        raise SweepError(label, where, f"TOML syntax error: {reason}") from None
+        return toml_guard.loads(text)
+    except toml_guard.TomlProblem as err:
+        raise SweepError(label, err.where, err.reason) from None
 
 
 def parse_sweep(
@@ -141,6 +145,8 @@ def parse_sweep(
 
 # ----------------------------------------------------------------- checking
 class _Checker:
+    """Every check; the sizes and ranges are :mod:`khsim.sweep.limits`."""
+
     def __init__(self, source: str) -> None:
         self.source = source
 
@@ -178,15 +184,30 @@ class _Checker:
             source=self.source,
             base_dir=base_dir,
         )
+        self.total(spec)
         for i, template in enumerate(spec.scenarios):
             self.scenario(spec, template, f"scenarios[{i}]")
         return spec
 
+    def total(self, spec: SweepSpec) -> None:
+        """At most :data:`limits.MAX_RUNS` runs, counted before any is made."""
+        sizes = [len(spec.scenarios), len(spec.algorithms), len(spec.variants)]
+        sizes += [len(values) for _, values in spec.grid] + [len(spec.seeds)]
+        runs = math.prod(sizes)
+        if runs > limits.MAX_RUNS:
+            grid = "".join(f" x {len(v)} {k}" for k, v in spec.grid)
+            raise self.fail(
+                "runs",
+                f"{runs} runs ({sizes[0]} scenarios x {sizes[1]} algorithms x {sizes[2]} "
+                f"variants{grid} x {len(spec.seeds)} seeds); a sweep may have at most "
+                f"{limits.MAX_RUNS}",
+            )
+
     def string(self, value: Any, field: str, pattern: bool = False) -> str:
         if not isinstance(value, str):
             raise self.fail(field, f"expected a string, got {_kind(value)}")
-        if pattern and not re.fullmatch(r"[A-Za-z0-9._+-]+", value):
-            raise self.fail(field, "use letters, digits and . _ + - only")
+        if pattern and not re.fullmatch(r"[A-Za-z0-9._+-]{1,128}", value):
+            raise self.fail(field, "use letters, digits and . _ + - only (at most 128)")
         return value
 
     def boolean(self, value: Any, field: str) -> bool:
@@ -200,6 +221,10 @@ class _Checker:
             raise self.fail(field, f"{value!r} is not one of {', '.join(allowed)}")
         return value
 
+    def length(self, value: list, field: str, most: int, what: str = "values") -> None:
+        if len(value) > most:
+            raise self.fail(field, f"{len(value)} {what}; at most {most}")
+
     def strings(
         self, raw: dict, key: str, default: tuple[str, ...] | None, allowed=None
     ) -> tuple[str, ...]:
@@ -210,7 +235,8 @@ class _Checker:
         value = raw[key]
         if not isinstance(value, list) or not value:
             raise self.fail(key, f"expected a non-empty list of strings, got {_kind(value)}")
-        out = []
+        self.length(value, key, limits.MAX_VALUES)
+        out: list[str] = []
         for i, v in enumerate(value):
             if allowed is not None:
                 self.choice(v, f"{key}[{i}]", tuple(allowed))
@@ -222,28 +248,35 @@ class _Checker:
         return tuple(out)
 
     def seeds(self, value: Any) -> tuple[int, ...]:
+        most = limits.MAX_SEED
         if isinstance(value, dict):
             for key in value:
                 if key not in ("from", "count"):
                     raise self.fail(f"seeds.{key}", "unknown key (allowed: from, count)")
-            start = self.integer(value.get("from", 0), "seeds.from", 0)
+            start = self.integer(value.get("from", 0), "seeds.from", 0, most)
             if "count" not in value:
                 raise self.fail("seeds.count", "missing")
-            count = self.integer(value["count"], "seeds.count", 1)
+            count = self.integer(value["count"], "seeds.count", 1, limits.MAX_SEEDS)
+            if start + count - 1 > most:
+                raise self.fail("seeds", f"the last seed, {start + count - 1}, is over {most}")
             return tuple(range(start, start + count))
         if not isinstance(value, list) or not value:
             raise self.fail("seeds", "expected { from = N, count = M } or a non-empty list")
-        seeds = tuple(self.integer(v, f"seeds[{i}]", 0) for i, v in enumerate(value))
+        self.length(value, "seeds", limits.MAX_SEEDS, "seeds")
+        seeds = tuple(self.integer(v, f"seeds[{i}]", 0, most) for i, v in enumerate(value))
+        first: dict[int, int] = {}
         for i, s in enumerate(seeds):
-            if s in seeds[:i]:
+            if first.setdefault(s, i) != i:
                 raise self.fail(f"seeds[{i}]", f"seed {s} is listed twice")
         return seeds
 
-    def integer(self, value: Any, field: str, minimum: int) -> int:
+    def integer(self, value: Any, field: str, minimum: int, maximum: int) -> int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.fail(field, f"expected an integer, got {_kind(value)}")
         if value < minimum:
-            raise self.fail(field, f"must be >= {minimum}, got {value}")
+            raise self.fail(field, f"must be >= {minimum}, got {_int_text(value)}")
+        if value > maximum:
+            raise self.fail(field, f"must be <= {maximum}, got {_int_text(value)}")
         return value
 
     def grid(self, value: Any, mode: str) -> tuple[tuple[str, tuple[Any, ...]], ...]:
@@ -263,6 +296,7 @@ class _Checker:
                 raise self.fail(field, f"only in mode = {' or '.join(map(repr, p.modes))}")
             if not isinstance(values, list) or not values:
                 raise self.fail(field, f"expected a non-empty list of values, got {_kind(values)}")
+            self.length(values, field, limits.MAX_VALUES)
             checked = tuple(self.value(v, p, f"{field}[{i}]") for i, v in enumerate(values))
             for i, v in enumerate(checked):
                 if v in checked[:i]:
@@ -274,22 +308,25 @@ class _Checker:
         kind, _, size = p.kind.partition(":")
         if kind == "bool":
             return self.boolean(v, field)
+        bounds = limits.value_range(p.name)
         if kind in ("int", "float"):
-            x = self.number(v, field, kind == "int")
-            if p.minimum is not None and x < p.minimum:
-                raise self.fail(field, f"must be >= {p.minimum:g}, got {x}")
-            return x
+            return self.number(v, field, kind == "int", bounds)
         if not isinstance(v, list) or len(v) != int(size):
             raise self.fail(field, f"expected a list of {size} numbers, got {_kind(v)}")
-        return [self.number(x, f"{field}[{i}]", kind == "ints") for i, x in enumerate(v)]
+        return [self.number(x, f"{field}[{i}]", kind == "ints", bounds) for i, x in enumerate(v)]
 
-    def number(self, v: Any, field: str, integer: bool) -> int | float:
+    def number(self, v: Any, field: str, integer: bool, bounds: tuple[float, float]) -> int | float:
         if isinstance(v, bool) or not isinstance(v, int | float):
             raise self.fail(field, f"expected a number, got {_kind(v)}")
         if integer and not isinstance(v, int):
             raise self.fail(field, f"expected an integer, got {v}")
-        if not math.isfinite(v):
+        if isinstance(v, float) and not math.isfinite(v):
             raise self.fail(field, f"must be finite, got {v}")
+        lo, hi = bounds
+        if v < lo:
+            raise self.fail(field, f"must be >= {lo:g}, got {_int_text(v)}")
+        if v > hi:
+            raise self.fail(field, f"must be <= {hi:g}, got {_int_text(v)}")
         return v if integer else float(v)
 
     def scenario(self, spec: SweepSpec, template: str, field: str) -> None:
@@ -297,13 +334,7 @@ class _Checker:
         from khsim.errors import ScenarioError
         from khsim.scenario import load_scenario
 
-        try:
-            names = [f for _, f, _, _ in string.Formatter().parse(template) if f is not None]
-        except ValueError as err:
-            raise self.fail(field, f"bad template {template!r}: {err}") from None
-        bad = sorted(set(names) - {"seed"})
-        if bad:
-            raise self.fail(field, f"unknown placeholder {{{bad[0]}}} (only {{seed}})")
+        names = self.placeholders(template, field)
         name = template.format(seed=spec.seeds[0])
         path = spec.scenario_path(name)
         try:
@@ -315,6 +346,40 @@ class _Checker:
                 other = spec.scenario_path(template.format(seed=seed))
                 if other is None or not other.is_file():
                     raise self.fail(field, f"{template.format(seed=seed)}: no such file")
+
+    def placeholders(self, template: str, field: str) -> list[str]:
+        """The fields of ``template``: ``{seed}`` only, with a small format (``{seed:03d}``)."""
+        try:
+            parts = list(string.Formatter().parse(template))
+        except ValueError as err:
+            raise self.fail(field, f"bad template {template!r}: {err}") from None
+        names = [f for _, f, _, _ in parts if f is not None]
+        bad = sorted(set(names) - {"seed"})
+        if bad:
+            raise self.fail(field, f"unknown placeholder {{{bad[0]}}} (only {{seed}})")
+        for _, f, spec, conversion in parts:
+            if f is None:
+                continue
+            width = re.fullmatch(r"(?:.?[<>=^])?[+ -]?0?([0-9]*)d?", spec)
+            if conversion or width is None or int(width[1] or 0) > limits.MAX_TEMPLATE_WIDTH:
+                raise self.fail(
+                    field,
+                    f"{{seed:{spec}}}: a seed's format is a width of at most "
+                    f"{limits.MAX_TEMPLATE_WIDTH} (e.g. {{seed:03d}})",
+                )
+        expanded = len(template.format(seed=limits.MAX_SEED))
+        if expanded > limits.MAX_SCENARIO_NAME:
+            raise self.fail(
+                field,
+                f"{expanded} characters; a scenario name has at most {limits.MAX_SCENARIO_NAME}",
+            )
+        return names
+
+
+def _int_text(v: int | float) -> str:
+    """A number for a message: an integer of hundreds of digits is given by its size."""
+    text = str(v)
+    return text if len(text) <= 30 else f"an integer of {len(text.lstrip('-'))} digits"
 
 
 def _kind(value: Any) -> str:

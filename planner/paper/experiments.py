@@ -94,6 +94,11 @@ def paper_map_with(n_robots: int) -> Scenario:
     return replace(base, robots=tuple(robots), name=f"paper-table1-{n_robots}r")
 
 
+# Draws of a start/goal pair before giving up: a table that holds no more robots would
+# otherwise be drawn on forever (the paper's 10 robots take a few hundred).
+MAX_EXTRA_DRAWS = 20_000
+
+
 def _extra_robots(base: Scenario, count: int) -> Iterator[RobotSpec]:
     from planner.visibility import VisibilityGraph
 
@@ -102,7 +107,9 @@ def _extra_robots(base: Scenario, count: int) -> Iterator[RobotSpec]:
     taken = [np.array(r.start[:2]) for r in base.robots] + [np.array(r.goal) for r in base.robots]
     apart = 40 * PX_MM
     made = 0
-    while made < count:
+    for _ in range(MAX_EXTRA_DRAWS):
+        if made == count:
+            return
         pair = rng.uniform([0, 0], [base.width, base.height], size=(2, 2))
         if not clear.in_free(pair).all():
             continue
@@ -115,6 +122,11 @@ def _extra_robots(base: Scenario, count: int) -> Iterator[RobotSpec]:
         d = pair[1] - pair[0]
         heading = float(np.degrees(np.arctan2(d[1], d[0])))
         yield RobotSpec((float(pair[0, 0]), float(pair[0, 1]), heading), tuple(map(float, pair[1])))
+    if made < count:
+        raise ValueError(
+            f"only {made} of {count} more robots fit on {base.name!r}: no clear start/goal "
+            f"pair in {MAX_EXTRA_DRAWS} random draws"
+        )
 
 
 def _scenario(job: Job) -> tuple[Scenario, PlanningWorld, object]:

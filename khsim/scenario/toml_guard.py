@@ -1,0 +1,110 @@
+"""TOML text and TOML-shaped values checked before anything recurses into them.
+
+``tomllib`` parses nested arrays and inline tables recursively (about 500 levels
+exhaust Python's stack: ``RecursionError``), and Python refuses integers of more than
+4,300 digits with a bare ``ValueError``. :func:`loads` scans the text's nesting first
+(strings and comments skipped) and turns every failure into :class:`TomlProblem`
+(``where``, ``reason``); :func:`check_nesting` bounds a mapping that did not come from
+TOML text (a dict, the browser view's JSON) without recursing itself. Scenario files,
+sweep files and sweep payloads all go through here.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from collections.abc import Mapping
+from typing import Any
+
+from khsim.scenario.limits import MAX_NESTING
+
+# What the nesting scan steps over: strings (multi-line first), comments, and the
+# characters that open or close a level. Anything else is skipped by the search.
+_TOKENS = re.compile(
+    r'"""(?:[^"\\]|\\[\s\S]|"(?!""))*"""""?'
+    r"|'''[\s\S]*?'''(?:'{1,2}(?!'))?"
+    r'|"(?:[^"\\\n]|\\.)*"'
+    r"|'[^'\n]*'"
+    r"|#[^\n]*"
+    r"|[\[\]{}]"
+)
+_AT = re.compile(r"\s*\(at (line (\d+), column (\d+)|end of document)\)")
+_DIGITS = re.compile(r"Exceeds the limit \((\d+) digits\).*value has (\d+) digits")
+
+
+class TomlProblem(ValueError):
+    """Why a text is not a usable TOML document: ``where`` (``line 3``), ``reason``."""
+
+    def __init__(self, where: str, reason: str) -> None:
+        self.where, self.reason = where, reason
+        super().__init__(f"{where}: {reason}")
+
+
+def nesting_reason() -> str:
+    return f"arrays and inline tables nested more than {MAX_NESTING} deep"
+
+
+def check_text_nesting(text: str) -> None:
+    """Raise :class:`TomlProblem` where ``text`` nests more than :data:`MAX_NESTING`."""
+    depth = 0
+    for m in _TOKENS.finditer(text):
+        c = m.group()
+        if c in "[{":
+            depth += 1
+            if depth > MAX_NESTING:
+                line = text.count("\n", 0, m.start()) + 1
+                raise TomlProblem(f"line {line}", nesting_reason())
+        elif c in "]}":
+            depth = max(depth - 1, 0)
+
+
+def loads(text: str) -> dict[str, Any]:
+    """``tomllib.loads(text)``, its nesting checked first; failures as :class:`TomlProblem`."""
+    check_text_nesting(text)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        msg = str(err)
+        m = _AT.search(msg)
+        where = "toml" if m is None else f"line {m[2]}" if m[2] else "end of file"
+        reason = _AT.sub("", msg) + (f" (column {m[3]})" if m and m[3] else "")
+        raise TomlProblem(where, f"TOML syntax error: {reason}") from None
+    except ValueError as err:  # Python's integer-size limit
+        m = _DIGITS.search(str(err))
+        what = f"{m[2]} digits; at most {m[1]}" if m else str(err)
+        raise TomlProblem("toml", f"an integer too large ({what})") from None
+    except RecursionError:  # the scan above should have caught it
+        raise TomlProblem("toml", nesting_reason()) from None
+
+
+def check_nesting(value: Any) -> str | None:
+    """The path of the first array or table nested more than :data:`MAX_NESTING` deep
+    (the document itself is level 0), or None. Walks without recursion: a hostile dict
+    may be nested thousands deep."""
+    stack: list[tuple[Any, int, Any]] = [(value, 0, None)]
+    while stack:
+        item, depth, trail = stack.pop()
+        if depth > MAX_NESTING:
+            return _path(trail)
+        if isinstance(item, Mapping):
+            pairs: Any = item.items()
+        elif isinstance(item, list | tuple):
+            pairs = enumerate(item)
+        else:
+            continue
+        stack.extend(
+            (v, depth + 1, (trail, k)) for k, v in pairs if isinstance(v, Mapping | list | tuple)
+        )
+    return None
+
+
+def _path(trail: Any) -> str:
+    """``obstacle[0].polygon[3]`` from a ``(parent, key)`` chain."""
+    keys = []
+    while trail is not None:
+        trail, key = trail
+        keys.append(key)
+    text = ""
+    for key in reversed(keys):
+        text += f"[{key}]" if isinstance(key, int) else f".{key}" if text else str(key)
+    return text or "file"
