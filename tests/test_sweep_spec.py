@@ -9,6 +9,7 @@ import pytest
 from khsim.cli import main
 from khsim.sweep.grid import expand, fingerprint
 from khsim.sweep.manifest import Manifest, check_state
+from khsim.sweep.results import MEASURES
 from khsim.sweep.spec import SweepError, load_sweep, parse_sweep
 
 
@@ -143,12 +144,27 @@ def test_presets_are_khsim_paper_experiments() -> None:
     assert sweep_jobs("paper-table8") == paper(ex.clutter_jobs(30))
 
 
+def _row(error: str) -> dict:
+    """A manifest row as ``make_row`` writes it (metrics only without an error)."""
+    row = dict.fromkeys(MEASURES)
+    row.update(scenario="empty", algorithm="ipso", variant="geodesic", seed=0, success=False)
+    row.update(worker="h:1", khsim_version="0", error=error)
+    if not error:
+        row.update(collisions=0, steps=3, path_ratio=1.0, attpd=0.0, auttd=1.0, turns=0.0)
+    return row
+
+
+def _entry(key: str, final: bool, error: str) -> dict:
+    extra = None if error else {"path_px": [1.0], "shortest_px": [1.0]}
+    return {"key": key, "final": final, "row": _row(error), "extra": extra}
+
+
 def test_manifest_drops_a_cut_line_and_final_rows_win(tmp_path) -> None:
     m = Manifest(tmp_path)
-    m.append({"key": "a", "final": False, "row": {"error": "lost"}})
-    m.append({"key": "a", "final": True, "row": {"error": ""}})
-    m.append({"key": "a", "final": False, "row": {"error": "lost again"}})
-    m.append({"key": "b", "final": True, "row": {"error": ""}})
+    m.append(_entry("a", False, "lost"))
+    m.append(_entry("a", True, ""))
+    m.append(_entry("a", False, "lost again"))
+    m.append(_entry("b", True, ""))
     m.close()
     with open(m.path, "a") as fh:
         fh.write('{"key": "c", "fin')  # a write cut by a kill

@@ -48,6 +48,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--retry-errors", action="store_true", help="run again the runs that ended in an error"
     )
     parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace results.csv, results.parquet, summary.json and report.md in an --out "
+        "that holds no sweep (a folder of other results)",
+    )
+    parser.add_argument(
         "--connect-timeout",
         type=argtypes.timeout_seconds,
         default=10.0,
@@ -80,6 +86,7 @@ def main(args: argparse.Namespace) -> int:
         retries=args.retries,
         new=args.new,
         retry_errors=args.retry_errors,
+        overwrite=args.overwrite,
         connect_timeout=args.connect_timeout,
         command="khsim sweep " + shlex.join(sys.argv[2:]),
     )

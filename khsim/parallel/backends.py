@@ -39,7 +39,10 @@ def cluster_arg(text: str) -> str:
                 f"local:N takes at most {MAX_LOCAL_WORKERS} workers, not {text[6:]}"
             )
         return text
-    if re.fullmatch(r"(tcp|tls)://[^\s/:]+:[0-9]{1,5}", text):
+    m = re.fullmatch(r"(tcp|tls)://[^\s/:]+:([0-9]{1,5})", text)
+    if m:
+        if not 1 <= int(m[2]) <= 65535:
+            raise argparse.ArgumentTypeError(f"a port is 1 to 65535, not {m[2]} (in {text!r})")
         return text
     raise argparse.ArgumentTypeError(f"expected {CLUSTER_HELP}, got {text!r}")
 

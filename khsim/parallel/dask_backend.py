@@ -21,6 +21,7 @@ from typing import Any
 
 from khsim.errors import KhsimError
 from khsim.parallel.outcome import Outcome, RetryHook
+from khsim.parallel.probe import probe
 
 # Every worker death reaches the retry count here. No statistical profiler (its thread
 # samples the running run every 10 ms, for a dashboard that is not started) and event-loop
@@ -86,6 +87,9 @@ class DaskBackend:
             self.client = distributed.Client(self.cluster, set_as_default=False)
             return
         try:
+            if self.address.startswith("tcp://"):  # Dask would wait forever on a mute peer
+                host, _, port = self.address[len("tcp://") :].rpartition(":")
+                probe(host, int(port), self.connect_timeout)
             self.client = distributed.Client(
                 self.address, timeout=self.connect_timeout, set_as_default=False
             )

@@ -16,8 +16,9 @@ from khsim.errors import KhsimError
 from khsim.parallel.backends import open_backend
 from khsim.parallel.outcome import Outcome
 from khsim.sweep import task
+from khsim.sweep.folder import check_names, replacing
 from khsim.sweep.grid import Run, expand, fingerprint, identity
-from khsim.sweep.manifest import FolderLock, Manifest, check_state
+from khsim.sweep.manifest import FolderLock, Manifest, check_foreign, check_state
 from khsim.sweep.progress import Progress
 from khsim.sweep.report import render_markdown, summarise, write_summary
 from khsim.sweep.results import columns, make_row, write_csv, write_parquet
@@ -43,6 +44,7 @@ class Options:
     retries: int = 3
     new: bool = False
     retry_errors: bool = False
+    overwrite: bool = False  # replace the outputs of a folder that holds no sweep
     connect_timeout: float = 10.0
     command: str = ""
 
@@ -57,13 +59,16 @@ def run_sweep(
         from khsim.parallel.dask_backend import require_dask
 
         require_dask()  # before anything is written
+    if out.is_dir():  # before anything is written there
+        check_names(out)
+        check_foreign(out, options.overwrite)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise KhsimError(f"cannot create output folder {out}: {err.strerror or err}") from None
     with FolderLock(out):
         runs = expand(spec, out)
-        check_state(out, identity(spec), fingerprint(spec), options.new)
+        check_state(out, identity(spec), fingerprint(spec), options.new, options.overwrite)
         manifest = Manifest(out)
         entries = manifest.load()
         todo = [r for r in runs if not _finished(entries.get(r.key), options.retry_errors)]
@@ -166,7 +171,8 @@ def write_outputs(
     write_summary(out / "summary.json", spec.name, cells, totals)
     failures = [e["row"] for e in final if e["row"].get("error")]
     text = render_markdown(spec.name, cells, totals, failures, command)
-    (out / "report.md").write_text(text, encoding="utf-8")
+    with replacing(out / "report.md") as fh:
+        fh.write(text)
     return SweepResult(
         total=totals["runs"],
         finished=totals["finished"],

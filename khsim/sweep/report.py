@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from khsim.sweep.folder import replacing
 from khsim.sweep.grid import Run
 
 BASELINE = "ipso-igsa"
@@ -113,7 +114,8 @@ def _none(p: float) -> float | None:
 # ----------------------------------------------------------------- files
 def write_summary(path: Path, name: str, cells: list[dict[str, Any]], totals: dict) -> None:
     data = {"sweep": name, **totals, "cells": cells}
-    path.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    with replacing(path) as fh:
+        fh.write(json.dumps(data, indent=2, sort_keys=True) + "\n")
 
 
 def render_markdown(

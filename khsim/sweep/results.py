@@ -3,17 +3,18 @@
 Columns: ``scenario``, ``algorithm``, ``variant``, ``seed``, one per ``[grid]`` key, then
 :data:`MEASURES`. Rows are in the sweep's order (not the order runs ended), so the table
 of a sweep is the same whichever backend ran it, except :data:`CLOCK_COLUMNS` (timings
-and the worker's name). Both files are replaced atomically (written beside, then renamed).
+and the worker's name). Both files are replaced whole (written beside, then renamed:
+:func:`khsim.sweep.folder.replacing`).
 """
 
 from __future__ import annotations
 
 import csv
 import json
-import os
 from pathlib import Path
 from typing import Any
 
+from khsim.sweep.folder import replacing
 from khsim.sweep.grid import Run
 
 KEYS = ("scenario", "algorithm", "variant", "seed")
@@ -50,13 +51,11 @@ def make_row(run: Run, result: dict[str, Any] | None, error: str = "") -> dict[s
 
 
 def write_csv(path: Path, rows: list[dict[str, Any]], cols: list[str]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="", encoding="utf-8") as fh:
+    with replacing(path) as fh:
         writer = csv.DictWriter(fh, fieldnames=cols)
         writer.writeheader()
         for row in rows:
             writer.writerow({c: _csv_value(row.get(c)) for c in cols})
-    os.replace(tmp, path)
 
 
 def _csv_value(v: Any) -> Any:
@@ -101,9 +100,8 @@ def write_parquet(path: Path, rows: list[dict[str, Any]], cols: list[str]) -> bo
         kind = types.get(c, pa.float64() if c in floats else None)
         arrays.append(pa.array(values, type=kind))
     table = pa.Table.from_arrays(arrays, names=cols)
-    tmp = path.with_name(path.name + ".tmp")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)
+    with replacing(path, "wb") as fh:
+        pq.write_table(table, fh)
     return True
 
 
