@@ -70,3 +70,14 @@ RANGES: dict[str, tuple[float, float]] = {
 def value_range(name: str) -> tuple[float, float]:
     """The range a ``[grid]`` number of ``name`` must lie in (each entry of a list key)."""
     return RANGES.get(name, (-GENERIC, GENERIC))
+
+
+def number_text(x: float) -> str:
+    """``100,000`` for a whole number, else ``0.001`` / ``6.28319`` (as docs/sweep.md)."""
+    return f"{int(x):,}" if float(x).is_integer() else f"{x:g}"
+
+
+def range_text(name: str) -> str:
+    """``1 to 1,000``: the range of ``name`` as messages and docs/sweep.md give it."""
+    lo, hi = value_range(name)
+    return f"{number_text(lo)} to {number_text(hi)}"

@@ -101,7 +101,7 @@ def load_sweep(source: str | Path) -> SweepSpec:
     """Load and validate a sweep file, or a built-in sweep by name."""
     path = Path(source)
     label = str(source)
-    if path.is_file():
+    if path.exists() and not path.is_dir():  # a FIFO or a device is refused unread
         text = _read(path, label)
         return parse_sweep(_toml(text, label), label, path.stem, str(path.parent))
     builtin = builtin_sweeps().get(label)
@@ -258,7 +258,7 @@ class _Checker:
                 raise self.fail("seeds.count", "missing")
             count = self.integer(value["count"], "seeds.count", 1, limits.MAX_SEEDS)
             if start + count - 1 > most:
-                raise self.fail("seeds", f"the last seed, {start + count - 1}, is over {most}")
+                raise self.fail("seeds", f"the last seed, {start + count - 1:,}, is over {most:,}")
             return tuple(range(start, start + count))
         if not isinstance(value, list) or not value:
             raise self.fail("seeds", "expected { from = N, count = M } or a non-empty list")
@@ -273,10 +273,9 @@ class _Checker:
     def integer(self, value: Any, field: str, minimum: int, maximum: int) -> int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.fail(field, f"expected an integer, got {_kind(value)}")
-        if value < minimum:
-            raise self.fail(field, f"must be >= {minimum}, got {_int_text(value)}")
-        if value > maximum:
-            raise self.fail(field, f"must be <= {maximum}, got {_int_text(value)}")
+        if not minimum <= value <= maximum:
+            side = f">= {minimum:,}" if value < minimum else f"<= {maximum:,}"
+            raise self.fail(field, f"must be {side}, got {_int_text(value)}")
         return value
 
     def grid(self, value: Any, mode: str) -> tuple[tuple[str, tuple[Any, ...]], ...]:
@@ -323,10 +322,9 @@ class _Checker:
         if isinstance(v, float) and not math.isfinite(v):
             raise self.fail(field, f"must be finite, got {v}")
         lo, hi = bounds
-        if v < lo:
-            raise self.fail(field, f"must be >= {lo:g}, got {_int_text(v)}")
-        if v > hi:
-            raise self.fail(field, f"must be <= {hi:g}, got {_int_text(v)}")
+        if not lo <= v <= hi:
+            side = f">= {limits.number_text(lo)}" if v < lo else f"<= {limits.number_text(hi)}"
+            raise self.fail(field, f"must be {side}, got {_int_text(v)}")
         return v if integer else float(v)
 
     def scenario(self, spec: SweepSpec, template: str, field: str) -> None:
@@ -362,9 +360,10 @@ class _Checker:
                 continue
             width = re.fullmatch(r"(?:.?[<>=^])?[+ -]?0?([0-9]*)d?", spec)
             if conversion or width is None or int(width[1] or 0) > limits.MAX_TEMPLATE_WIDTH:
+                shown = "{seed" + (f"!{conversion}" if conversion else "") + f":{spec}}}"
                 raise self.fail(
                     field,
-                    f"{{seed:{spec}}}: a seed's format is a width of at most "
+                    f"{shown.replace(':}', '}')}: a seed's format is a width of at most "
                     f"{limits.MAX_TEMPLATE_WIDTH} (e.g. {{seed:03d}})",
                 )
         expanded = len(template.format(seed=limits.MAX_SEED))
