@@ -50,10 +50,10 @@ def parse_entry(line: str) -> dict[str, Any]:
     return entry
 
 
-def _want(table: dict[str, Any], key: str, ok: bool, what: str) -> None:
+def _want(table: dict[str, Any], key: str, ok: bool, what: str, where: str = "") -> None:
     if not ok:
         got = json.dumps(table.get(key))[:40] if key in table else "nothing"
-        raise BadEntry(f"{key}: expected {what}, got {got}")
+        raise BadEntry(f"{where}{key}: expected {what}, got {got}")
 
 
 def _count(v: Any) -> bool:
@@ -69,20 +69,20 @@ def _check_row(row: dict[str, Any]) -> None:
         if key not in row:
             raise BadEntry(f"row.{key}: missing")
     for key in _TEXT:
-        _want(row, key, isinstance(row[key], str), "a string")
-    _want(row, "seed", _count(row["seed"]) and row["seed"] <= MAX_SEED, "a seed")
-    _want(row, "success", isinstance(row["success"], bool), "true or false")
+        _want(row, key, isinstance(row[key], str), "a string", "row.")
+    _want(row, "seed", _count(row["seed"]) and row["seed"] <= MAX_SEED, "a seed", "row.")
+    _want(row, "success", isinstance(row["success"], bool), "true or false", "row.")
     for key in _COUNTS:
-        _want(row, key, row[key] is None or _count(row[key]), "a count or null")
+        _want(row, key, row[key] is None or _count(row[key]), "a count or null", "row.")
     for key in _REALS:
-        _want(row, key, row[key] is None or _real(row[key]), "a number or null")
+        _want(row, key, row[key] is None or _real(row[key]), "a number or null", "row.")
     if not row["error"]:  # the report adds these up
         for key in _COUNTS + _REALS[:4]:
-            _want(row, key, row[key] is not None, "a number (the run has no error)")
+            _want(row, key, row[key] is not None, "a number (the run has no error)", "row.")
     for key, v in row.items():
         if key not in KEYS + MEASURES:  # a [grid] value
             ok = isinstance(v, bool) or _real(v) or (isinstance(v, list) and all(map(_real, v)))
-            _want(row, key, ok, "a grid value (a number, true/false or a list of numbers)")
+            _want(row, key, ok, "a grid value (a number, true/false or numbers)", "row.")
 
 
 def _check_extra(extra: Any) -> None:
