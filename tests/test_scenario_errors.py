@@ -264,3 +264,64 @@ def test_non_utf8_file(tmp_path):
     path.write_bytes(b'name = "caf\xe9"\n' + ARENA.encode())
     with pytest.raises(ScenarioError, match="file: not UTF-8 text"):
         load_scenario(path)
+
+
+# ----------------------------------------------------------------- hostile input (issue 19)
+def test_a_400_digit_integer_is_a_clear_error_not_an_overflow(tmp_path):
+    err = error_for(tmp_path, "", header="[arena]\nwidth = " + "9" * 400 + "\nheight = 300\n")
+    assert (err.field, err.reason) == ("arena.width", "too large: an integer of 400 digits")
+    err = error_for(tmp_path, "", header="[arena]\nwidth = " + "9" * 5000 + "\nheight = 300\n")
+    assert err.reason == "an integer too large (5000 digits; at most 4300)"
+    with pytest.raises(ScenarioError, match=r"<dict>: arena\.height: too large: an integer of"):
+        load_scenario({"arena": {"width": 400, "height": -(10**400)}})
+
+
+def test_3000_nested_arrays_are_a_clear_error_not_a_recursion_error(tmp_path):
+    deep = "[" * 3000 + "]" * 3000
+    err = error_for(tmp_path, f"[[obstacle]]\npolygon = {deep}\n")
+    assert (err.field, err.reason) == (
+        "line 5",
+        "arrays and inline tables nested more than 32 deep",
+    )
+    err = error_for(tmp_path, "[[robot]]\nstart = " + "[{a = " * 1500 + "1" + "}]" * 1500 + "\n")
+    assert err.reason == "arrays and inline tables nested more than 32 deep"
+
+
+def test_brackets_in_strings_and_comments_are_not_nesting(tmp_path):
+    path = tmp_path / "ok.toml"
+    many = "[" * 3000
+    path.write_text(
+        f'name = "{many}"\ndescription = """\n{many} "" \\""" {many}"""\n# {many}\n'
+        f"{ARENA}[[robot]] # {many}\nstart = [100, 100, 0] # {many}\ngoal = [300, 200]\n"
+        f"[[light]]\nposition = [200, 150]\n",
+        encoding="utf-8",
+    )
+    scenario = load_scenario(str(path))
+    assert scenario.name == many and len(scenario.robots) == 1 and len(scenario.lights) == 1
+    path.write_text(f"name = '{many}'\ndescription = '''{many}\n''{many}'''\n{ARENA}")
+    scenario = load_scenario(str(path))
+    assert scenario.name == many and scenario.description == f"{many}\n''{many}"
+
+
+def _deep(depth: int) -> list:
+    value: list = [1.0, 2.0]
+    for _ in range(depth):
+        value = [value]
+    return value
+
+
+def test_a_deeply_nested_dict_is_a_clear_error_also_from_the_view(tmp_path):
+    """A dict (or the browser view's draft, which /api/check and the WebSocket's edit
+    path hand to the same parser) nested 3,000 deep."""
+    from khsim.view import edit
+
+    polygon = [_deep(3000), _deep(3000)]  # comparing the two recursed 3,000 deep
+    draft = {"arena": {"width": 400, "height": 300}, "obstacle": [{"polygon": polygon}]}
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(draft)
+    assert info.value.reason == "arrays and inline tables nested more than 32 deep"
+    assert info.value.field.startswith("obstacle[0].polygon[")
+    with pytest.raises(ScenarioError) as info:
+        edit.check(draft)
+    assert info.value.reason == "arrays and inline tables nested more than 32 deep"
+    assert edit.error_json(info.value)["field"].startswith("obstacle[0].polygon[")

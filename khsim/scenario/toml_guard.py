@@ -18,16 +18,14 @@ from typing import Any
 
 from khsim.scenario.limits import MAX_NESTING
 
-# What the nesting scan steps over: strings (multi-line first), comments, and the
-# characters that open or close a level. Anything else is skipped by the search.
-_TOKENS = re.compile(
-    r'"""(?:[^"\\]|\\[\s\S]|"(?!""))*"""""?'
-    r"|'''[\s\S]*?'''(?:'{1,2}(?!'))?"
-    r'|"(?:[^"\\\n]|\\.)*"'
-    r"|'[^'\n]*'"
-    r"|#[^\n]*"
-    r"|[\[\]{}]"
-)
+# The nesting scan: the next character that matters, and the end of each kind of string
+# (searched from its opening quote: every character is looked at a bounded number of
+# times, so a crafted file cannot make the scan quadratic).
+_NEXT = re.compile(r"[\[\]{}\"'#]")
+_BASIC = re.compile(r'"(?:[^"\\\n]|\\.)*"')
+_MULTI_BASIC = re.compile(r'"""(?:[^"\\]|\\[\s\S]|"(?!""))*"{3,5}')
+_MULTI_LITERAL = re.compile(r"'''[\s\S]*?'{3,5}")
+_LITERAL = re.compile(r"'[^'\n]*'")
 _AT = re.compile(r"\s*\(at (line (\d+), column (\d+)|end of document)\)")
 _DIGITS = re.compile(r"Exceeds the limit \((\d+) digits\).*value has (\d+) digits")
 
@@ -45,17 +43,35 @@ def nesting_reason() -> str:
 
 
 def check_text_nesting(text: str) -> None:
-    """Raise :class:`TomlProblem` where ``text`` nests more than :data:`MAX_NESTING`."""
-    depth = 0
-    for m in _TOKENS.finditer(text):
-        c = m.group()
+    """Raise :class:`TomlProblem` where ``text`` nests more than :data:`MAX_NESTING`.
+
+    Strings and comments are stepped over; at a string that does not end the scan
+    stops (the text is not TOML: ``tomllib`` says where)."""
+    depth, pos = 0, 0
+    while (m := _NEXT.search(text, pos)) is not None:
+        c, pos = m.group(), m.start()
         if c in "[{":
             depth += 1
             if depth > MAX_NESTING:
-                line = text.count("\n", 0, m.start()) + 1
+                line = text.count("\n", 0, pos) + 1
                 raise TomlProblem(f"line {line}", nesting_reason())
+            pos += 1
         elif c in "]}":
-            depth = max(depth - 1, 0)
+            depth, pos = max(depth - 1, 0), pos + 1
+        elif c == "#":
+            end = text.find("\n", pos)
+            pos = len(text) if end < 0 else end + 1
+        else:
+            string = _string_at(text, pos, c)
+            if string is None:
+                return
+            pos = string.end()
+
+
+def _string_at(text: str, pos: int, quote: str) -> re.Match | None:
+    if text.startswith(quote * 3, pos):
+        return (_MULTI_BASIC if quote == '"' else _MULTI_LITERAL).match(text, pos)
+    return (_BASIC if quote == '"' else _LITERAL).match(text, pos)
 
 
 def loads(text: str) -> dict[str, Any]:
