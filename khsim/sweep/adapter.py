@@ -21,7 +21,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -117,12 +116,17 @@ _SHORTEST: dict[tuple, Any] = {}
 
 def load_scenario_source(source: dict[str, Any]) -> Any:
     """The scenario of a payload: ``{"name": builtin}`` or ``{"label", "text"}`` (TOML)."""
-    from khsim.scenario import load_scenario, parse_scenario
+    from khsim.errors import ScenarioError
+    from khsim.scenario import load_scenario, parse_scenario, toml_guard
 
     if source.get("text") is None:
         return load_scenario(source["name"])
     label = source["label"]
-    return parse_scenario(tomllib.loads(source["text"]), label, Path(label).stem, source["text"])
+    try:
+        raw = toml_guard.loads(source["text"])
+    except toml_guard.TomlProblem as err:
+        raise ScenarioError(label, err.where, err.reason) from None
+    return parse_scenario(raw, label, Path(label).stem, source["text"])
 
 
 def _scenario(payload: dict[str, Any]) -> tuple[tuple, Any]:

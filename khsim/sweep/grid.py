@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from khsim import __version__
+from khsim.scenario.load import read_scenario_text
 from khsim.sweep.spec import SweepSpec
 
 
@@ -51,8 +52,9 @@ class _Sources:
         path = self.spec.scenario_path(name)
         if path is None:
             return {"name": name, "text": None}
-        if name not in self._files:
-            text = path.read_text(encoding="utf-8")
+        if name not in self._files:  # capped and checked as a scenario file is
+            text = read_scenario_text(path, name)
+            text = text.replace("\r\n", "\n").replace("\r", "\n")  # as read_text did
             self._files[name] = {"label": name, "text": text}
         return self._files[name]
 
