@@ -19,7 +19,8 @@ from khsim.body import MAX_SPEED_UNITS
 MAX_FILE_BYTES = 4 * 1024 * 1024
 
 # Runs. Expansion keeps every run (about 2 KB each with its payload) and the manifest one
-# line per run: 100,000 runs are about 200 MB and a few seconds to expand.
+# line per run: 100,000 runs took about 220 MB and 40-55 s to load and expand (measured on
+# a busy 2-core machine), small beside the runs themselves (a second or more each).
 MAX_RUNS = 100_000
 MAX_SEEDS = MAX_RUNS  # one cell, many seeds
 MAX_VALUES = 1_000  # per list: scenarios, and each [grid] key
