@@ -13,10 +13,11 @@ import math
 from firmware_emu.pacing import MAX_BAUD, MIN_BAUD
 from khsim.argtypes import MAX_SEED as _MAX_SEED
 from khsim.body import MAX_SPEED_UNITS
+from khsim.scenario import limits as scenario_limits
 
-# The sweep file: as large as a scenario file may be (a seed list of 100,000 numbers is
-# about 1 MB).
-MAX_FILE_BYTES = 4 * 1024 * 1024
+# The sweep file: as large as a scenario file may be, 4 MiB (a seed list of 100,000
+# numbers is about 1 MB).
+MAX_FILE_BYTES = scenario_limits.MAX_FILE_BYTES
 
 # Runs. Expansion keeps every run (about 2 KB each with its payload) and the manifest one
 # line per run: 100,000 runs took about 220 MB and 40-55 s to load and expand (measured on
@@ -39,7 +40,7 @@ MAX_ROBOTS = 100
 # every other one is a dimensionless coefficient within +-GENERIC (a 1e308 turns into
 # inf and NaN in the optimiser, and a run "succeeds" with no steps).
 GENERIC = 1e6
-LENGTH_MM = 100_000.0  # the largest table side (khsim.scenario.limits.MAX_TABLE_SIDE_MM)
+LENGTH_MM = scenario_limits.MAX_TABLE_SIDE_MM  # the largest table side, 100 m
 RANGES: dict[str, tuple[float, float]] = {
     # optimiser: particles x iterations evaluations per robot and planning step
     "particles": (1, 1_000),
