@@ -200,7 +200,7 @@ class _Checker:
                 "runs",
                 f"{runs} runs ({sizes[0]} scenarios x {sizes[1]} algorithms x {sizes[2]} "
                 f"variants{grid} x {len(spec.seeds)} seeds); a sweep may have at most "
-                f"{limits.MAX_RUNS}",
+                f"{limits.MAX_RUNS:,}",
             )
 
     def string(self, value: Any, field: str, pattern: bool = False) -> str:
@@ -223,7 +223,7 @@ class _Checker:
 
     def length(self, value: list, field: str, most: int, what: str = "values") -> None:
         if len(value) > most:
-            raise self.fail(field, f"{len(value)} {what}; at most {most}")
+            raise self.fail(field, f"{len(value)} {what}; at most {most:,}")
 
     def strings(
         self, raw: dict, key: str, default: tuple[str, ...] | None, allowed=None
