@@ -190,3 +190,28 @@ def test_after_a_refusal_the_folder_still_resumes(done, tmp_path, capsys) -> Non
     (out / "manifest.jsonl").write_bytes(good)
     assert _sweep(tmp_path, out, "--no-progress") == 0
     assert "1 of 1 runs finished (0 now" in capsys.readouterr().out
+
+
+def test_a_recording_path_planted_as_a_link_is_the_runs_error(tmp_path) -> None:
+    """``hil`` with ``record = true``: the worker replaces a lost attempt's file, but never
+    writes through a link planted at a run's (predictable) recording path."""
+    from khsim.sweep.grid import expand
+    from khsim.sweep.results import read_csv
+    from khsim.sweep.spec import load_sweep
+
+    (tmp_path / "tiny.toml").write_text(
+        'mode = "hil"\nscenarios = ["empty"]\nrecord = true\n[grid]\nmax_steps = [1]\n'
+    )
+    out = tmp_path / "out"
+    (run,) = expand(load_sweep(tmp_path / "tiny.toml"), out)
+    mcap = Path(run.payload["record"]["mcap"])
+    mcap.parent.mkdir(parents=True)
+    outside = tmp_path / "outside.txt"
+    outside.write_text("precious\n")
+    mcap.symlink_to(outside)
+    assert _sweep(tmp_path, out, "--no-progress") == 0  # the run's error is its row
+    (row,) = read_csv(out / "results.csv")
+    assert (
+        row["error"] == f"ValueError: {mcap} is a symbolic link: a sweep writes no file through it"
+    )
+    assert outside.read_text() == "precious\n"

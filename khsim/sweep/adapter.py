@@ -362,6 +362,8 @@ def _recorder(payload: dict[str, Any], baud: int) -> Any:
     for path in (out["mcap"], out.get("video")):
         if path:
             Path(path).parent.mkdir(parents=True, exist_ok=True)
+            if Path(path).is_symlink():  # replaced with overwrite=True: never through a link
+                raise ValueError(f"{path} is a symbolic link: a sweep writes no file through it")
     return record
 
 
