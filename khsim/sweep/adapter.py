@@ -21,7 +21,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -42,8 +41,7 @@ class Parameter:
     target: str  # "optimizer", "planner", "fitness", "executive", "run"
     field: str  # the dataclass field it sets (or the run option)
     kind: str  # "int", "float", "bool", "ints:N", "floats:N"
-    modes: tuple[str, ...] = MODES
-    minimum: float | None = None
+    modes: tuple[str, ...] = MODES  # its range: khsim.sweep.limits.value_range(name)
 
 
 def algorithms() -> tuple[str, ...]:
@@ -61,7 +59,6 @@ _NOT_GRID = {
     "executive": {"clock", "baud", "max_steps"},
 }
 _OPTIONAL_KINDS = {"goal_tol": "float", "gsa_frame": "float", "drive_speed": "int"}
-_MINIMUM = {"particles": 1, "iterations": 1, "step": 1e-9, "max_steps": 1, "robots": 1}
 
 
 @functools.cache
@@ -85,10 +82,10 @@ def parameters() -> dict[str, Parameter]:
                 continue
             name = _ALIASES.get(f.name, f.name)
             kind = _OPTIONAL_KINDS.get(f.name) or _kind_of(_default(f))
-            out[name] = Parameter(name, target, f.name, kind, modes, _MINIMUM.get(name))
-    out["robots"] = Parameter("robots", "run", "robots", "int", MODES, 1)
-    out["margin_mm"] = Parameter("margin_mm", "run", "margin_mm", "float", ("hil",), 0.0)
-    out["baud"] = Parameter("baud", "run", "baud", "int", ("hil",), 1)
+            out[name] = Parameter(name, target, f.name, kind, modes)
+    out["robots"] = Parameter("robots", "run", "robots", "int", MODES)
+    out["margin_mm"] = Parameter("margin_mm", "run", "margin_mm", "float", ("hil",))
+    out["baud"] = Parameter("baud", "run", "baud", "int", ("hil",))
     return out
 
 
@@ -119,13 +116,18 @@ _SHORTEST: dict[tuple, Any] = {}
 
 def load_scenario_source(source: dict[str, Any]) -> Any:
     """The scenario of a payload: ``{"name": builtin}`` or ``{"label", "text"}`` (TOML)."""
-    from khsim.scenario import load_scenario, parse_scenario
+    from khsim.errors import ScenarioError
+    from khsim.scenario import load_scenario, parse_scenario, toml_guard
 
     if source.get("text") is None:
         return load_scenario(source["name"])
     label = source["label"]
     text = source["text"]  # robot profiles: relative to the scenario file's folder
-    return parse_scenario(tomllib.loads(text), label, Path(label).stem, text, Path(label).parent)
+    try:
+        raw = toml_guard.loads(text)
+    except toml_guard.TomlProblem as err:
+        raise ScenarioError(label, err.where, err.reason) from None
+    return parse_scenario(raw, label, Path(label).stem, text, Path(label).parent)
 
 
 def _scenario(payload: dict[str, Any]) -> tuple[tuple, Any]:
@@ -361,6 +363,8 @@ def _recorder(payload: dict[str, Any], baud: int) -> Any:
     for path in (out["mcap"], out.get("video")):
         if path:
             Path(path).parent.mkdir(parents=True, exist_ok=True)
+            if Path(path).is_symlink():  # replaced with overwrite=True: never through a link
+                raise ValueError(f"{path} is a symbolic link: a sweep writes no file through it")
     return record
 
 
