@@ -215,3 +215,8 @@ def test_planned_run_takes_a_new_goal_and_pauses_between_steps() -> None:
     assert run.result.success
     assert np.hypot(*(run.true_poses[0, :2] - (500.0, 250.0))) < 10.0  # the new goal
     assert np.hypot(*(run.true_poses[1, :2] - (450.0, 450.0))) < 10.0  # its own
+    # the report judges each robot against the goal in force at the end, not the scenario's
+    summary = run.summary()
+    assert summary["goal_errors_mm"][0] < 10.0 and summary["true_goal_errors_mm"][0] < 10.0
+    assert run.result.robots[0].goal == (500.0, 250.0)
+    assert run.result.robots[1].goal == (450.0, 450.0)

@@ -263,6 +263,7 @@ class Executive:
         self._report_arrivals(np.asarray(at_goal, dtype=bool))
         for report, odo in zip(self.reports, self.odometry, strict=True):
             report.final_pose = odo.pose
+        self._goals_in_force()
         return ExecutionResult(
             steps=self.steps,
             success=all(at_goal) and not interrupted and link_lost is None,
@@ -277,6 +278,16 @@ class Executive:
             stalled=self.stalled,
             link_lost=link_lost,
         )
+
+    def _goals_in_force(self) -> None:
+        """The report's goals are the planner's at the end: a goal changed during the run
+        (from a live view) is the one the robot is judged against."""
+        current = getattr(self.planner, "current_goals", None)
+        if not callable(current):
+            return
+        for report, goal in zip(self.reports, current(), strict=True):
+            if goal is not None and report.goal is not None:
+                report.goal = (float(goal[0]), float(goal[1]))
 
     def stop_all(self, skip: int | None = None) -> None:
         """``D,0,0`` to every robot (but ``skip``), ignoring robots that do not answer."""

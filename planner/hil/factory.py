@@ -41,6 +41,10 @@ class StraightLinePlanner:
         """Robot ``i`` heads for ``goal`` from the next step on."""
         self.goals[i] = goal
 
+    def current_goals(self) -> list[tuple[float, float]]:
+        """The goals in force now (after any ``set_goal``)."""
+        return [(float(x), float(y)) for x, y in self.goals]
+
     def next_waypoints(self, positions: NDArray[np.float64]) -> NDArray[np.float64]:
         p = np.asarray(positions, dtype=float)
         d = self.goals - p
@@ -87,6 +91,10 @@ class StepPlannerAdapter:
     def set_goal(self, i: int, goal: tuple[float, float]) -> None:
         """Robot ``i`` heads for ``goal`` from the next step on."""
         self.planner.set_goal(i, goal)
+
+    def current_goals(self) -> list[tuple[float, float]]:
+        """The goals in force now (after any ``set_goal``)."""
+        return [(float(x), float(y)) for x, y in self.planner.goals]
 
 
 def build_planner(
