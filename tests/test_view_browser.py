@@ -306,8 +306,9 @@ def test_ten_tabs_at_once_and_one_closed_mid_run(browser: Any, tmp_path: Path) -
 
 
 def test_wander_run_view_pauses_between_ticks_and_screenshot(tab: Tab, tmp_path: Path) -> None:
-    """``khsim run --view``: the plain simulation paused by its tick hook; and the picture
-    for docs/view.md (robots wandering, trails, a selected robot's panel)."""
+    """``khsim run --view``: the plain simulation paused through the run loop's control;
+    and the picture for docs/view.md (robots wandering, trails, a selected robot's panel)."""
+    from khsim.live.loop_control import LoopControl
     from khsim.recording.session import record_run
     from khsim.scenario import load_scenario
     from khsim.simulation import Simulation
@@ -317,14 +318,19 @@ def test_wander_run_view_pauses_between_ticks_and_screenshot(tab: Tab, tmp_path:
     scene = {**SCENE, "robot": [*SCENE["robot"], {"start": [850, 550, 200]}]}
     sim = Simulation(load_scenario(scene), seed=3)
     sim.add_tick_callback(Wanderer(sim))
-    view = LiveView(sim.scenario, sim=sim, port=0)
+    control = LoopControl(sim, speedup=1.0)
+    view = LiveView(sim.scenario, server=control, port=0)
     stop = threading.Event()
+
+    def loop() -> None:
+        while not stop.is_set():
+            sim.step(control.take(10) * 0.01)
+        control.done()
+
     try:
         url = view.start()
-        with record_run(sim, None, sinks=[view.sink]):
-            runner = threading.Thread(
-                target=lambda: [sim.step(0.1) for _ in iter(stop.is_set, True)]
-            )
+        with record_run(sim, None, sinks=[view.sink], server=control):
+            runner = threading.Thread(target=loop)
             runner.start()
             try:
                 _open(tab, url)
@@ -353,7 +359,7 @@ def test_wander_run_view_pauses_between_ticks_and_screenshot(tab: Tab, tmp_path:
                 assert _until(lambda: sim.ticks > frozen + 5)
             finally:
                 stop.set()
-                view.controls.close()  # (a paused tick would hold the runner)
+                control.resume()  # (a paused loop would hold the runner)
                 runner.join()
     finally:
         view.close()

@@ -121,6 +121,7 @@ def bench_baseline(report: Report, context: Any, seconds: float) -> float:
 
 def bench_page(report: Report, context: Any, n: int, seconds: float, baseline: float) -> None:
     """A live wander run of ``n`` robots at 1x real time, watched by one tab."""
+    from khsim.live.loop_control import LoopControl
     from khsim.recording.session import record_run
     from khsim.scenario import load_scenario
     from khsim.simulation import Simulation
@@ -129,9 +130,16 @@ def bench_page(report: Report, context: Any, n: int, seconds: float, baseline: f
 
     sim = Simulation(load_scenario(SCENARIOS[n]), seed=0)
     sim.add_tick_callback(Wanderer(sim))
-    view = LiveView(sim.scenario, sim=sim, port=0, speed=1.0)
+    control = LoopControl(sim, speedup=1.0)  # what `khsim run --view` steps under
+    view = LiveView(sim.scenario, server=control, port=0)
     stop = threading.Event()
-    runner = threading.Thread(target=lambda: [sim.step(0.05) for _ in iter(stop.is_set, True)])
+
+    def loop() -> None:
+        while not stop.is_set():
+            sim.step(control.take(5) * 0.01)
+        control.done()
+
+    runner = threading.Thread(target=loop)
     try:
         url = view.start()
         with record_run(sim, None, sinks=[view.sink]):  # the publish path, the view its sink

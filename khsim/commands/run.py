@@ -108,7 +108,7 @@ def main(args: argparse.Namespace) -> int:
     from khsim.live.options import loop_control
 
     sim = build_simulation(args)
-    control = loop_control(args, sim)  # --live: paced at real time, pausable from Foxglove
+    control = loop_control(args, sim)  # --live/--view: the run's one set of controls
     try:
         with recording_for(args, sim, clock_mode="free", server=control) as session:
             stats = run_loop(sim, args.seconds, control)

@@ -162,14 +162,16 @@ class LoopControl:
 
         return self.call(step)
 
-    def set_speedup(self, speedup: float) -> None:
-        """Run ``speedup`` x real time from now on."""
-        _check_speedup(speedup)
+    def set_speedup(self, speedup: float | None) -> None:
+        """Run ``speedup`` x real time from now on (None: as fast as it goes)."""
+        if speedup is not None:
+            _check_speedup(speedup)
         with self._cond:
-            self.speedup = float(speedup)
+            self.speedup = None if speedup is None else float(speedup)
             self._anchor = None
             self._cond.notify_all()
-        self._event("speedup", f"speed-up set to {float(speedup):g}x")
+        shown = "as fast as it goes" if speedup is None else f"{float(speedup):g}x"
+        self._event("speedup", f"speed-up set to {shown}")
 
     def teleport(self, robot_id: int, x_mm: float, y_mm: float, heading_rad: float) -> None:
         """Put a robot somewhere else (stopped); its wheel counters are kept."""

@@ -130,13 +130,17 @@ def serve_playback(args: argparse.Namespace) -> int:
 
 def loop_control(args: argparse.Namespace, sim: Any) -> Any:
     """A :class:`~khsim.live.loop_control.LoopControl` for a loop stepping ``sim`` itself
-    (``khsim run``) when ``--live`` is given (paced at real time, so it can be watched),
-    else None (the loop runs as fast as it goes)."""
-    if getattr(args, "live", None) is None:
+    (``khsim run``) when anything watches it (``--live``, ``--view``), else None (the loop
+    runs as fast as it goes). It is the run's one set of controls: Foxglove's and every
+    browser tab's pause, step, pace and teleport go to it. Paced at real time, or at
+    ``--view-speed`` when only the browser watches."""
+    live, view = getattr(args, "live", None), getattr(args, "view", None)
+    if live is None and view is None:
         return None
     from khsim.live.loop_control import LoopControl
 
-    return LoopControl(sim, speedup=1.0)
+    speedup = getattr(args, "view_speed", 1.0) if live is None else 1.0
+    return LoopControl(sim, speedup=speedup)
 
 
 def controllable(server: Any) -> bool:

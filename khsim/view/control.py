@@ -6,8 +6,8 @@
   clock has no speed-up (it follows the serial traffic): the view paces it instead with
   a :class:`Throttle` in the server's tick hook (the run stays the same run, only slower
   in wall time).
-* :class:`SimControls` (``khsim run --view``, the wander): a tick callback of the plain
-  simulation pauses it, steps it, paces it and moves robots.
+* :class:`LoopControls` (``khsim run --view``, the wander): the run loop's own
+  :class:`~khsim.live.loop_control.LoopControl`, shared with Foxglove's controls.
 * :class:`Controls` itself (``drive --view``): watching, plus what a :class:`Steering`
   adds.
 
@@ -28,7 +28,6 @@ Methods may block (the view server runs them in a worker thread) and raise
 from __future__ import annotations
 
 import math
-import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -36,7 +35,6 @@ from typing import Any
 import numpy as np
 
 from firmware_emu.clock import MAX_SPEEDUP
-from firmware_emu.server import MAX_STEP_TICKS
 from khsim import events
 from khsim.body import MAX_SPEED_UNITS
 from khsim.errors import KhsimError, ScenarioError
@@ -322,19 +320,15 @@ class ServerControls(Controls):
             self._undo = None
 
 
-class SimControls(Controls):
-    """A plain simulation's controls (``khsim run``'s wander), by a tick callback: what
-    it is asked is done in the simulation's own thread, between ticks."""
+class LoopControls(Controls):
+    """A loop that steps its own simulation (``khsim run``'s wander), through its
+    :class:`khsim.live.loop_control.LoopControl`: the very object Foxglove's controls
+    call, so a pause, a single step or a pace set from any viewer is the run's one state,
+    seen the same by every browser tab and by Foxglove."""
 
-    def __init__(self, sim: Any, scenario: Scenario, speed: float | None = 1.0) -> None:
+    def __init__(self, loop: Any, scenario: Scenario) -> None:
         super().__init__(scenario)
-        self.sim = sim
-        self.throttle = Throttle(speed)
-        self.paused = False
-        self._steps = 0
-        self._actions: list[Callable[[], None]] = []
-        self._lock = threading.Lock()
-        sim.add_tick_callback(self.on_tick)
+        self.loop = loop
 
     def capabilities(self) -> dict[str, bool]:
         caps = super().capabilities()
@@ -345,72 +339,26 @@ class SimControls(Controls):
         return "wander run: every robot steers itself (no manual drive)"
 
     def status(self) -> JSON:
-        return {"paused": self.paused, "speed": self.throttle.speed, "step_unit": "tick"}
-
-    def on_tick(self, t: float) -> None:
-        self._run_actions()
-        if self._steps > 0:
-            self._steps -= 1
-            return
-        while self.paused and self._steps == 0:
-            time.sleep(0.01)
-            self._run_actions()
-        if self._steps > 0:
-            self._steps -= 1
-            return
-        self.throttle(t)
-
-    def _run_actions(self) -> None:
-        if not self._actions:
-            return
-        with self._lock:
-            actions, self._actions = self._actions, []
-        for action in actions:
-            action()
+        return {"paused": bool(self.loop.paused), "speed": self.loop.speedup, "step_unit": "tick"}
 
     def pause(self) -> None:
-        if not self.paused:
-            self.paused = True
-            events.emit("paused", f"run paused at t = {self.sim.time:.2f} s")
+        self.loop.pause()
 
     def resume(self) -> None:
-        if self.paused:
-            self._steps = 0
-            self.paused = False
-            self.throttle.set(self.throttle.speed)
-            events.emit("resumed", f"run resumed at t = {self.sim.time:.2f} s")
+        self.loop.resume()
 
     def step(self, n: int) -> None:
-        if not self.paused:
-            raise ViewCommandError("single steps need a paused run: pause it first")
-        if not 1 <= n <= MAX_STEP_TICKS:
-            raise ViewCommandError(f"ticks to step must be 1..{MAX_STEP_TICKS}, not {n}")
-        self._steps += n
-        events.emit("stepped", f"stepped {n} tick(s)")
+        self._checked(self.loop.step_ticks, n)
 
     def set_speed(self, speed: float | None) -> None:
-        self.throttle.set(speed)
-        shown = "as fast as it goes" if speed is None else f"at most {speed:g}x real time"
-        events.emit("speedup", f"run paced {shown}")
+        self._checked(self.loop.set_speedup, speed)
 
     def teleport(self, i: int, x: float, y: float, heading: float) -> None:
-        done = threading.Event()
+        self._checked(self.loop.teleport, i, x, y, heading)
 
-        def place() -> None:
-            self.sim.robots[i].place(x, y, heading)
-            text = f"teleported to ({x:.1f}, {y:.1f}) mm, {math.degrees(heading):.1f} deg"
-            events.emit("teleport", text, robot=i, t_sim=self.sim.time)
-            done.set()
-
-        with self._lock:
-            self._actions.append(place)
-        if not done.wait(5.0):
-            raise ViewCommandError("the simulation did not take the teleport (not running?)")
-
-    def close(self) -> None:
-        self.paused = False
-        self.throttle.set(None)
-        import contextlib
-
-        with contextlib.suppress(ValueError):
-            self.sim.remove_tick_callback(self.on_tick)
+    @staticmethod
+    def _checked(fn: Callable[..., Any], *args: Any) -> Any:
+        try:
+            return fn(*args)
+        except KhsimError as err:
+            raise ViewCommandError(str(err)) from None

@@ -84,13 +84,12 @@ class LiveView:
         scenario: Any,
         *,
         server: Any = None,
-        sim: Any = None,
         steering: Any = None,
         host: str = DEFAULT_HOST,
         port: int = DEFAULT_PORT,
         speed: float | None = 1.0,
     ) -> None:
-        from khsim.view.control import Controls, ServerControls, SimControls
+        from khsim.view.control import Controls, LoopControls, ServerControls
         from khsim.view.server import ViewServer
         from khsim.view.sink import ViewSink
         from khsim.view.state import LiveState
@@ -98,8 +97,8 @@ class LiveView:
         self.state = LiveState(scenario)
         if server is not None and hasattr(server, "clock"):  # a firmware server
             controls: Controls = ServerControls(server, scenario, steering, speed)
-        elif sim is not None:
-            controls = SimControls(sim, scenario, speed)
+        elif server is not None and hasattr(server, "step_ticks"):  # a run loop's control
+            controls = LoopControls(server, scenario)
         else:
             controls = Controls(scenario, steering)
         self.controls = controls
@@ -130,7 +129,6 @@ def open_sinks(
     view = LiveView(
         scenario,
         server=server,
-        sim=sim,
         steering=getattr(args, "steering", None),
         host=getattr(args, "view_host", DEFAULT_HOST),
         port=port,
