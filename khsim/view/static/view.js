@@ -5,6 +5,8 @@
 // The look follows khsim/render/topdown.py and palette.py.
 "use strict";
 (() => {
+  // "1 lamp", "2 lamps": a count with its noun.
+  const plural = (count, noun) => `${count} ${noun}${count === 1 ? "" : "s"}`;
   // ------------------------------------------------------------------ constants
   const BODY_R = 35.0; // mm (khsim.body.BODY_RADIUS_MM)
   const IR_POLAR = [68, 43, 13, -13, -43, -68, -158, 158].map((d) => (d * Math.PI) / 180);
@@ -625,7 +627,7 @@
       $("bubble").hidden = true; $("arena-error").hidden = true;
       const s = $("ed-status");
       s.className = "ok";
-      s.textContent = `valid: ${candidate.obstacle.length} obstacles, ${candidate.robot.length} robots, ${candidate.light.length} lamps`;
+      s.textContent = `valid: ${plural(candidate.obstacle.length, "obstacle")}, ${plural(candidate.robot.length, "robot")}, ${plural(candidate.light.length, "lamp")}`;
       const a = $("ed-download");
       if (a.href.startsWith("blob:")) URL.revokeObjectURL(a.href);
       a.href = URL.createObjectURL(new Blob([r.toml], { type: "application/toml" }));
