@@ -16,6 +16,7 @@ import numpy as np
 
 from khsim.body import BODY_RADIUS_MM, IR_DIRECTION_DEG, IR_POLAR_DEG
 from khsim.render.frame import Frame
+from khsim.render.hud import FONT, Hud, hud_margins
 from khsim.render.palette import robot_color_bgr
 from khsim.scenario import Scenario
 
@@ -23,10 +24,8 @@ MAX_WIDTH, MAX_HEIGHT = 3840, 2160
 SHIFT = 4  # fixed-point bits for OpenCV drawing
 ONE = 1 << SHIFT
 AA = cv2.LINE_AA
-FONT = cv2.FONT_HERSHEY_DUPLEX
 RAY_LENGTH_MM = 60.0
 RAY_LEVELS = 6
-LEGEND_MAX = 12
 
 BACKDROP = (38, 32, 28)
 TABLE = (226, 234, 238)
@@ -35,12 +34,23 @@ WALL = (70, 62, 56)
 OBSTACLE = (92, 84, 78)
 OBSTACLE_EDGE = (52, 46, 42)
 SHADOW = (180, 188, 192)
-TEXT = (245, 245, 245)
-PANEL = (20, 18, 16)
 
 
 def _blend(a: tuple[int, int, int], b: tuple[int, int, int], w: float) -> tuple[int, int, int]:
     return tuple(int(round(x * (1 - w) + y * w)) for x, y in zip(a, b, strict=True))
+
+
+def table_layout(
+    table_w: float, table_h: float, width: int, height: int
+) -> tuple[float, float, float]:
+    """``(scale, origin_x, origin_y)``: pixels per mm and the pixel of world (0, 0) of a
+    ``table_w`` x ``table_h`` mm table centred in the area below the HUD line."""
+    margin, top = hud_margins(width, height)
+    avail_w, avail_h = width - 2 * margin, height - top - margin
+    scale = min(avail_w / table_w, avail_h / table_h)  # px per mm
+    origin_x = (width - table_w * scale) / 2
+    origin_y = top + (avail_h - table_h * scale) / 2 + table_h * scale  # pixel y of y = 0
+    return scale, origin_x, origin_y
 
 
 class TopDownRenderer:
@@ -67,6 +77,7 @@ class TopDownRenderer:
         self._layout()
         n = len(scenario.robots)
         self.colors = [robot_color_bgr(i) for i in range(n)]
+        self.hud = Hud(self.width, self.height, self.title, self.colors)
         self.trail_colors = [_blend(c, TABLE, 0.45) for c in self.colors]
         self.rim_colors = [_blend(c, (0, 0, 0), 0.45) for c in self.colors]
         self.ray_colors = [
@@ -85,15 +96,11 @@ class TopDownRenderer:
     # ---------------------------------------------------------------- geometry
 
     def _layout(self) -> None:
-        margin = max(8, int(0.03 * min(self.width, self.height)))
-        top = int(56 * self.ui) + margin  # room for the HUD line above the table
         sc = self.scenario
-        avail_w, avail_h = self.width - 2 * margin, self.height - top - margin
-        self.scale = min(avail_w / sc.width, avail_h / sc.height)  # px per mm
-        table_w, table_h = sc.width * self.scale, sc.height * self.scale
-        self.origin_x = (self.width - table_w) / 2
-        self.origin_y = top + (avail_h - table_h) / 2 + table_h  # pixel y of world y = 0
-        self.margin, self.top = margin, top
+        self.scale, self.origin_x, self.origin_y = table_layout(
+            sc.width, sc.height, self.width, self.height
+        )
+        self.margin, self.top = hud_margins(self.width, self.height)
 
     def to_px(self, xy: np.ndarray) -> np.ndarray:
         """World mm (..., 2) to float pixel coordinates (..., 2)."""
@@ -133,10 +140,11 @@ class TopDownRenderer:
             cv2.fillPoly(img, [pts], OBSTACLE, AA, SHIFT)
             cv2.polylines(img, [pts], True, OBSTACLE_EDGE, self._thick(2), AA, SHIFT)
         cv2.polylines(img, [corners], True, WALL, max(1, wall // ONE), AA, SHIFT)
-        self._draw_hud_panel(img)
+        self.hud.draw_title(img)
         if self.show_legend:
-            self._draw_legend(img)
-        self._draw_scale_bar(img)
+            self.hud.draw_legend(img)
+        y = min(self.height - 6, int(self.origin_y + self.margin * 0.6))
+        self.hud.draw_scale_bar(img, int(self.origin_x), y, self.scale)
         return img
 
     def _draw_grid(self, img: np.ndarray) -> None:
@@ -151,60 +159,6 @@ class TopDownRenderer:
             lines.append(self._fx(np.array([[0, y], [sc.width, y]])))
         if lines:
             cv2.polylines(img, lines, False, GRID, 1, AA, SHIFT)
-
-    def _text(self, img, text, org, scale, color=TEXT, thickness=1) -> None:
-        cv2.putText(img, text, org, FONT, scale * self.ui, color, self._thick(thickness), AA)
-
-    def _draw_hud_panel(self, img: np.ndarray) -> None:
-        x0, y0 = self.margin, int(self.margin * 0.5)
-        self._hud_org = (x0, y0 + int(40 * self.ui))
-        self._text(
-            img, self.title, (self.width - self.margin - self._title_w(), self._hud_org[1]), 1.0
-        )
-
-    def _title_w(self) -> int:
-        (w, _), _ = cv2.getTextSize(self.title, FONT, 1.0 * self.ui, self._thick(1))
-        return w
-
-    def _draw_legend(self, img: np.ndarray) -> None:
-        n = len(self.colors)
-        shown = min(n, LEGEND_MAX)
-        if shown == 0:
-            return
-        row = int(30 * self.ui)
-        box_w = int(150 * self.ui)
-        x0 = self.width - self.margin - box_w
-        y0 = self.top + int(8 * self.ui)
-        rows = shown + (1 if n > shown else 0)
-        overlay = img.copy()
-        cv2.rectangle(
-            overlay, (x0, y0), (x0 + box_w, y0 + rows * row + int(10 * self.ui)), PANEL, -1
-        )
-        cv2.addWeighted(overlay, 0.6, img, 0.4, 0, dst=img)
-        for i in range(shown):
-            cy = y0 + int(10 * self.ui) + i * row + row // 2
-            cx = x0 + int(20 * self.ui)
-            cv2.circle(img, (cx, cy), max(2, int(9 * self.ui)), self.colors[i], -1, AA)
-            self._text(img, f"robot {i}", (cx + int(20 * self.ui), cy + int(8 * self.ui)), 0.7)
-        if n > shown:
-            cy = y0 + int(10 * self.ui) + shown * row + row // 2
-            self._text(
-                img, f"+{n - shown} more", (x0 + int(12 * self.ui), cy + int(8 * self.ui)), 0.6
-            )
-
-    def _draw_scale_bar(self, img: np.ndarray) -> None:
-        target_px = 0.15 * self.width
-        candidates = (10, 20, 50, 100, 200, 250, 500, 1000, 2000, 5000, 10000)
-        length = max((c for c in candidates if c * self.scale <= target_px), default=10)
-        x0 = int(self.origin_x)
-        y = min(self.height - 6, int(self.origin_y + self.margin * 0.6))
-        x1 = x0 + int(round(length * self.scale))
-        t = self._thick(3)
-        cv2.line(img, (x0, y), (x1, y), TEXT, t, AA)
-        for x in (x0, x1):
-            cv2.line(img, (x, y - int(6 * self.ui)), (x, y + int(6 * self.ui)), TEXT, t, AA)
-        label = f"{length / 10:g} cm" if length < 1000 else f"{length / 1000:g} m"
-        self._text(img, label, (x1 + int(10 * self.ui), y + int(7 * self.ui)), 0.6)
 
     # ---------------------------------------------------------------- per frame
 
@@ -335,14 +289,7 @@ class TopDownRenderer:
         cv2.putText(img, text, (x, y), FONT, scale, (40, 40, 40), 1, AA)
 
     def _draw_hud(self, img: np.ndarray, frame: Frame) -> None:
-        text = f"step {frame.step:6d}   t = {frame.time:7.2f} s"
-        if frame.planner_step is not None:
-            text += f"   planner step {frame.planner_step}"
-            if frame.optimiser and frame.best_fitness is not None:
-                text += f" ({frame.optimiser}, best {frame.best_fitness:.4g})"
-            elif frame.optimiser:
-                text += f" ({frame.optimiser})"
-        self._text(img, text, self._hud_org, 0.9)
+        self.hud.draw_status(img, frame)
 
 
 def robot_pixel(renderer: TopDownRenderer, x_mm: float, y_mm: float) -> tuple[int, int]:

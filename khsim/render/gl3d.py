@@ -1,0 +1,719 @@
+"""The 3D view: OpenGL 3.3 off-screen through moderngl on a headless EGL context.
+
+Runs on any EGL driver, Mesa's llvmpipe (CPU, no GPU, no display) included. Each frame
+draws a shadow map from the lamp (walls, obstacles and robots cast), then the scene
+with 4x multisampling: the table with its grid, walls, obstacle prisms, goals (ring,
+cross and flag), trails, waypoints, IR rays shaded by reading, and the robots (one
+instanced Khepera model). Shadows are filtered with 4x4 bilinear percentage-closer taps
+one texel apart, so penumbrae are smooth ramps, never bands. The fragment shader writes
+BGR and the camera's clip space puts row 0 at the top, so the read-back buffer is the
+OpenCV image as is; the HUD (title, step line, legend, robot ids) is composited onto it
+with the 2D view's own code (:class:`khsim.render.hud.Hud`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+import cv2
+import numpy as np
+
+from khsim.body import BODY_HEIGHT_MM, BODY_RADIUS_MM, IR_DIRECTION_DEG, IR_POLAR_DEG
+from khsim.errors import KhsimError
+from khsim.render import meshes
+from khsim.render.camera3d import WALL_HEIGHT_MM, WALL_MM, Camera, box_corners, light_matrix
+from khsim.render.frame import Frame
+from khsim.render.hud import FONT, Hud
+from khsim.render.palette import robot_color_bgr, robot_color_rgb
+from khsim.render.topdown import (
+    BACKDROP,
+    GRID,
+    MAX_HEIGHT,
+    MAX_WIDTH,
+    OBSTACLE,
+    RAY_LENGTH_MM,
+    RAY_LEVELS,
+    TABLE,
+    WALL,
+    table_layout,
+)
+from khsim.scenario import Scenario
+
+SAMPLES = 4  # MSAA
+QUALITIES = ("video", "still")
+STATIC_CAMERAS = ("fixed", "top")
+BLOB_STRENGTH = 0.52  # a robot's shadow darkens the table as the lamp's shadows do
+LIGHT_FROM = (-0.35, -0.55, 1.0)  # towards the lamp: shadows fall to the north-east
+SHADOW_TEXELS_PER_MM = 1.0
+SHADOW_MAX = 4096
+RAY_Z_MM = BODY_HEIGHT_MM * 0.45
+ATTRS = ("in_pos", "in_normal", "in_color", "in_w")
+
+
+def shadow_blob(radius: float, height: float, light_from, feather: float = 4.0) -> np.ndarray:
+    """A robot's shadow on the table (z 0.3 mm) for a lamp in direction ``light_from``:
+    the capsule swept by its base disc to its top disc's shadow, solid inside and fading
+    to nothing over ``feather`` mm either side of the outline (``w``: the opacity)."""
+    d = np.asarray(light_from, float)
+    tip = -height * d[:2] / d[2]  # where the top's centre falls
+    a = np.linspace(0.0, 2 * np.pi, 97)[:-1]
+    ring = np.column_stack([np.cos(a), np.sin(a)])
+    base, top = ring * radius, ring * radius + tip
+    pts = np.concatenate([base, top])
+    hull = pts[_hull(pts)]
+    centroid = hull.mean(axis=0)
+    nrm = hull - centroid
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    inner, outer = hull - nrm * feather, hull + nrm * feather
+    k = len(hull)
+    rows = []
+    for i in range(k):
+        j = (i + 1) % k
+        rows += [(centroid, 1.0), (inner[i], 1.0), (inner[j], 1.0)]
+        rows += [(inner[i], 1.0), (outer[i], 0.0), (outer[j], 0.0)]
+        rows += [(inner[i], 1.0), (outer[j], 0.0), (inner[j], 1.0)]
+    out = np.zeros((len(rows), meshes.ROW), np.float32)
+    out[:, 0:2] = [p for p, _ in rows]
+    out[:, 2] = 0.3
+    out[:, 9] = [w for _, w in rows]
+    return out
+
+
+def _hull(pts: np.ndarray) -> list[int]:
+    """Indices of the convex hull of ``pts`` (k, 2), counter-clockwise (monotone chain)."""
+    order = sorted(range(len(pts)), key=lambda i: (pts[i, 0], pts[i, 1]))
+
+    def half(seq):
+        out: list[int] = []
+        for i in seq:
+            while len(out) >= 2 and _turn(pts[out[-2]], pts[out[-1]], pts[i]) <= 0:
+                out.pop()
+            out.append(i)
+        return out
+
+    lower, upper = half(order), half(order[::-1])
+    return lower[:-1] + upper[:-1]
+
+
+def _turn(a, b, c) -> float:
+    return float((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
+
+
+def edge_smooth(img: np.ndarray, background: np.ndarray, scratch: dict) -> None:
+    """Anti-aliasing of what was drawn over ``background``: the pixels on the boundary
+    of what differs from it (a 3x3 morphological gradient of the difference mask) take
+    a 3x3 Gaussian of the image. The static scene itself was multisampled."""
+    diff = cv2.absdiff(img, background, dst=scratch.get("diff"))
+    scratch["diff"] = diff
+    gray = cv2.cvtColor(diff, cv2.COLOR_BGR2GRAY, dst=scratch.get("gray"))
+    scratch["gray"] = gray
+    _, mask = cv2.threshold(gray, 3, 255, cv2.THRESH_BINARY, dst=gray)
+    edge = cv2.morphologyEx(mask, cv2.MORPH_GRADIENT, _KERNEL, dst=scratch.get("edge"))
+    scratch["edge"] = edge
+    blurred = cv2.GaussianBlur(img, (3, 3), 0, dst=scratch.get("blur"))
+    scratch["blur"] = blurred
+    cv2.copyTo(blurred, edge, img)
+
+
+_KERNEL = np.ones((3, 3), np.uint8)
+
+
+class RenderError(KhsimError):
+    """The 3D view cannot start (no OpenGL 3.3 through EGL here)."""
+
+
+def _rgb(bgr: tuple[int, int, int]) -> tuple[float, float, float]:
+    return (bgr[2] / 255.0, bgr[1] / 255.0, bgr[0] / 255.0)
+
+
+_STATIC_VS = """
+#version 330
+uniform mat4 mvp;
+uniform mat4 light_mvp;
+in vec3 in_pos; in vec3 in_normal; in vec3 in_color; in float in_w;
+out vec3 v_normal; out vec3 v_color; out vec4 v_light;
+void main() {
+    gl_Position = mvp * vec4(in_pos, 1.0);
+    v_light = light_mvp * vec4(in_pos, 1.0);
+    v_normal = in_normal; v_color = in_color;
+}
+"""
+
+_ROBOT_VS = """
+#version 330
+uniform mat4 mvp;
+uniform mat4 light_mvp;
+in vec3 in_pos; in vec3 in_normal; in vec3 in_color; in float in_w;
+in vec3 inst_pose; in vec3 inst_color;
+out vec3 v_normal; out vec3 v_color; out vec4 v_light;
+void main() {
+    float c = cos(inst_pose.z), s = sin(inst_pose.z);
+    mat2 r = mat2(c, s, -s, c);
+    vec3 p = vec3(r * in_pos.xy + inst_pose.xy, in_pos.z);
+    gl_Position = mvp * vec4(p, 1.0);
+    v_light = light_mvp * vec4(p, 1.0);
+    v_normal = vec3(r * in_normal.xy, in_normal.z);
+    v_color = mix(inst_color, in_color, in_w);
+}
+"""
+
+_LIT_FS = """
+#version 330
+uniform sampler2DShadow shadow_map;
+uniform vec3 light_dir;
+uniform float texel;
+uniform float bias;
+in vec3 v_normal; in vec3 v_color; in vec4 v_light;
+out vec4 f_color;
+float tap(vec3 p, vec2 o) { return texture(shadow_map, vec3(p.xy + o * texel, p.z)); }
+void main() {
+    float len_n = length(v_normal);
+    if (len_n < 0.5) { f_color = vec4(v_color.bgr, 1.0); return; }  // emissive
+    vec3 n = v_normal / len_n;
+    float diff = dot(n, light_dir);
+    float lit = 0.0;
+    if (diff > 0.0) {
+        vec3 p = v_light.xyz / v_light.w * 0.5 + 0.5;
+        p.z -= bias * (1.0 + 3.0 * (1.0 - diff));
+        float corners = tap(p, vec2(-1.5, -1.5)) + tap(p, vec2(1.5, -1.5))
+                      + tap(p, vec2(-1.5, 1.5)) + tap(p, vec2(1.5, 1.5));
+        if (corners == 0.0 || corners == 4.0) {
+            lit = corners * 0.25;
+        } else {
+            for (int i = 0; i < 4; i++)
+                for (int j = 0; j < 4; j++)
+                    lit += tap(p, vec2(float(i) - 1.5, float(j) - 1.5));
+            lit *= 1.0 / 16.0;
+        }
+    }
+    float sky = 0.5 + 0.5 * n.z;
+    vec3 c = v_color * (0.30 + 0.16 * sky + 0.62 * max(diff, 0.0) * lit);
+    f_color = vec4(min(c, vec3(1.0)).bgr, 1.0);
+}
+"""
+
+_BLOB_VS = """
+#version 330
+uniform mat4 mvp;
+in vec3 in_pos; in float in_w; in vec3 inst_pose;
+out float v_alpha;
+void main() {
+    gl_Position = mvp * vec4(in_pos.xy + inst_pose.xy, in_pos.z, 1.0);
+    v_alpha = in_w;
+}
+"""
+
+_BLOB_FS = """
+#version 330
+uniform float strength;
+in float v_alpha;
+out vec4 f_color;
+void main() { f_color = vec4(0.0, 0.0, 0.0, strength * v_alpha); }
+"""
+
+_DEPTH_FS = """
+#version 330
+void main() {}
+"""
+
+
+class _Mesh:
+    """A vertex buffer of :mod:`meshes` rows that may grow, with its vertex arrays for
+    the lit program and (for shadow casters) the depth program."""
+
+    def __init__(self, ctx, lit, depth=None, data: np.ndarray | None = None) -> None:
+        self.ctx, self.lit, self.depth = ctx, lit, depth
+        self.buffer = None
+        self.count = 0
+        self.vaos: tuple = ()
+        if data is not None:
+            self.set(data)
+
+    def _alloc(self, nbytes: int) -> None:
+        for vao in self.vaos:
+            vao.release()
+        if self.buffer is not None:
+            self.buffer.release()
+        self.buffer = self.ctx.buffer(reserve=max(nbytes, 4096), dynamic=True)
+        progs = [p for p in (self.lit, self.depth) if p is not None]
+        self.vaos = tuple(self.ctx.vertex_array(p, [(self.buffer, *self._attrs(p))]) for p in progs)
+
+    @staticmethod
+    def _attrs(program) -> list[str]:
+        """The buffer format for ``program`` (padding for the attributes it does not use,
+        which the GLSL compiler drops) followed by the attribute names it does use."""
+        sizes = (3, 3, 3, 1)
+        fmt = [f"{k}f" if a in program else f"{4 * k}x" for a, k in zip(ATTRS, sizes, strict=True)]
+        return [" ".join(fmt), *(a for a in ATTRS if a in program)]
+
+    def set(self, data: np.ndarray, offset_rows: int = 0) -> None:
+        data = np.ascontiguousarray(data, dtype=np.float32)
+        need = (offset_rows + len(data)) * meshes.ROW * 4
+        if self.buffer is None or need > self.buffer.size:
+            keep = self.buffer.read(offset_rows * meshes.ROW * 4) if offset_rows else b""
+            self._alloc(2 * need)
+            if keep:
+                self.buffer.write(keep)
+        if len(data):
+            self.buffer.write(data.tobytes(), offset=offset_rows * meshes.ROW * 4)
+        self.count = offset_rows + len(data)
+
+    def render(self, depth: bool = False) -> None:
+        if self.count and self.vaos:
+            vao = self.vaos[1] if depth else self.vaos[0]
+            vao.render(vertices=self.count)
+
+    def release(self) -> None:
+        for vao in self.vaos:
+            vao.release()
+        if self.buffer is not None:
+            self.buffer.release()
+        self.vaos, self.buffer = (), None
+
+
+def _create_context():
+    try:
+        import moderngl
+
+        ctx = moderngl.create_context(standalone=True, backend="egl", require=330)
+    except Exception as err:  # noqa: BLE001 - any failure here means "no OpenGL"
+        raise RenderError(
+            f"the 3D view needs OpenGL 3.3 through EGL, which did not start here ({err}); "
+            "on Debian: apt-get install libegl-mesa0 libgl1-mesa-dri (Mesa's llvmpipe "
+            "needs no GPU), or use --view 2d"
+        ) from None
+    return ctx
+
+
+class GL3DRenderer:
+    """Renders :class:`Frame` objects of ``scenario`` as ``width`` x ``height`` BGR images.
+
+    ``camera``: ``fixed``, ``orbit``, ``follow`` (robot ``follow``) or ``top`` (see
+    :mod:`khsim.render.camera3d`). ``render`` returns the renderer's own buffer.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        width: int = 1280,
+        height: int = 720,
+        *,
+        camera: str = "fixed",
+        follow: int = 0,
+        orbit_period_s: float = 60.0,
+        title: str | None = None,
+        show_rays: bool = True,
+        show_trails: bool = True,
+        show_legend: bool = True,
+        quality: str = "video",
+    ) -> None:
+        if quality not in QUALITIES:
+            raise ValueError(f"unknown quality {quality!r}: use one of {', '.join(QUALITIES)}")
+        self.quality = quality
+        if not (16 <= width <= MAX_WIDTH and 16 <= height <= MAX_HEIGHT):
+            raise ValueError(f"size {width}x{height} outside 16x16..{MAX_WIDTH}x{MAX_HEIGHT}")
+        self.scenario, self.width, self.height = scenario, int(width), int(height)
+        self.camera = Camera(
+            scenario, width, height, camera, follow=follow, orbit_period_s=orbit_period_s
+        )
+        self.show_rays, self.show_trails, self.show_legend = show_rays, show_trails, show_legend
+        n = len(scenario.robots)
+        self.colors = [robot_color_bgr(i) for i in range(n)]
+        self._rgb = np.array([robot_color_rgb(i) for i in range(n)], dtype=float).reshape(n, 3)
+        self.hud = Hud(
+            self.width, self.height, scenario.name if title is None else title, self.colors
+        )
+        self.ctx = _create_context()
+        try:
+            self._setup()
+        except BaseException:
+            self.close()
+            raise
+
+    # ---------------------------------------------------------------- set-up
+
+    def _setup(self) -> None:
+        ctx, w, h = self.ctx, self.width, self.height
+        samples = min(SAMPLES, ctx.max_samples)
+        self._msaa = ctx.framebuffer(
+            ctx.renderbuffer((w, h), 4, samples=samples),
+            ctx.depth_renderbuffer((w, h), samples=samples),
+        )
+        self._resolved = ctx.framebuffer(ctx.renderbuffer((w, h), 4))
+        self._image = np.empty((h, w, 3), np.uint8)
+        self._fast = self.quality == "video" and self.camera.mode in STATIC_CAMERAS
+        if self._fast:
+            self._bg_fbo = ctx.framebuffer(ctx.texture((w, h), 4), ctx.depth_texture((w, h)))
+            self._frame_fbo = ctx.framebuffer(ctx.texture((w, h), 4), ctx.depth_texture((w, h)))
+        self._bg_image: np.ndarray | None = None
+        self._bg_goals: bytes | None = None
+        self._scratch: dict[str, np.ndarray] = {}
+        self._lit = ctx.program(vertex_shader=_STATIC_VS, fragment_shader=_LIT_FS)
+        self._lit_robot = ctx.program(vertex_shader=_ROBOT_VS, fragment_shader=_LIT_FS)
+        self._depth = ctx.program(vertex_shader=_STATIC_VS, fragment_shader=_DEPTH_FS)
+        self._depth_robot = ctx.program(vertex_shader=_ROBOT_VS, fragment_shader=_DEPTH_FS)
+        self._blob = ctx.program(vertex_shader=_BLOB_VS, fragment_shader=_BLOB_FS)
+        self._setup_shadow()
+        sc = self.scenario
+        self._table = _Mesh(ctx, self._lit, data=self._table_mesh())
+        self._casters = _Mesh(ctx, self._lit, self._depth, data=self._caster_mesh())
+        self._goals = _Mesh(ctx, self._lit)
+        self._goal_key: bytes | None = None
+        self._trails = _Mesh(ctx, self._lit)
+        self._trail_drawn = np.zeros(len(sc.robots), dtype=np.int64)
+        self._trail_first = np.full((len(sc.robots), 2), np.nan)
+        self._trail_rows = 0
+        self._waypoints = _Mesh(ctx, self._lit)
+        self._waypoint_count = -1
+        self._rays = _Mesh(ctx, self._lit)
+        self._setup_robots()
+        self._setup_blobs()
+        polar, direction = np.radians(IR_POLAR_DEG), np.radians(IR_DIRECTION_DEG)
+        self._ray_polar, self._ray_dir = polar, direction
+        levels = np.linspace(0, 1, RAY_LEVELS)[:, None]
+        self._ray_colors = (1 - levels) * np.array(_rgb((150, 160, 165))) + levels * np.array(
+            _rgb((40, 40, 235))
+        )
+
+    def _setup_shadow(self) -> None:
+        sc, ctx = self.scenario, self.ctx
+        z1 = max([WALL_HEIGHT_MM, BODY_HEIGHT_MM, *(o.height for o in sc.obstacles)])
+        corners = box_corners(
+            (-WALL_MM - 40, -WALL_MM - 40, 0.0),
+            (sc.width + WALL_MM + 40, sc.height + WALL_MM + 40, z1),
+        )
+        self._light = light_matrix(corners, LIGHT_FROM)
+        size = int(min(SHADOW_MAX, max(512, max(sc.width, sc.height) * SHADOW_TEXELS_PER_MM)))
+        self._shadow_tex = ctx.depth_texture((size, size))
+        self._shadow_tex.compare_func = "<="
+        self._shadow_tex.repeat_x = self._shadow_tex.repeat_y = False
+        import moderngl
+
+        self._shadow_tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        self._shadow_fbo = ctx.framebuffer(depth_attachment=self._shadow_tex)
+        light = self._light.T.astype("f4").tobytes()
+        d = np.asarray(LIGHT_FROM, float)
+        d /= np.linalg.norm(d)
+        depth_range = float(np.ptp((np.column_stack([corners, np.ones(8)]) @ self._light.T)[:, 2]))
+        mm_in_depth = depth_range / 2 / max(float(np.ptp(corners, axis=0).max()), 1.0)
+        for prog in (self._lit, self._lit_robot):
+            prog["light_mvp"].write(light)
+            prog["light_dir"].value = tuple(d)
+            prog["texel"].value = 1.0 / size
+            prog["bias"].value = 0.6 * mm_in_depth
+            prog["shadow_map"].value = 0
+        for prog in (self._depth, self._depth_robot):  # the shadow pass sees from the lamp
+            prog["mvp"].write(light)
+
+    def _table_mesh(self) -> np.ndarray:
+        sc = self.scenario
+        table = _rgb(TABLE)
+        parts = [
+            meshes.box(
+                (-WALL_MM, -WALL_MM, -20.0), (sc.width + WALL_MM, sc.height + WALL_MM, 0.0), table
+            )
+        ]
+        step = 100.0 if max(sc.width, sc.height) <= 4000 else 500.0
+        xs, ys = np.arange(step, sc.width, step), np.arange(step, sc.height, step)
+        starts = [(x, 0.0) for x in xs] + [(0.0, y) for y in ys]
+        ends = [(x, sc.height) for x in xs] + [(sc.width, y) for y in ys]
+        if starts:
+            colors = np.tile(_rgb(GRID), (len(starts), 1))
+            parts.append(meshes.ribbons(np.array(starts), np.array(ends), 1.2, 0.15, colors))
+        return np.concatenate(parts)
+
+    def _caster_mesh(self) -> np.ndarray:
+        sc = self.scenario
+        wall, hz, t = _rgb(WALL), WALL_HEIGHT_MM, WALL_MM
+        parts = [
+            meshes.box((-t, -t, 0.0), (sc.width + t, 0.0, hz), wall),
+            meshes.box((-t, sc.height, 0.0), (sc.width + t, sc.height + t, hz), wall),
+            meshes.box((-t, 0.0, 0.0), (0.0, sc.height, hz), wall),
+            meshes.box((sc.width, 0.0, 0.0), (sc.width + t, sc.height, hz), wall),
+        ]
+        for obstacle in sc.obstacles:
+            parts.append(meshes.prism(obstacle.polygon, 0.0, obstacle.height, _rgb(OBSTACLE)))
+        return np.concatenate(parts)
+
+    def _setup_robots(self) -> None:
+        ctx = self.ctx
+        n = len(self.scenario.robots)
+        self._robot_vbo = ctx.buffer(meshes.robot(BODY_RADIUS_MM, BODY_HEIGHT_MM).tobytes())
+        self._robot_vertices = self._robot_vbo.size // (meshes.ROW * 4)
+        self._inst = np.zeros((max(n, 1), 6), np.float32)
+        self._inst[:n, 3:6] = self._rgb
+        self._inst_vbo = ctx.buffer(reserve=self._inst.nbytes, dynamic=True)
+        self._robot_vaos = [
+            ctx.vertex_array(
+                prog,
+                [
+                    (self._robot_vbo, *_Mesh._attrs(prog)),
+                    (self._inst_vbo, "3f 3f/i", "inst_pose", "inst_color")
+                    if "inst_color" in prog
+                    else (self._inst_vbo, "3f 12x/i", "inst_pose"),
+                ],
+            )
+            for prog in (self._lit_robot, self._depth_robot)
+        ]
+
+    def _setup_blobs(self) -> None:
+        mesh = shadow_blob(BODY_RADIUS_MM, BODY_HEIGHT_MM, LIGHT_FROM)
+        self._blob_vbo = self.ctx.buffer(mesh.tobytes())
+        self._blob_vertices = len(mesh)
+        self._blob_vao = self.ctx.vertex_array(
+            self._blob,
+            [
+                (self._blob_vbo, "3f 24x 1f", "in_pos", "in_w"),
+                (self._inst_vbo, "3f 12x/i", "inst_pose"),
+            ],
+        )
+        self._blob["strength"].value = BLOB_STRENGTH
+
+    # ---------------------------------------------------------------- per frame
+
+    def render(self, frame: Frame) -> np.ndarray:
+        """Draw ``frame``; returns the renderer's own BGR buffer (copy it to keep it)."""
+        import moderngl
+
+        n = len(frame.poses)
+        self._inst[:n, 0:3] = frame.poses
+        self._inst_vbo.write(self._inst.tobytes())
+        self.ctx.enable(moderngl.DEPTH_TEST)
+        self._update_dynamic(frame)
+        mvp = self.camera.matrix(frame)
+        self._set_mvp(mvp)
+        if self._fast:
+            self._render_fast(frame, n)
+        else:
+            self._render_full(frame, n)
+        self.hud.draw_status(self._image, frame)
+        self._draw_labels(self._image, frame, mvp)
+        return self._image
+
+    def _set_mvp(self, mvp: np.ndarray) -> None:
+        mvp_bytes = mvp.T.astype("f4").tobytes()
+        for prog in (self._lit, self._lit_robot, self._blob):
+            prog["mvp"].write(mvp_bytes)
+
+    def _shadow_pass(self, robots: int) -> None:
+        """The shadow map: casters only (the table and what lies on it only receive)."""
+        self._shadow_fbo.use()
+        self._shadow_fbo.clear(depth=1.0)
+        self._casters.render(depth=True)
+        if robots:
+            self._robot_vaos[1].render(vertices=self._robot_vertices, instances=robots)
+
+    def _draw_static(self) -> None:
+        self._shadow_tex.use(location=0)
+        for mesh in (self._table, self._casters, self._goals):
+            mesh.render()
+
+    def _draw_moving(self, frame: Frame, n: int, blobs: bool) -> None:
+        import moderngl
+
+        self._shadow_tex.use(location=0)
+        self._trails.render()
+        self._waypoints.render()
+        if blobs and n:  # the robots' own shadows, soft-edged, where the map has none
+            ctx = self.ctx
+            ctx.enable(moderngl.BLEND)
+            ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
+            ctx.depth_mask = False
+            self._blob_vao.render(vertices=self._blob_vertices, instances=n)
+            ctx.depth_mask = True
+            ctx.disable(moderngl.BLEND)
+        if self.show_rays and frame.proximity is not None:
+            self._rays.render()
+        if n:
+            self._robot_vaos[0].render(vertices=self._robot_vertices, instances=n)
+
+    def _render_full(self, frame: Frame, n: int) -> None:
+        """Everything, multisampled, robots in the shadow map (stills; moving cameras)."""
+        self._shadow_pass(n)
+        self._msaa.use()
+        bg = BACKDROP
+        self._msaa.clear(bg[2] / 255, bg[1] / 255, bg[0] / 255, 1.0, depth=1.0)
+        self._draw_static()
+        self._draw_moving(frame, n, blobs=False)
+        self.ctx.copy_framebuffer(self._resolved, self._msaa)
+        self._resolved.read_into(self._image, components=3, alignment=1)
+        self._draw_static_hud(self._image)
+
+    def _draw_static_hud(self, img: np.ndarray) -> None:
+        """Title, legend and (seen from straight above, the one camera with one scale
+        everywhere) the scale bar."""
+        hud = self.hud
+        hud.draw_title(img)
+        if self.show_legend:
+            hud.draw_legend(img)
+        if self.camera.mode == "top":
+            sc = self.scenario
+            scale, ox, oy = table_layout(sc.width, sc.height, self.width, self.height)
+            y = min(self.height - 6, int(oy + hud.margin * 0.6))
+            hud.draw_scale_bar(img, int(ox), y, scale)
+
+    def _render_fast(self, frame: Frame, n: int) -> None:
+        """A fixed camera's video frame: the static scene was drawn once (multisampled,
+        with the HUD's title and legend); each frame copies it with its depth, draws what
+        moves on top and smooths the edges of what it drew (:func:`edge_smooth`)."""
+        if self._bg_image is None or self._bg_goals != self._goal_key:
+            self._bake(frame)
+        self.ctx.copy_framebuffer(self._frame_fbo, self._bg_fbo)
+        self._frame_fbo.use()
+        self._draw_moving(frame, n, blobs=True)
+        self._frame_fbo.read_into(self._image, components=3, alignment=1)
+        edge_smooth(self._image, self._bg_image, self._scratch)
+
+    def _bake(self, frame: Frame) -> None:
+        """The static scene for :meth:`_render_fast`: colour multisampled, depth at 1x."""
+        import cv2 as _cv2
+
+        self._shadow_pass(0)  # static casters only, from now on
+        self._msaa.use()
+        bg = BACKDROP
+        self._msaa.clear(bg[2] / 255, bg[1] / 255, bg[0] / 255, 1.0, depth=1.0)
+        self._draw_static()
+        self.ctx.copy_framebuffer(self._resolved, self._msaa)
+        image = np.empty_like(self._image)
+        self._resolved.read_into(image, components=3, alignment=1)
+        self._draw_static_hud(image)
+        self._bg_fbo.use()
+        self._bg_fbo.clear(depth=1.0)
+        self._draw_static()  # for its depth
+        self._bg_fbo.color_attachments[0].write(_cv2.cvtColor(image, _cv2.COLOR_RGB2RGBA))
+        self._bg_image, self._bg_goals = image, self._goal_key
+
+    def _update_dynamic(self, frame: Frame) -> None:
+        key = np.ascontiguousarray(frame.goals).tobytes()
+        if key != self._goal_key:
+            self._goals.set(self._goal_mesh(frame.goals))
+            self._goal_key = key
+        if self.show_trails:
+            self._update_trails(frame)
+        count = sum(len(w) for w in frame.waypoints)
+        if count != self._waypoint_count:
+            self._waypoints.set(self._waypoint_mesh(frame))
+            self._waypoint_count = count
+        if self.show_rays and frame.proximity is not None:
+            self._rays.set(self._ray_mesh(frame))
+
+    def _goal_mesh(self, goals: np.ndarray) -> np.ndarray:
+        parts = [np.zeros((0, meshes.ROW), np.float32)]
+        for i, (x, y) in enumerate(goals):
+            if np.isnan(x):
+                continue
+            c = tuple(self._rgb[i])
+            ring = meshes.ring(19.0, 23.0, 1.0, c)
+            cross = meshes.ribbons(
+                np.array([[-12.0, 0.0], [0.0, -12.0]]),
+                np.array([[12.0, 0.0], [0.0, 12.0]]),
+                3.0,
+                1.0,
+                np.array([c, c]),
+            )
+            pole = meshes.box((-1.5, -1.5, 0.0), (1.5, 1.5, 55.0), (0.92, 0.92, 0.92))
+            flag = meshes.box((1.5, -0.6, 40.0), (20.0, 0.6, 54.0), c)
+            for part in (ring, cross, pole, flag):
+                parts.append(meshes.translate(part, x, y))
+        return np.concatenate(parts)
+
+    def _update_trails(self, frame: Frame) -> None:
+        """Append the trail segments added since the last frame; rebuild when the trails
+        shrank or belong to another run (a new first point), as the 2D view does."""
+        trails = frame.trails
+        k = len(trails)
+        lengths = np.array([len(t) for t in trails], dtype=np.int64)
+        firsts = np.array([t[0] if len(t) else (np.nan, np.nan) for t in trails]).reshape(-1, 2)
+        drawn = self._trail_drawn[:k] > 0
+        if (lengths < self._trail_drawn[:k]).any() or not np.array_equal(
+            firsts[drawn], self._trail_first[:k][drawn]
+        ):
+            self._trail_drawn[:] = 0
+            self._trail_rows = 0
+        starts, ends, colors = [], [], []
+        for i, trail in enumerate(trails):
+            first = max(int(self._trail_drawn[i]) - 1, 0)
+            if len(trail) - first >= 2:
+                seg = trail[first:]
+                starts.append(seg[:-1])
+                ends.append(seg[1:])
+                c = 0.55 * self._rgb[i] + 0.45 * np.array(_rgb(TABLE))
+                colors.append(np.tile(c, (len(seg) - 1, 1)))
+            self._trail_drawn[i] = len(trail)
+            if len(trail):
+                self._trail_first[i] = trail[0]
+        if starts:
+            mesh = meshes.ribbons(
+                np.concatenate(starts), np.concatenate(ends), 4.0, 0.5, np.concatenate(colors)
+            )
+            self._trails.set(mesh, offset_rows=self._trail_rows)
+            self._trail_rows += len(mesh)
+        else:
+            self._trails.count = self._trail_rows
+
+    def _waypoint_mesh(self, frame: Frame) -> np.ndarray:
+        parts = [np.zeros((0, meshes.ROW), np.float32)]
+        for i, wps in enumerate(frame.waypoints):
+            if len(wps) == 0:
+                continue
+            rim = tuple(0.55 * self._rgb[i])
+            if len(wps) >= 2:
+                colors = np.tile(self._rgb[i], (len(wps) - 1, 1))
+                parts.append(meshes.ribbons(wps[:-1], wps[1:], 1.5, 0.8, colors))
+            dot = meshes.disc(5.0, 0.9, rim, sides=16)
+            parts += [meshes.translate(dot, x, y) for x, y in wps]
+        return np.concatenate(parts)
+
+    def _ray_mesh(self, frame: Frame) -> np.ndarray:
+        poses = frame.poses
+        h = poses[:, 2:3]
+        origin_angle, ray_angle = h + self._ray_polar, h + self._ray_dir
+        ox = poses[:, 0:1] + BODY_RADIUS_MM * np.cos(origin_angle)
+        oy = poses[:, 1:2] + BODY_RADIUS_MM * np.sin(origin_angle)
+        ex = ox + RAY_LENGTH_MM * np.cos(ray_angle)
+        ey = oy + RAY_LENGTH_MM * np.sin(ray_angle)
+        levels = np.clip(frame.proximity / 1023.0 * RAY_LEVELS, 0, RAY_LEVELS - 1).astype(int)
+        starts = np.column_stack([ox.reshape(-1), oy.reshape(-1)])
+        ends = np.column_stack([ex.reshape(-1), ey.reshape(-1)])
+        return meshes.ribbons(
+            starts, ends, 3.0, RAY_Z_MM, self._ray_colors[levels.reshape(-1)], lit=False
+        )
+
+    def _draw_labels(self, img: np.ndarray, frame: Frame, mvp: np.ndarray) -> None:
+        n = len(frame.poses)
+        if n == 0:
+            return
+        centres = self.project(frame.poses[:, :2], 0.0, mvp)
+        edges = self.project(frame.poses[:, :2] + (BODY_RADIUS_MM, 0.0), 0.0, mvp)
+        radius_px = np.hypot(*(edges - centres).T)
+        ui = self.hud.ui
+        for i in range(n):
+            r = float(radius_px[i])
+            if r < 8:
+                continue
+            scale = max(0.3, r / 40.0)
+            text = str(i)
+            (tw, th), _ = cv2.getTextSize(text, FONT, scale, 1)
+            x = int(centres[i, 0] - tw / 2)
+            y = int(centres[i, 1] + r + th + 4 * ui)
+            cv2.putText(img, text, (x, y), FONT, scale, (250, 250, 250), 3, cv2.LINE_AA)
+            cv2.putText(img, text, (x, y), FONT, scale, (40, 40, 40), 1, cv2.LINE_AA)
+
+    def project(self, xy: np.ndarray, z: float = BODY_HEIGHT_MM, mvp: np.ndarray | None = None):
+        """World mm (k, 2) at height ``z`` to pixel (column, row) floats (OpenCV's
+        convention, as :meth:`TopDownRenderer.to_px`), under the current camera."""
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        m = self.camera.matrix(None) if mvp is None else mvp
+        return self.camera.to_px(m, np.column_stack([xy, np.full(len(xy), z)]))
+
+    # ---------------------------------------------------------------- teardown
+
+    def close(self) -> None:
+        ctx, self.ctx = getattr(self, "ctx", None), None
+        if ctx is not None:
+            with contextlib.suppress(Exception):
+                ctx.release()
+
+    def __del__(self) -> None:
+        with contextlib.suppress(Exception):
+            self.close()
