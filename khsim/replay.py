@@ -119,18 +119,22 @@ def write_stills(
     start: float | None = None,
     end: float | None = None,
     view: str = "2d",
+    camera: dict[str, Any] | None = None,
+    dpi: float | None = None,
+    progress: bool = False,
 ) -> list[Path]:
-    """PNG stills at ``count`` evenly spaced instants (initial, intermediate, final)."""
-    import cv2
-
+    """PNG stills at ``count`` evenly spaced instants (initial, intermediate, final);
+    ``dpi`` tags them with a print resolution; 3D stills are drawn at still quality
+    (everything multisampled, robots casting shadow-mapped shadows)."""
     from khsim.render.movie import make_renderer
+    from khsim.render.png import PngError, write_png
 
     if not 1 <= count <= MAX_STILLS:
         raise ReplayError(f"--stills-count must be 1..{MAX_STILLS}, not {count}")
     s, e = time_range(rec, start, end)
     times = [s] if count == 1 else list(np.linspace(s, e, count))
     scenario = _scenario(rec)
-    renderer = make_renderer(scenario, width, height, view)
+    renderer = make_renderer(scenario, width, height, view, **(camera or {}), quality="still")
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -139,11 +143,21 @@ def write_stills(
     except OSError as err:
         raise ReplayError(f"{out}: cannot create folder: {err.strerror}") from None
     paths = []
-    for k, frame in enumerate(frames_at(rec, times)):
+    frames = frames_at(rec, times)
+    if progress and count > 1:
+        from tqdm import tqdm
+
+        from khsim.render.movie import PROGRESS_FORMAT
+
+        fmt = PROGRESS_FORMAT.replace("frames", "stills")
+        frames = tqdm(frames, total=len(times), desc="stills", leave=False, bar_format=fmt)
+    for k, frame in enumerate(frames):
         label = "initial" if k == 0 else "final" if k == len(times) - 1 else f"step{frame.step}"
         path = out / f"{scenario.name}-{k:02d}-{label}.png"
-        if not cv2.imwrite(str(path), renderer.render(frame)):
-            raise ReplayError(f"{path}: cannot write PNG")
+        try:
+            write_png(path, renderer.render(frame), dpi)
+        except PngError as err:
+            raise ReplayError(str(err)) from None
         paths.append(path)
     return paths
 
@@ -161,6 +175,7 @@ def write_video(
     view: str = "2d",
     preset: str = "ultrafast",
     progress: bool = True,
+    camera: dict[str, Any] | None = None,
 ) -> int:
     """Render the recording (or ``[start, end]`` of it) into ``out``; returns frames."""
     from khsim.render.movie import MovieMaker
@@ -182,6 +197,7 @@ def write_video(
         preset=preset,
         progress=progress,
         total_frames=total,
+        camera=camera,
     )
     from khsim.signals import interrupt_on_sigterm
 

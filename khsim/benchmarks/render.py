@@ -10,6 +10,13 @@ Cases:
   and encoding in turn; ``ratio`` against render alone, ``cpu_ms_per_frame`` the process
   CPU per frame (what the frame costs whatever the load). Target >= 60 fps (ultrafast,
   the default).
+* ``render-encode-3840x2160-6robots-ultrafast``: the same for the 2D view at 4K. Target
+  >= 30 fps.
+* ``render-encode-3d-1920x1080-6robots``: the 3D view (OpenGL through EGL, the fixed
+  camera) rendered and encoded (``ultrafast``) at 1080p; ``ratio`` against
+  ``render-encode-3d-tiny-1920x1080-6robots``, PyBullet's TinyRenderer (the old 3D view)
+  doing the same in the same run (on fewer frames: it is slow). Target >= 30 fps. Skipped,
+  with a line saying why, where no EGL driver starts.
 * ``record-overhead``: extra CPU time of the simulation step with a recorder attached
   (default rates), as % of the plain step time: median over pairs of 1 s blocks of one
   simulation, recorder off / on in random order (robust to other load). Target <= 10 %.
@@ -34,7 +41,8 @@ from khsim.render.frame import FrameBuilder
 from khsim.render.topdown import TopDownRenderer
 from khsim.scenario import Scenario
 
-HELP = "2D render fps, render+encode fps, recording overhead and MCAP size, with baselines"
+HELP = "2D and 3D render fps, render+encode fps, recording overhead and MCAP size, with baselines"
+TINY_FRAMES = 20  # TinyRenderer at 1080p: a few frames per second
 SIZES = ((1280, 720), (1920, 1080))
 PRESETS = ("ultrafast", "superfast", "veryfast")
 
@@ -179,6 +187,67 @@ def bench_encode(report: Report, count: int, repeats: int = 3) -> None:
         )
 
 
+def _encode_fps(renderer, frames: list, w: int, h: int, repeats: int) -> tuple[float, float]:
+    """Best of ``repeats``: render + encode (``ultrafast``, encoder thread) frames per
+    second, and the least process CPU time per frame (ms)."""
+    from khsim.video import VideoWriter
+
+    renderer.render(frames[0])  # warm up (the 3D view draws its static scene once)
+    best_fps, best_cpu = 0.0, float("inf")
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(repeats):
+            t0, c0 = time.perf_counter(), time.process_time()
+            with VideoWriter(Path(tmp) / "bench.mp4", w, h, 30, preset="ultrafast") as vw:
+                for f in frames:
+                    vw.write(renderer.render(f))
+            best_fps = max(best_fps, len(frames) / (time.perf_counter() - t0))
+            best_cpu = min(best_cpu, (time.process_time() - c0) / len(frames) * 1e3)
+    return best_fps, best_cpu
+
+
+def bench_encode_4k(report: Report, count: int, repeats: int = 3) -> None:
+    scenario = _scenario(6)
+    frames = _frames(scenario, count)
+    fps, cpu = _encode_fps(TopDownRenderer(scenario, 3840, 2160), frames, 3840, 2160, repeats)
+    report.row(
+        "render-encode-3840x2160-6robots-ultrafast",
+        fps,
+        "fps",
+        cpu_ms_per_frame=cpu,
+        target=">= 30",
+    )
+
+
+def bench_3d(report: Report, count: int, repeats: int = 3) -> None:
+    """The 3D view against TinyRenderer, render + encode at 1080p, in the same run."""
+    from khsim.render.gl3d import GL3DRenderer, RenderError
+    from khsim.render.view3d import View3DRenderer
+
+    scenario = _scenario(6)
+    frames = _frames(scenario, count)
+    try:
+        gl = GL3DRenderer(scenario, 1920, 1080)
+    except RenderError as err:
+        print(f"render-encode-3d-1920x1080-6robots: skipped: {err}", flush=True)
+        return
+    fps, cpu = _encode_fps(gl, frames, 1920, 1080, repeats)
+    gl.close()
+    tiny = View3DRenderer(scenario, 1920, 1080)
+    tiny_fps, tiny_cpu = _encode_fps(tiny, frames[: min(TINY_FRAMES, count)], 1920, 1080, 1)
+    tiny.close()
+    report.row(
+        "render-encode-3d-1920x1080-6robots",
+        fps,
+        "fps",
+        ratio=fps / tiny_fps,
+        cpu_ms_per_frame=cpu,
+        target=">= 30",
+    )
+    report.row(
+        "render-encode-3d-tiny-1920x1080-6robots", tiny_fps, "fps", cpu_ms_per_frame=tiny_cpu
+    )
+
+
 def _block(sim, ticks: int) -> float:
     """CPU seconds of ``ticks`` control ticks."""
     t0 = time.process_time()  # CPU time: less sensitive to other processes than wall time
@@ -232,5 +301,7 @@ def main(args: argparse.Namespace) -> int:
     report = Report(args.json)
     bench_render(report, args.frames)
     bench_encode(report, args.frames, args.encode_repeats)
+    bench_encode_4k(report, args.frames, args.encode_repeats)
+    bench_3d(report, args.frames, args.encode_repeats)
     bench_recording(report, args.pairs)
     return 0

@@ -5,7 +5,16 @@ from __future__ import annotations
 import argparse
 import json
 
-from khsim.argtypes import frame_rate, parse_size, speed_up, stills, time_point
+from khsim.argtypes import (
+    float_in,
+    frame_rate,
+    parse_size,
+    robot_id,
+    sim_seconds,
+    speed_up,
+    stills,
+    time_point,
+)
 
 X264_PRESETS = (
     "ultrafast",
@@ -54,7 +63,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--speed", type=speed_up, default=1.0, help="playback speed-up, %(type)s (default 1)"
     )
-    parser.add_argument("--view", choices=("2d", "3d"), default="2d", help="2d top-down or 3d view")
+    parser.add_argument(
+        "--view",
+        choices=("2d", "3d", "3d-tiny"),
+        default="2d",
+        help="2d top-down; 3d (OpenGL off-screen: shadows, HUD, trails, rays); "
+        "3d-tiny (PyBullet's TinyRenderer, the old 3D view)",
+    )
+    parser.add_argument(
+        "--camera",
+        choices=("fixed", "orbit", "follow", "top"),
+        default="fixed",
+        help="3d camera: fixed three-quarter view (default), orbit the table, follow a "
+        "robot (--follow), top (straight down, the 2d view's framing)",
+    )
+    parser.add_argument(
+        "--follow", type=robot_id, default=0, metavar="ROBOT", help="robot for --camera follow"
+    )
+    parser.add_argument(
+        "--orbit-period",
+        type=sim_seconds,
+        default=60.0,
+        metavar="S",
+        help="--camera orbit: run seconds per turn, %(type)s (default 60)",
+    )
+    parser.add_argument(
+        "--dpi",
+        type=float_in(30, 2400, unit="dpi"),
+        default=None,
+        help="tag --stills with a print resolution, %(type)s (e.g. 300 for a paper)",
+    )
     parser.add_argument(
         "--preset",
         default="ultrafast",
@@ -76,6 +114,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_playback_argument(parser)
 
 
+def _camera(args: argparse.Namespace) -> dict:
+    """The 3D views' camera options; refuses those the chosen view does not have."""
+    from khsim.errors import KhsimError
+
+    moved = args.camera != "fixed" or args.follow != 0 or args.orbit_period != 60.0
+    if args.view == "2d":
+        if moved:
+            raise KhsimError("--camera, --follow and --orbit-period need --view 3d")
+        return {}
+    if args.view == "3d-tiny":
+        if args.camera not in ("fixed", "follow") or args.orbit_period != 60.0:
+            raise KhsimError("--view 3d-tiny has only --camera fixed and follow")
+        return {"camera": args.camera, "follow": args.follow}
+    return {"camera": args.camera, "follow": args.follow, "orbit_period_s": args.orbit_period}
+
+
 def main(args: argparse.Namespace) -> int:
     from khsim import replay
     from khsim.recording.reader import open_recording
@@ -84,6 +138,7 @@ def main(args: argparse.Namespace) -> int:
         from khsim.live.options import serve_playback
 
         return serve_playback(args)
+    camera = _camera(args)
     rec = open_recording(args.recording)
     summary = rec.summary()
     out: dict = {"summary": summary}
@@ -107,6 +162,7 @@ def main(args: argparse.Namespace) -> int:
                 view=args.view,
                 preset=args.preset,
                 progress=not args.no_progress and not args.json,
+                camera=camera,
             ),
         }
     if args.stills:
@@ -120,6 +176,9 @@ def main(args: argparse.Namespace) -> int:
             start=args.start,
             end=args.end,
             view=args.view,
+            camera=camera,
+            dpi=args.dpi,
+            progress=not args.no_progress and not args.json,
         )
         out["stills"] = [str(p) for p in paths]
     if args.resimulate:

@@ -1,4 +1,4 @@
-"""Headless rendering of runs: the 2D top-down view and the 3D TinyRenderer view.
+"""Headless rendering of runs: the 2D top-down view and the 3D view (OpenGL, EGL).
 
 Both draw :class:`khsim.render.frame.Frame` objects, which come from the same recorded
 messages whether live (a running simulation's probe) or from an MCAP file::

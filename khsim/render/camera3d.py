@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from khsim.errors import KhsimError
 from khsim.render.frame import Frame
 from khsim.render.hud import hud_margins
 from khsim.render.topdown import table_layout
@@ -29,6 +30,10 @@ AZIMUTH_DEG = -70.0  # from +x, counter-clockwise: -90 is due south of the table
 FOLLOW_SPAN_MM = 600.0
 WALL_HEIGHT_MM = 50.0
 WALL_MM = 12.0
+
+
+class CameraError(KhsimError, ValueError):
+    """A camera the scene cannot have (an unknown mode, a robot it does not hold)."""
 
 
 def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
@@ -80,12 +85,12 @@ class Camera:
         orbit_period_s: float = 60.0,
     ) -> None:
         if mode not in CAMERAS:
-            raise ValueError(f"unknown camera {mode!r}: use one of {', '.join(CAMERAS)}")
+            raise CameraError(f"unknown camera {mode!r}: use one of {', '.join(CAMERAS)}")
         n = len(scenario.robots)
         if mode == "follow" and not 0 <= follow < max(n, 1):
-            raise ValueError(f"--follow {follow}: the scenario has robots 0..{n - 1}")
+            raise CameraError(f"--follow {follow}: the scenario has robots 0..{n - 1}")
         if orbit_period_s <= 0:
-            raise ValueError("the orbit period must be positive")
+            raise CameraError("the orbit period must be positive")
         self.scenario, self.width, self.height = scenario, int(width), int(height)
         self.mode, self.follow, self.orbit_period_s = mode, int(follow), float(orbit_period_s)
         margin, top = hud_margins(self.width, self.height)
@@ -102,6 +107,7 @@ class Camera:
             (-WALL_MM, -WALL_MM, 0.0), (sc.width + WALL_MM, sc.height + WALL_MM, z1)
         )
         self._top = self._top_matrix() if mode == "top" else None
+        self._fixed: np.ndarray | None = None
 
     # ---------------------------------------------------------------- matrices
 
@@ -109,6 +115,10 @@ class Camera:
         """World mm to clip for ``frame`` (the orbit's angle and the followed robot)."""
         if self._top is not None:
             return self._top
+        if self.mode == "fixed" or frame is None:
+            if self._fixed is None:
+                self._fixed = self._framed(self._centre(), self._table, math.radians(AZIMUTH_DEG))
+            return self._fixed
         sc = self.scenario
         azimuth = math.radians(AZIMUTH_DEG)
         corners, centre = self._table, np.array([sc.width / 2, sc.height / 2, 0.0])
@@ -120,6 +130,9 @@ class Camera:
             corners = box_corners((x - h, y - h, 0.0), (x + h, y + h, 60.0))
             centre = np.array([x, y, 0.0])
         return self._framed(centre, corners, azimuth)
+
+    def _centre(self) -> np.ndarray:
+        return np.array([self.scenario.width / 2, self.scenario.height / 2, 0.0])
 
     def _framed(self, centre: np.ndarray, corners: np.ndarray, azimuth: float) -> np.ndarray:
         el = math.radians(ELEVATION_DEG)

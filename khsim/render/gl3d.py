@@ -131,11 +131,11 @@ _STATIC_VS = """
 uniform mat4 mvp;
 uniform mat4 light_mvp;
 in vec3 in_pos; in vec3 in_normal; in vec3 in_color; in float in_w;
-out vec3 v_normal; out vec3 v_color; out vec4 v_light;
+out vec3 v_normal; out vec3 v_color; out vec4 v_light; out float v_w;
 void main() {
     gl_Position = mvp * vec4(in_pos, 1.0);
     v_light = light_mvp * vec4(in_pos, 1.0);
-    v_normal = in_normal; v_color = in_color;
+    v_normal = in_normal; v_color = in_color; v_w = in_w;
 }
 """
 
@@ -145,8 +145,9 @@ uniform mat4 mvp;
 uniform mat4 light_mvp;
 in vec3 in_pos; in vec3 in_normal; in vec3 in_color; in float in_w;
 in vec3 inst_pose; in vec3 inst_color;
-out vec3 v_normal; out vec3 v_color; out vec4 v_light;
+out vec3 v_normal; out vec3 v_color; out vec4 v_light; out float v_w;
 void main() {
+    v_w = 0.0;
     float c = cos(inst_pose.z), s = sin(inst_pose.z);
     mat2 r = mat2(c, s, -s, c);
     vec3 p = vec3(r * in_pos.xy + inst_pose.xy, in_pos.z);
@@ -163,12 +164,15 @@ uniform sampler2DShadow shadow_map;
 uniform vec3 light_dir;
 uniform float texel;
 uniform float bias;
-in vec3 v_normal; in vec3 v_color; in vec4 v_light;
+uniform float strip_aa;  // 1: w runs across a strip; fade its edges over a pixel
+in vec3 v_normal; in vec3 v_color; in vec4 v_light; in float v_w;
 out vec4 f_color;
 float tap(vec3 p, vec2 o) { return texture(shadow_map, vec3(p.xy + o * texel, p.z)); }
 void main() {
+    float alpha = 1.0;
+    if (strip_aa > 0.5) alpha = clamp((1.0 - abs(v_w)) / max(fwidth(v_w), 1e-6) + 0.5, 0.0, 1.0);
     float len_n = length(v_normal);
-    if (len_n < 0.5) { f_color = vec4(v_color.bgr, 1.0); return; }  // emissive
+    if (len_n < 0.5) { f_color = vec4(v_color.bgr, alpha); return; }  // emissive
     vec3 n = v_normal / len_n;
     float diff = dot(n, light_dir);
     float lit = 0.0;
@@ -188,7 +192,7 @@ void main() {
     }
     float sky = 0.5 + 0.5 * n.z;
     vec3 c = v_color * (0.30 + 0.16 * sky + 0.62 * max(diff, 0.0) * lit);
-    f_color = vec4(min(c, vec3(1.0)).bgr, 1.0);
+    f_color = vec4(min(c, vec3(1.0)).bgr, alpha);
 }
 """
 
@@ -209,6 +213,25 @@ uniform float strength;
 in float v_alpha;
 out vec4 f_color;
 void main() { f_color = vec4(0.0, 0.0, 0.0, strength * v_alpha); }
+"""
+
+_RESTORE_VS = """
+#version 330
+uniform vec2 size;
+in vec2 in_px;
+void main() { gl_Position = vec4(in_px / size * 2.0 - 1.0, 0.0, 1.0); }
+"""
+
+_RESTORE_FS = """
+#version 330
+uniform sampler2D bg_color;
+uniform sampler2D bg_depth;
+out vec4 f_color;
+void main() {
+    ivec2 p = ivec2(gl_FragCoord.xy);
+    f_color = texelFetch(bg_color, p, 0);
+    gl_FragDepth = texelFetch(bg_depth, p, 0).r;
+}
 """
 
 _DEPTH_FS = """
@@ -341,6 +364,7 @@ class GL3DRenderer:
         )
         self._resolved = ctx.framebuffer(ctx.renderbuffer((w, h), 4))
         self._image = np.empty((h, w, 3), np.uint8)
+        self._sizes()
         self._fast = self.quality == "video" and self.camera.mode in STATIC_CAMERAS
         if self._fast:
             self._bg_fbo = ctx.framebuffer(ctx.texture((w, h), 4), ctx.depth_texture((w, h)))
@@ -349,6 +373,7 @@ class GL3DRenderer:
         self._bg_goals: bytes | None = None
         self._scratch: dict[str, np.ndarray] = {}
         self._lit = ctx.program(vertex_shader=_STATIC_VS, fragment_shader=_LIT_FS)
+        self._strips = ctx.program(vertex_shader=_STATIC_VS, fragment_shader=_LIT_FS)
         self._lit_robot = ctx.program(vertex_shader=_ROBOT_VS, fragment_shader=_LIT_FS)
         self._depth = ctx.program(vertex_shader=_STATIC_VS, fragment_shader=_DEPTH_FS)
         self._depth_robot = ctx.program(vertex_shader=_ROBOT_VS, fragment_shader=_DEPTH_FS)
@@ -359,21 +384,46 @@ class GL3DRenderer:
         self._casters = _Mesh(ctx, self._lit, self._depth, data=self._caster_mesh())
         self._goals = _Mesh(ctx, self._lit)
         self._goal_key: bytes | None = None
-        self._trails = _Mesh(ctx, self._lit)
+        self._trails = _Mesh(ctx, self._strips)
         self._trail_drawn = np.zeros(len(sc.robots), dtype=np.int64)
         self._trail_first = np.full((len(sc.robots), 2), np.nan)
         self._trail_rows = 0
-        self._waypoints = _Mesh(ctx, self._lit)
+        self._trails_reset = False
+        self._new_trail_rows: list[np.ndarray] = []
+        self._trail_patch = _Mesh(ctx, self._strips)
+        self._dirty: list[tuple[int, int, int, int]] = []
+        self._waypoints = _Mesh(ctx, self._strips)
         self._waypoint_count = -1
-        self._rays = _Mesh(ctx, self._lit)
+        self._rays = _Mesh(ctx, self._strips)
         self._setup_robots()
         self._setup_blobs()
+        self._restore = ctx.program(vertex_shader=_RESTORE_VS, fragment_shader=_RESTORE_FS)
+        self._restore["size"].value = (float(w), float(h))
+        self._restore["bg_color"].value = 1
+        self._restore["bg_depth"].value = 2
+        self._restore_vbo = ctx.buffer(reserve=4096, dynamic=True)
+        self._restore_vao = ctx.vertex_array(self._restore, [(self._restore_vbo, "2f", "in_px")])
         polar, direction = np.radians(IR_POLAR_DEG), np.radians(IR_DIRECTION_DEG)
         self._ray_polar, self._ray_dir = polar, direction
         levels = np.linspace(0, 1, RAY_LEVELS)[:, None]
         self._ray_colors = (1 - levels) * np.array(_rgb((150, 160, 165))) + levels * np.array(
             _rgb((40, 40, 235))
         )
+
+    def _sizes(self) -> None:
+        """Widths in mm of what is drawn on the table: at least their real size, and
+        never thinner on screen than the 2D view draws them (at the table's centre)."""
+        sc = self.scenario
+        m = self.camera.matrix(None)
+        c = np.array(
+            [[sc.width / 2, sc.height / 2, 0.0], [sc.width / 2 + 100.0, sc.height / 2, 0.0]]
+        )
+        px = self.camera.to_px(m, c)
+        px_per_mm = max(float(np.hypot(*(px[1] - px[0]))) / 100.0, 1e-6)
+        ui = self.height / 1080.0
+        self._trail_mm = max(4.0, 2.5 * ui / px_per_mm)
+        self._ray_mm = max(3.0, 2.0 * ui / px_per_mm)
+        self._goal_mm = max(30.0, 14.0 * ui / px_per_mm)
 
     def _setup_shadow(self) -> None:
         sc, ctx = self.scenario, self.ctx
@@ -396,7 +446,8 @@ class GL3DRenderer:
         d /= np.linalg.norm(d)
         depth_range = float(np.ptp((np.column_stack([corners, np.ones(8)]) @ self._light.T)[:, 2]))
         mm_in_depth = depth_range / 2 / max(float(np.ptp(corners, axis=0).max()), 1.0)
-        for prog in (self._lit, self._lit_robot):
+        self._strips["strip_aa"].value = 1.0
+        for prog in (self._lit, self._lit_robot, self._strips):
             prog["light_mvp"].write(light)
             prog["light_dir"].value = tuple(d)
             prog["texel"].value = 1.0 / size
@@ -492,7 +543,7 @@ class GL3DRenderer:
 
     def _set_mvp(self, mvp: np.ndarray) -> None:
         mvp_bytes = mvp.T.astype("f4").tobytes()
-        for prog in (self._lit, self._lit_robot, self._blob):
+        for prog in (self._lit, self._lit_robot, self._strips, self._blob):
             prog["mvp"].write(mvp_bytes)
 
     def _shadow_pass(self, robots: int) -> None:
@@ -508,22 +559,31 @@ class GL3DRenderer:
         for mesh in (self._table, self._casters, self._goals):
             mesh.render()
 
-    def _draw_moving(self, frame: Frame, n: int, blobs: bool) -> None:
+    @contextlib.contextmanager
+    def _blending(self):
+        """Alpha blending without depth writes (strips' faded edges, shadows)."""
         import moderngl
 
-        self._shadow_tex.use(location=0)
-        self._trails.render()
-        self._waypoints.render()
-        if blobs and n:  # the robots' own shadows, soft-edged, where the map has none
-            ctx = self.ctx
-            ctx.enable(moderngl.BLEND)
-            ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
-            ctx.depth_mask = False
-            self._blob_vao.render(vertices=self._blob_vertices, instances=n)
+        ctx = self.ctx
+        ctx.enable(moderngl.BLEND)
+        ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
+        ctx.depth_mask = False
+        try:
+            yield
+        finally:
             ctx.depth_mask = True
             ctx.disable(moderngl.BLEND)
-        if self.show_rays and frame.proximity is not None:
-            self._rays.render()
+
+    def _draw_moving(self, frame: Frame, n: int, blobs: bool, trails: bool = True) -> None:
+        self._shadow_tex.use(location=0)
+        with self._blending():
+            if trails:
+                self._trails.render()
+            self._waypoints.render()
+            if blobs and n:  # the robots' own shadows, soft-edged, where the map has none
+                self._blob_vao.render(vertices=self._blob_vertices, instances=n)
+            if self.show_rays and frame.proximity is not None:
+                self._rays.render()
         if n:
             self._robot_vaos[0].render(vertices=self._robot_vertices, instances=n)
 
@@ -553,35 +613,127 @@ class GL3DRenderer:
             hud.draw_scale_bar(img, int(ox), y, scale)
 
     def _render_fast(self, frame: Frame, n: int) -> None:
-        """A fixed camera's video frame: the static scene was drawn once (multisampled,
-        with the HUD's title and legend); each frame copies it with its depth, draws what
-        moves on top and smooths the edges of what it drew (:func:`edge_smooth`)."""
-        if self._bg_image is None or self._bg_goals != self._goal_key:
-            self._bake(frame)
-        self.ctx.copy_framebuffer(self._frame_fbo, self._bg_fbo)
+        """A fixed camera's video frame. The static scene and the trails so far were
+        drawn once, multisampled, with the HUD's title and legend (:meth:`_bake`); new
+        trail segments are drawn into that background as they come. Each frame copies
+        the background (colour and depth), draws the robots, their shadows and IR rays
+        and reads back only the rectangles they may cover (and those of the last
+        frame and of grown trails, from the background), smoothing robot edges."""
+        if self._bg_image is None or self._bg_goals != self._goal_key or self._trails_reset:
+            self._bake()
+        restore = self._dirty + self._add_trails()
+        now = self._moving_rects(frame, n)
+        for x, y, w, h in restore:
+            self._image[y : y + h, x : x + w] = self._bg_image[y : y + h, x : x + w]
+        self._image[: self.hud.top] = self._bg_image[: self.hud.top]  # the status line
         self._frame_fbo.use()
-        self._draw_moving(frame, n, blobs=True)
-        self._frame_fbo.read_into(self._image, components=3, alignment=1)
-        edge_smooth(self._image, self._bg_image, self._scratch)
+        self._restore_rects(self._dirty)  # where the robots were drawn last frame
+        self._draw_moving(frame, n, blobs=True, trails=False)
+        for x, y, w, h in now:
+            roi = self._read(self._frame_fbo, (x, y, w, h))
+            edge_smooth(roi, self._bg_image[y : y + h, x : x + w], {})
+            self._image[y : y + h, x : x + w] = roi
+        self._dirty = now
 
-    def _bake(self, frame: Frame) -> None:
-        """The static scene for :meth:`_render_fast`: colour multisampled, depth at 1x."""
-        import cv2 as _cv2
+    def _restore_rects(self, rects: list[tuple[int, int, int, int]]) -> None:
+        """Copy ``rects`` of the background (colour and depth) into the frame buffer:
+        one draw of textured quads, its cost the rectangles' area."""
+        import moderngl
 
+        if not rects:
+            return
+        quads = []
+        for x, y, w, h in rects:
+            a, b, c, d = (x, y), (x + w, y), (x + w, y + h), (x, y + h)
+            quads += [a, b, c, a, c, d]
+        data = np.asarray(quads, np.float32)
+        if self._restore_vbo.size < data.nbytes:
+            self._restore_vbo.orphan(2 * data.nbytes)
+        self._restore_vbo.write(data.tobytes())
+        self._bg_fbo.color_attachments[0].use(location=1)
+        self._bg_fbo.depth_attachment.use(location=2)
+        self.ctx.depth_func = "1"  # always: the background's depth replaces the frame's
+        self._restore_vao.render(moderngl.TRIANGLES, vertices=len(data))
+        self.ctx.depth_func = "<"
+
+    def _read(self, fbo, rect: tuple[int, int, int, int]) -> np.ndarray:
+        x, y, w, h = rect
+        out = np.empty((h, w, 3), np.uint8)
+        fbo.read_into(out, viewport=rect, components=3, alignment=1)
+        return out
+
+    def _rect(self, px: np.ndarray, pad: float) -> tuple[int, int, int, int] | None:
+        """The pixel rectangle (x, y, w, h) around points ``px`` (k, 2), clipped."""
+        x0, y0 = np.floor(px.min(axis=0) - pad).astype(int)
+        x1, y1 = np.ceil(px.max(axis=0) + pad).astype(int)
+        x0, y0 = max(0, x0), max(0, y0)
+        x1, y1 = min(self.width, x1), min(self.height, y1)
+        if x1 <= x0 or y1 <= y0:
+            return None
+        return (int(x0), int(y0), int(x1 - x0), int(y1 - y0))
+
+    def _moving_rects(self, frame: Frame, n: int) -> list[tuple[int, int, int, int]]:
+        """Per robot, where it, its shadow, its rays and its label may fall."""
+        reach = BODY_RADIUS_MM + RAY_LENGTH_MM + 8.0
+        rects = []
+        m = self.camera.matrix(frame)
+        for x, y, _ in frame.poses[:n]:
+            box = box_corners(
+                (x - reach, y - reach, 0.0), (x + reach, y + reach, BODY_HEIGHT_MM + 3)
+            )
+            px = self.camera.to_px(m, box)
+            r = self._rect(px, 3.0 + 30.0 * self.hud.ui)  # room for the id label below
+            if r is not None:
+                rects.append(r)
+        return rects
+
+    def _add_trails(self) -> list[tuple[int, int, int, int]]:
+        """Draw the trail segments added since the last frame into the background;
+        returns the rectangles that changed (one per robot whose trail grew), read
+        back into the background image."""
+        added, self._new_trail_rows = self._new_trail_rows, []
+        if not added:
+            return []
+        self._trail_patch.set(np.concatenate(added))
+        self._shadow_tex.use(location=0)
+        for fbo in (self._bg_fbo, self._frame_fbo):
+            fbo.use()
+            with self._blending():
+                self._trail_patch.render()
+        m = self.camera.matrix(None)
+        rects = []
+        for rows in added:
+            rect = self._rect(self.camera.to_px(m, rows[:, 0:3].astype(float)), 2.0)
+            if rect is not None:
+                x, y, w, h = rect
+                self._bg_image[y : y + h, x : x + w] = self._read(self._bg_fbo, rect)
+                rects.append(rect)
+        return rects
+
+    def _bake(self) -> None:
+        """The background of :meth:`_render_fast`: the static scene and the trails so
+        far, colour multisampled (with the HUD's title and legend), depth at 1x."""
         self._shadow_pass(0)  # static casters only, from now on
         self._msaa.use()
         bg = BACKDROP
         self._msaa.clear(bg[2] / 255, bg[1] / 255, bg[0] / 255, 1.0, depth=1.0)
         self._draw_static()
+        with self._blending():
+            self._trails.render()
         self.ctx.copy_framebuffer(self._resolved, self._msaa)
         image = np.empty_like(self._image)
         self._resolved.read_into(image, components=3, alignment=1)
         self._draw_static_hud(image)
         self._bg_fbo.use()
         self._bg_fbo.clear(depth=1.0)
-        self._draw_static()  # for its depth
-        self._bg_fbo.color_attachments[0].write(_cv2.cvtColor(image, _cv2.COLOR_RGB2RGBA))
+        self._draw_static()  # for its depth (trails write none)
+        self._bg_fbo.color_attachments[0].write(cv2.cvtColor(image, cv2.COLOR_RGB2RGBA))
+        self.ctx.copy_framebuffer(self._frame_fbo, self._bg_fbo)
+        self._image[:] = image
         self._bg_image, self._bg_goals = image, self._goal_key
+        self._trails_reset = False
+        self._new_trail_rows = []
+        self._dirty = []
 
     def _update_dynamic(self, frame: Frame) -> None:
         key = np.ascontiguousarray(frame.goals).tobytes()
@@ -603,16 +755,18 @@ class GL3DRenderer:
             if np.isnan(x):
                 continue
             c = tuple(self._rgb[i])
-            ring = meshes.ring(19.0, 23.0, 1.0, c)
+            g = self._goal_mm
+            ring = meshes.ring(g * 0.82, g, 1.0, c)
             cross = meshes.ribbons(
-                np.array([[-12.0, 0.0], [0.0, -12.0]]),
-                np.array([[12.0, 0.0], [0.0, 12.0]]),
-                3.0,
+                np.array([[-g * 0.55, 0.0], [0.0, -g * 0.55]]),
+                np.array([[g * 0.55, 0.0], [0.0, g * 0.55]]),
+                g * 0.13,
                 1.0,
                 np.array([c, c]),
             )
-            pole = meshes.box((-1.5, -1.5, 0.0), (1.5, 1.5, 55.0), (0.92, 0.92, 0.92))
-            flag = meshes.box((1.5, -0.6, 40.0), (20.0, 0.6, 54.0), c)
+            p, top = g * 0.07, g * 2.4
+            pole = meshes.box((-p, -p, 0.0), (p, p, top), (0.92, 0.92, 0.92))
+            flag = meshes.box((p, -p * 0.4, top * 0.72), (g * 0.95, p * 0.4, top * 0.98), c)
             for part in (ring, cross, pole, flag):
                 parts.append(meshes.translate(part, x, y))
         return np.concatenate(parts)
@@ -630,24 +784,22 @@ class GL3DRenderer:
         ):
             self._trail_drawn[:] = 0
             self._trail_rows = 0
-        starts, ends, colors = [], [], []
+            self._trails_reset = True
+        added = []
         for i, trail in enumerate(trails):
             first = max(int(self._trail_drawn[i]) - 1, 0)
             if len(trail) - first >= 2:
                 seg = trail[first:]
-                starts.append(seg[:-1])
-                ends.append(seg[1:])
                 c = 0.55 * self._rgb[i] + 0.45 * np.array(_rgb(TABLE))
-                colors.append(np.tile(c, (len(seg) - 1, 1)))
+                colors = np.tile(c, (len(seg) - 1, 1))
+                added.append(meshes.ribbons(seg[:-1], seg[1:], self._trail_mm, 0.5, colors))
             self._trail_drawn[i] = len(trail)
             if len(trail):
                 self._trail_first[i] = trail[0]
-        if starts:
-            mesh = meshes.ribbons(
-                np.concatenate(starts), np.concatenate(ends), 4.0, 0.5, np.concatenate(colors)
-            )
-            self._trails.set(mesh, offset_rows=self._trail_rows)
-            self._trail_rows += len(mesh)
+        if added:
+            self._trails.set(np.concatenate(added), offset_rows=self._trail_rows)
+            self._trail_rows += sum(len(a) for a in added)
+            self._new_trail_rows += added  # for the fast path's background, per robot
         else:
             self._trails.count = self._trail_rows
 
@@ -659,7 +811,7 @@ class GL3DRenderer:
             rim = tuple(0.55 * self._rgb[i])
             if len(wps) >= 2:
                 colors = np.tile(self._rgb[i], (len(wps) - 1, 1))
-                parts.append(meshes.ribbons(wps[:-1], wps[1:], 1.5, 0.8, colors))
+                parts.append(meshes.ribbons(wps[:-1], wps[1:], self._trail_mm * 0.5, 0.8, colors))
             dot = meshes.disc(5.0, 0.9, rim, sides=16)
             parts += [meshes.translate(dot, x, y) for x, y in wps]
         return np.concatenate(parts)
@@ -676,7 +828,7 @@ class GL3DRenderer:
         starts = np.column_stack([ox.reshape(-1), oy.reshape(-1)])
         ends = np.column_stack([ex.reshape(-1), ey.reshape(-1)])
         return meshes.ribbons(
-            starts, ends, 3.0, RAY_Z_MM, self._ray_colors[levels.reshape(-1)], lit=False
+            starts, ends, self._ray_mm, RAY_Z_MM, self._ray_colors[levels.reshape(-1)], lit=False
         )
 
     def _draw_labels(self, img: np.ndarray, frame: Frame, mvp: np.ndarray) -> None:

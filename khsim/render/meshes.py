@@ -140,7 +140,8 @@ def ribbons(
     starts: np.ndarray, ends: np.ndarray, width: float, z: float, colors: np.ndarray, lit=True
 ) -> np.ndarray:
     """Flat horizontal strips from ``starts`` (k, 2) to ``ends`` (k, 2), ``width`` wide,
-    at height ``z``, one colour (k, 3) each; round-ish joins come from overlapping."""
+    at height ``z``, one colour (k, 3) each; round-ish joins come from overlapping.
+    ``w`` runs across each strip from -1 to +1, for the view's edge anti-aliasing."""
     d = ends - starts
     length = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)[:, None]
     u = d / length
@@ -155,7 +156,7 @@ def ribbons(
     out[..., 2] = z
     out[..., 3:6] = (0.0, 0.0, 1.0 if lit else 0.0)
     out[..., 6:9] = colors[:, None, :]
-    out[..., 9] = 1.0
+    out[..., 9] = (-1.0, -1.0, 1.0, -1.0, 1.0, 1.0)  # across the strip: -1 one edge, +1 the other
     return out.reshape(-1, ROW)
 
 

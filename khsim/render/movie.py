@@ -18,18 +18,31 @@ from khsim.scenario import Scenario
 from khsim.video import VideoWriter, even_size
 
 JSON = dict[str, Any]
-VIEWS = ("2d", "3d")
+VIEWS = ("2d", "3d", "3d-tiny")
+PROGRESS_FORMAT = (
+    "{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} frames "
+    "[{elapsed} elapsed, ETA {remaining}, {rate_fmt}]"
+)
 
 
 def make_renderer(scenario: Scenario, width: int, height: int, view: str = "2d", **kw: Any):
-    """A renderer with ``render(frame) -> BGR image``: ``"2d"`` top-down or ``"3d"``."""
+    """A renderer with ``render(frame) -> BGR image``: ``"2d"`` top-down, ``"3d"``
+    (OpenGL through EGL: ``camera``, ``follow``, ``quality`` apply) or ``"3d-tiny"``
+    (PyBullet's TinyRenderer: ``camera`` ``fixed`` or ``follow``, and ``follow``)."""
     if view == "2d":
         from khsim.render.topdown import TopDownRenderer
 
+        for key in ("camera", "follow", "quality"):  # the 2D view has one camera
+            kw.pop(key, None)
         return TopDownRenderer(scenario, width, height, **kw)
     if view == "3d":
+        from khsim.render.gl3d import GL3DRenderer
+
+        return GL3DRenderer(scenario, width, height, **kw)
+    if view == "3d-tiny":
         from khsim.render.view3d import View3DRenderer
 
+        kw.pop("quality", None)
         return View3DRenderer(scenario, width, height, **kw)
     raise ValueError(f"unknown view {view!r}: use one of {', '.join(VIEWS)}")
 
@@ -56,9 +69,10 @@ class MovieMaker:
         preset: str = "ultrafast",
         progress: bool = True,
         total_frames: int | None = None,
+        camera: dict[str, Any] | None = None,
     ) -> None:
         width, height = even_size(width, height)
-        self.renderer = make_renderer(scenario, width, height, view)
+        self.renderer = make_renderer(scenario, width, height, view, **(camera or {}))
         self.sampler = FrameSampler(FrameBuilder(scenario), fps, speed, start, end)
         self.writer = VideoWriter(path, width, height, fps, preset=preset)
         self.path = Path(path)
@@ -66,7 +80,10 @@ class MovieMaker:
         if progress:
             from tqdm import tqdm
 
-            self._bar = tqdm(total=total_frames, unit="frame", desc=self.path.name, leave=False)
+            fmt = {} if total_frames is None else {"bar_format": PROGRESS_FORMAT}
+            self._bar = tqdm(
+                total=total_frames, unit="frame", desc=self.path.name, leave=False, **fmt
+            )
 
     def __call__(self, topic: str, message: JSON, t: float) -> None:
         for frame in self.sampler.feed(topic, message, t):
