@@ -112,3 +112,35 @@ def test_3d_view_renders_robots_in_their_colours() -> None:
         # robot 0 is blue: some pixels are clearly blue-dominant (shading varies)
         blue = (img[:, :, 0].astype(int) - img[:, :, 2] > 60).sum()
         assert blue > 10, camera
+
+
+@pytest.mark.parametrize("size", [(640, 360), (3840, 2160)])
+def test_redrawing_only_what_changed_gives_the_full_redraws_pixels(size) -> None:
+    """The renderer restores only last frame's rectangles; over a run with turns, a
+    teleport, IR readings, planner waypoints and a restart, every frame matches a
+    renderer that copies the whole background each frame, bit for bit."""
+    quick, full = TopDownRenderer(SCENE, *size), TopDownRenderer(SCENE, *size)
+    full._incremental = False
+    rng = np.random.default_rng(3)
+    pose = np.array([[150.0, 150.0, 0.0], [850.0, 150.0, 1.6]])
+    b = FrameBuilder(SCENE)
+    for k in range(60):
+        if k == 40:
+            b = FrameBuilder(SCENE)  # another run: the trails start again
+        pose[:, 2] += rng.normal(0, 0.2, 2)
+        pose[:, 0] = np.clip(pose[:, 0] + 12 * np.cos(pose[:, 2]), 40, 960)
+        pose[:, 1] = np.clip(pose[:, 1] + 12 * np.sin(pose[:, 2]), 40, 760)
+        if k == 25:
+            pose[0, :2] = (500.0, 700.0)  # a teleport
+        msg = {"robots": [0, 1], "x_mm": list(pose[:, 0]), "y_mm": list(pose[:, 1]),
+               "heading_rad": list(pose[:, 2])}  # fmt: skip
+        b.apply("/robots/poses", msg, 0.1 * k)
+        if k % 3 == 0:
+            values = rng.integers(0, 1024, (2, 8)).tolist()
+            b.apply("/robots/proximity", {"robots": [0, 1], "values": values}, 0.1 * k)
+        if k % 10 == 5:
+            step = {"robot": k % 2, "step": k, "optimiser": "pso", "best_fitness": 1.0,
+                    "waypoint": {"x": float(pose[k % 2, 0]), "y": float(pose[k % 2, 1])}}  # fmt: skip
+            b.apply("/planner/steps", step, 0.1 * k)
+        frame = b.frame()
+        assert np.array_equal(quick.render(frame), full.render(frame)), k

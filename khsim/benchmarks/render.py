@@ -141,7 +141,8 @@ def bench_render(report: Report, count: int) -> None:
         for w, h in SIZES:
             r = TopDownRenderer(scenario, w, h)
             if n == 6:
-                blit = _fps(lambda _f, r=r: np.copyto(r._canvas, r.background), frames)
+                out = np.empty_like(r.background)
+                blit = _fps(lambda _f, r=r, out=out: np.copyto(out, r.background), frames)
                 report.row(f"blit-{w}x{h}", blit, "fps")
                 base = blit
             fps = _fps(r.render, frames)

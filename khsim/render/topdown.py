@@ -92,6 +92,14 @@ class TopDownRenderer:
         self._trail_layer = self.background.copy()
         self._trail_drawn = np.zeros(n, dtype=np.int64)
         self._trail_first = np.full((n, 2), np.nan)
+        # The canvas keeps last frame: only the rectangles drawn over since are restored.
+        self._incremental = True
+        self._canvas_valid = False
+        self._dirty: list[tuple[int, int, int, int]] = []
+        self._changed: list[tuple[int, int, int, int]] | None = []
+        (_, label_h), _ = cv2.getTextSize("00", FONT, self._label_scale(), 1)
+        reach = (BODY_RADIUS_MM + RAY_LENGTH_MM) * self.scale + 6 * self.ui + 4
+        self._reach = (reach, reach + BODY_RADIUS_MM * self.scale + label_h + 10)
 
     # ---------------------------------------------------------------- geometry
 
@@ -163,20 +171,57 @@ class TopDownRenderer:
     # ---------------------------------------------------------------- per frame
 
     def render(self, frame: Frame) -> np.ndarray:
-        """Draw ``frame``; returns the renderer's own BGR buffer (copy it to keep it)."""
+        """Draw ``frame``; returns the renderer's own BGR buffer (copy it to keep it, and
+        draw on the copy: the next frame restores only what this one drew)."""
         img = self._canvas
+        base = self._trail_layer if self.show_trails else self.background
         if self.show_trails:
             self._update_trail_layer(frame)
-            np.copyto(img, self._trail_layer)
+        if not (self._incremental and self._canvas_valid) or self._changed is None:
+            np.copyto(img, base)
         else:
-            np.copyto(img, self.background)
+            for x0, y0, x1, y1 in self._dirty + self._changed + self._overlay_rects(frame):
+                img[y0:y1, x0:x1] = base[y0:y1, x0:x1]
+        self._changed = []
+        self._canvas_valid = True
         self._draw_goals(img, frame)
         self._draw_waypoints(img, frame)
         if self.show_rays and frame.proximity is not None:
             self._draw_rays(img, frame)
         self._draw_robots(img, frame)
         self._draw_hud(img, frame)
+        self._dirty = self._robot_rects(frame)
         return img
+
+    def _clip(self, x0: float, y0: float, x1: float, y1: float) -> tuple[int, int, int, int]:
+        return (
+            max(0, int(x0)),
+            max(0, int(y0)),
+            min(self.width, int(math.ceil(x1)) + 1),
+            min(self.height, int(math.ceil(y1)) + 1),
+        )
+
+    def _robot_rects(self, frame: Frame) -> list[tuple[int, int, int, int]]:
+        """Where each robot, its IR rays and its label were drawn."""
+        side, below = self._reach
+        return [
+            self._clip(cx - side, cy - side, cx + side, cy + below)
+            for cx, cy in self.to_px(frame.poses[:, :2])
+        ]
+
+    def _overlay_rects(self, frame: Frame) -> list[tuple[int, int, int, int]]:
+        """What every frame redraws: goals, waypoints and the HUD line."""
+        pad = (22.0 + 3.0) * self.scale + 4 * self.ui + 3
+        rects = [self._clip(0, 0, self.width, self.top)]
+        for cx, cy in self.to_px(frame.goals[~np.isnan(frame.goals[:, 0])]):
+            rects.append(self._clip(cx - pad, cy - pad, cx + pad, cy + pad))
+        wps = [w for w in frame.waypoints if len(w)]
+        if wps:
+            px = self.to_px(np.concatenate(wps))
+            pad = 5.0 * self.scale + 4
+            (x0, y0), (x1, y1) = px.min(axis=0) - pad, px.max(axis=0) + pad
+            rects.append(self._clip(x0, y0, x1, y1))
+        return rects
 
     def _update_trail_layer(self, frame: Frame) -> None:
         """Draw the trail points added since the last frame; restart if trails shrank or
@@ -191,12 +236,17 @@ class TopDownRenderer:
         if stale:
             np.copyto(self._trail_layer, self.background)
             self._trail_drawn[:] = 0
+            self._changed = None  # the whole canvas
         t = self._thick(2.5)
         for i, trail in enumerate(trails):
             start = max(int(self._trail_drawn[i]) - 1, 0)
             if len(trail) - start >= 2:
                 pts = self._fx(trail[start:])
                 cv2.polylines(self._trail_layer, [pts], False, self.trail_colors[i], t, AA, SHIFT)
+                if self._changed is not None:
+                    (x0, y0), (x1, y1) = pts.min(axis=0) / ONE, pts.max(axis=0) / ONE
+                    pad = t + 3
+                    self._changed.append(self._clip(x0 - pad, y0 - pad, x1 + pad, y1 + pad))
             self._trail_drawn[i] = len(trail)
             if len(trail):
                 self._trail_first[i] = trail[0]
@@ -281,8 +331,11 @@ class TopDownRenderer:
             if label:
                 self._label(img, str(i), centres[i])
 
+    def _label_scale(self) -> float:
+        return max(0.3, BODY_RADIUS_MM * self.scale / 40.0)
+
     def _label(self, img: np.ndarray, text: str, centre_fx: np.ndarray) -> None:
-        scale = max(0.3, BODY_RADIUS_MM * self.scale / 40.0)
+        scale = self._label_scale()
         (w, h), _ = cv2.getTextSize(text, FONT, scale, 1)
         x = int(centre_fx[0] / ONE - w / 2)
         y = int(centre_fx[1] / ONE + BODY_RADIUS_MM * self.scale + h + 4)
