@@ -1,19 +1,23 @@
 """The Foxglove layout shipped with khsim (``khsim layout > khsim-layout.json``).
 
-One layout for a live run and for a recording (live messages and the MCAP file share
-topics and schemas). Built with the SDK's layout types (``foxglove.layouts``), so it
-follows the layout format of the Foxglove version the SDK targets:
+One layout for a live run and for a recording of any kind (live messages and the MCAP
+file share topics and schemas): a wander (world and sensors, no serial traffic, no
+planner), a planned or served run (everything) and a tap of a real robot (serial traffic
+only). What a kind lacks sits in a tab of its own, named for the kinds that fill it, so
+no kind opens onto empty panels. Built with the SDK's layout types
+(``foxglove.layouts``), so it follows the layout format of the Foxglove version the SDK
+targets:
 
-* a 3D panel on the table (``/scene``), the robots (``/tf``), their IR rays
-  (``/robots/ir_rays``) and the planner's waypoints (``/planner/markers``), seen from
-  above;
-* a robot selector: a slider setting the layout variable ``robot`` (0..robots-1) that
-  the panels below use;
-* plots of the selected robot's 8 IR readings and its two wheel speeds;
-* the selected robot's serial log (``/serial``, filtered on ``robot``) and the run's log
-  and events (``/log``);
-* the controls of a live run: pause, resume, a single step (service buttons) and the
-  parameters panel (``khsim.paused``, ``khsim.speedup``, ``khsim.sim_time_s``).
+* tabs on the left: **Table** (a 3D panel on ``/scene``, ``/tf``, ``/robots/ir_rays``
+  and ``/planner/markers``, seen from above), **Serial and log** (the selected robot's
+  ``/serial`` and ``/log``) and **Planner** (``/planner/steps`` of the selected robot and
+  its best fitness);
+* on the right a robot selector (a slider setting the layout variable ``robot``) and the
+  selected robot's sensors in tabs: its 8 IR readings, its 8 ambient light readings,
+  and its wheels (encoder counts and wheel speeds);
+* below: a short guide (which tab shows what for which kind of run), the data source's
+  topics and message counts, and the controls of a live run (pause, resume, a single
+  step and the parameters panel).
 """
 
 from __future__ import annotations
@@ -75,6 +79,67 @@ def wheel_plot() -> fl.PlotPanel:
     )
 
 
+def ambient_plot() -> fl.PlotPanel:
+    series = [
+        fl.PlotSeries(
+            value=f"/robots/ambient.values[${ROBOT_VARIABLE}][{k}]",
+            label=f"ambient {k} ({SENSOR_NAMES[k]})",
+            color=IR_COLORS[k],
+        )
+        for k in range(IR_COUNT)
+    ]
+    config = fl.PlotConfig(paths=series, min_y_value=0, max_y_value=1023, show_legend=True)
+    return fl.PlotPanel(
+        title="Ambient light of the selected robot (lower is brighter)", config=config
+    )
+
+
+def encoder_plot() -> fl.PlotPanel:
+    series = [
+        fl.PlotSeries(value=f"/robots/encoders.{side}[${ROBOT_VARIABLE}]", label=side)
+        for side in ("left", "right")
+    ]
+    return fl.PlotPanel(
+        title="Encoders of the selected robot, pulses (0.08 mm)",
+        config=fl.PlotConfig(paths=series, show_legend=True),
+    )
+
+
+def planner_panels() -> fl.SplitContainer:
+    steps = fl.RawMessagesPanel(
+        title="Planner steps of the selected robot",
+        config=fl.RawMessagesConfig(topic_path=f"/planner/steps{{robot==${ROBOT_VARIABLE}}}"),
+    )
+    fitness = fl.PlotPanel(
+        title="Best fitness of the selected robot, per planner step",
+        config=fl.PlotConfig(
+            paths=[
+                fl.PlotSeries(
+                    value=f"/planner/steps{{robot==${ROBOT_VARIABLE}}}.best_fitness",
+                    label="best fitness",
+                    show_line=True,
+                )
+            ],
+            show_legend=True,
+        ),
+    )
+    return fl.SplitContainer(
+        direction="column",
+        items=[fl.SplitItem(proportion=1, content=fitness), fl.SplitItem(content=steps)],
+    )
+
+
+GUIDE = """**khsim**: pick a robot with the slider.
+
+| recording | tabs with data |
+|---|---|
+| wander (`khsim run`) | Table, IR, Ambient, Wheels |
+| planned, served, demo | every tab |
+| tap of a real robot | Serial and log |
+
+*Data source* lists the topics this run or file has."""
+
+
 def controls() -> fl.StackContainer:
     buttons = [
         fl.ServiceCallPanel(
@@ -107,30 +172,58 @@ def layout(robots: int = 6, table_mm: tuple[float, float] = TABLE_MM) -> fl.Layo
         config=fl.RawMessagesConfig(topic_path=f"/serial{{robot==${ROBOT_VARIABLE}}}"),
     )
     log = fl.LogPanel(title="Log and events", config=fl.LogConfig(topic_to_render="/log"))
+    serial_and_log = fl.SplitContainer(
+        direction="column",
+        items=[fl.SplitItem(proportion=1, content=serial), fl.SplitItem(content=log)],
+    )
+    left = fl.TabContainer(
+        tabs=[
+            fl.TabItem(title="Table", content=three_d(table_mm)),
+            fl.TabItem(title="Serial and log", content=serial_and_log),
+            fl.TabItem(title="Planner", content=planner_panels()),
+        ]
+    )
+    wheels = fl.SplitContainer(
+        direction="column",
+        items=[
+            fl.SplitItem(proportion=1, content=encoder_plot()),
+            fl.SplitItem(content=wheel_plot()),
+        ],
+    )
+    sensors = fl.TabContainer(
+        tabs=[
+            fl.TabItem(title="IR", content=ir_plot()),
+            fl.TabItem(title="Ambient", content=ambient_plot()),
+            fl.TabItem(title="Wheels", content=wheels),
+        ]
+    )
     right = fl.SplitContainer(
         direction="column",
         items=[
-            fl.SplitItem(proportion=0.5, content=selector),
-            fl.SplitItem(proportion=2, content=ir_plot()),
-            fl.SplitItem(proportion=1.5, content=wheel_plot()),
+            fl.SplitItem(proportion=0.4, content=selector),
+            fl.SplitItem(proportion=3, content=sensors),
         ],
     )
+    guide = fl.MarkdownPanel(title="Guide", config=fl.MarkdownConfig(markdown=GUIDE))
     bottom = fl.SplitContainer(
         direction="row",
         items=[
-            fl.SplitItem(proportion=1, content=serial),
-            fl.SplitItem(proportion=1.5, content=log),
+            fl.SplitItem(proportion=1.2, content=guide),
+            fl.SplitItem(proportion=1, content=fl.DataSourceInfoPanel(title="Data source")),
             fl.SplitItem(proportion=1, content=controls()),
         ],
     )
     top = fl.SplitContainer(
         direction="row",
-        items=[fl.SplitItem(proportion=2, content=three_d(table_mm)), fl.SplitItem(content=right)],
+        items=[
+            fl.SplitItem(proportion=2, content=left),
+            fl.SplitItem(proportion=1.2, content=right),
+        ],
     )
     return fl.Layout(
         content=fl.SplitContainer(
             direction="column",
-            items=[fl.SplitItem(proportion=2, content=top), fl.SplitItem(content=bottom)],
+            items=[fl.SplitItem(proportion=2.5, content=top), fl.SplitItem(content=bottom)],
         ),
         variables={ROBOT_VARIABLE: 0},
     )
