@@ -116,6 +116,21 @@ def edge_smooth(img: np.ndarray, background: np.ndarray, scratch: dict) -> None:
 
 
 _KERNEL = np.ones((3, 3), np.uint8)
+EDGE_LEVEL = 24  # grey-level step (of 255) across 3 px taken for an edge to smooth
+
+
+def edge_smooth_self(img: np.ndarray, scratch: dict) -> None:
+    """Anti-aliasing after the fact for a frame drawn once per pixel: where the grey
+    level changes by more than ``EDGE_LEVEL`` within 3x3 pixels (an edge), the pixels
+    take a 3x3 Gaussian of the image."""
+    gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY, dst=scratch.get("g"))
+    scratch["g"] = gray
+    grad = cv2.morphologyEx(gray, cv2.MORPH_GRADIENT, _KERNEL, dst=scratch.get("grad"))
+    scratch["grad"] = grad
+    _, mask = cv2.threshold(grad, EDGE_LEVEL, 255, cv2.THRESH_BINARY, dst=grad)
+    blurred = cv2.GaussianBlur(img, (3, 3), 0, dst=scratch.get("b"))
+    scratch["b"] = blurred
+    cv2.copyTo(blurred, mask, img)
 
 
 class RenderError(KhsimError):
@@ -369,6 +384,10 @@ class GL3DRenderer:
         if self._fast:
             self._bg_fbo = ctx.framebuffer(ctx.texture((w, h), 4), ctx.depth_texture((w, h)))
             self._frame_fbo = ctx.framebuffer(ctx.texture((w, h), 4), ctx.depth_texture((w, h)))
+        if self.quality == "video" and not self._fast:
+            self._single = ctx.framebuffer(
+                ctx.renderbuffer((w, h), 4), ctx.depth_renderbuffer((w, h))
+            )
         self._bg_image: np.ndarray | None = None
         self._bg_goals: bytes | None = None
         self._scratch: dict[str, np.ndarray] = {}
@@ -588,15 +607,23 @@ class GL3DRenderer:
             self._robot_vaos[0].render(vertices=self._robot_vertices, instances=n)
 
     def _render_full(self, frame: Frame, n: int) -> None:
-        """Everything, multisampled, robots in the shadow map (stills; moving cameras)."""
+        """Everything, robots in the shadow map: multisampled for stills; for a moving
+        camera's video frame drawn once per pixel and smoothed after (llvmpipe's
+        multisampling costs about 20 times the frame: a still can pay it, a video not)."""
         self._shadow_pass(n)
-        self._msaa.use()
+        still = self.quality == "still"
+        fbo = self._msaa if still else self._single
+        fbo.use()
         bg = BACKDROP
-        self._msaa.clear(bg[2] / 255, bg[1] / 255, bg[0] / 255, 1.0, depth=1.0)
+        fbo.clear(bg[2] / 255, bg[1] / 255, bg[0] / 255, 1.0, depth=1.0)
         self._draw_static()
         self._draw_moving(frame, n, blobs=False)
-        self.ctx.copy_framebuffer(self._resolved, self._msaa)
-        self._resolved.read_into(self._image, components=3, alignment=1)
+        if still:
+            self.ctx.copy_framebuffer(self._resolved, self._msaa)
+            fbo = self._resolved
+        fbo.read_into(self._image, components=3, alignment=1)
+        if not still:
+            edge_smooth_self(self._image, self._scratch)
         self._draw_static_hud(self._image)
 
     def _draw_static_hud(self, img: np.ndarray) -> None:
