@@ -20,11 +20,12 @@ import numpy as np
 
 from khsim.body import BODY_HEIGHT_MM, BODY_RADIUS_MM, IR_DIRECTION_DEG, IR_POLAR_DEG
 from khsim.errors import KhsimError
-from khsim.render import meshes
+from khsim.render import glsl, meshes
 from khsim.render.camera3d import WALL_HEIGHT_MM, WALL_MM, Camera, box_corners, light_matrix
 from khsim.render.frame import Frame
 from khsim.render.hud import FONT, Hud
 from khsim.render.palette import robot_color_bgr, robot_color_rgb
+from khsim.render.smooth import edge_smooth, edge_smooth_self
 from khsim.render.topdown import (
     BACKDROP,
     GRID,
@@ -50,209 +51,12 @@ RAY_Z_MM = BODY_HEIGHT_MM * 0.45
 ATTRS = ("in_pos", "in_normal", "in_color", "in_w")
 
 
-def shadow_blob(radius: float, height: float, light_from, feather: float = 4.0) -> np.ndarray:
-    """A robot's shadow on the table (z 0.3 mm) for a lamp in direction ``light_from``:
-    the capsule swept by its base disc to its top disc's shadow, solid inside and fading
-    to nothing over ``feather`` mm either side of the outline (``w``: the opacity)."""
-    d = np.asarray(light_from, float)
-    tip = -height * d[:2] / d[2]  # where the top's centre falls
-    a = np.linspace(0.0, 2 * np.pi, 97)[:-1]
-    ring = np.column_stack([np.cos(a), np.sin(a)])
-    base, top = ring * radius, ring * radius + tip
-    pts = np.concatenate([base, top])
-    hull = pts[_hull(pts)]
-    centroid = hull.mean(axis=0)
-    nrm = hull - centroid
-    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-    inner, outer = hull - nrm * feather, hull + nrm * feather
-    k = len(hull)
-    rows = []
-    for i in range(k):
-        j = (i + 1) % k
-        rows += [(centroid, 1.0), (inner[i], 1.0), (inner[j], 1.0)]
-        rows += [(inner[i], 1.0), (outer[i], 0.0), (outer[j], 0.0)]
-        rows += [(inner[i], 1.0), (outer[j], 0.0), (inner[j], 1.0)]
-    out = np.zeros((len(rows), meshes.ROW), np.float32)
-    out[:, 0:2] = [p for p, _ in rows]
-    out[:, 2] = 0.3
-    out[:, 9] = [w for _, w in rows]
-    return out
-
-
-def _hull(pts: np.ndarray) -> list[int]:
-    """Indices of the convex hull of ``pts`` (k, 2), counter-clockwise (monotone chain)."""
-    order = sorted(range(len(pts)), key=lambda i: (pts[i, 0], pts[i, 1]))
-
-    def half(seq):
-        out: list[int] = []
-        for i in seq:
-            while len(out) >= 2 and _turn(pts[out[-2]], pts[out[-1]], pts[i]) <= 0:
-                out.pop()
-            out.append(i)
-        return out
-
-    lower, upper = half(order), half(order[::-1])
-    return lower[:-1] + upper[:-1]
-
-
-def _turn(a, b, c) -> float:
-    return float((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
-
-
-def edge_smooth(img: np.ndarray, background: np.ndarray, scratch: dict) -> None:
-    """Anti-aliasing of what was drawn over ``background``: the pixels on the boundary
-    of what differs from it (a 3x3 morphological gradient of the difference mask) take
-    a 3x3 Gaussian of the image. The static scene itself was multisampled."""
-    diff = cv2.absdiff(img, background, dst=scratch.get("diff"))
-    scratch["diff"] = diff
-    gray = cv2.cvtColor(diff, cv2.COLOR_BGR2GRAY, dst=scratch.get("gray"))
-    scratch["gray"] = gray
-    _, mask = cv2.threshold(gray, 3, 255, cv2.THRESH_BINARY, dst=gray)
-    edge = cv2.morphologyEx(mask, cv2.MORPH_GRADIENT, _KERNEL, dst=scratch.get("edge"))
-    scratch["edge"] = edge
-    blurred = cv2.GaussianBlur(img, (3, 3), 0, dst=scratch.get("blur"))
-    scratch["blur"] = blurred
-    cv2.copyTo(blurred, edge, img)
-
-
-_KERNEL = np.ones((3, 3), np.uint8)
-EDGE_LEVEL = 24  # grey-level step (of 255) across 3 px taken for an edge to smooth
-
-
-def edge_smooth_self(img: np.ndarray, scratch: dict) -> None:
-    """Anti-aliasing after the fact for a frame drawn once per pixel: where the grey
-    level changes by more than ``EDGE_LEVEL`` within 3x3 pixels (an edge), the pixels
-    take a 3x3 Gaussian of the image."""
-    gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY, dst=scratch.get("g"))
-    scratch["g"] = gray
-    grad = cv2.morphologyEx(gray, cv2.MORPH_GRADIENT, _KERNEL, dst=scratch.get("grad"))
-    scratch["grad"] = grad
-    _, mask = cv2.threshold(grad, EDGE_LEVEL, 255, cv2.THRESH_BINARY, dst=grad)
-    blurred = cv2.GaussianBlur(img, (3, 3), 0, dst=scratch.get("b"))
-    scratch["b"] = blurred
-    cv2.copyTo(blurred, mask, img)
-
-
 class RenderError(KhsimError):
     """The 3D view cannot start (no OpenGL 3.3 through EGL here)."""
 
 
 def _rgb(bgr: tuple[int, int, int]) -> tuple[float, float, float]:
     return (bgr[2] / 255.0, bgr[1] / 255.0, bgr[0] / 255.0)
-
-
-_STATIC_VS = """
-#version 330
-uniform mat4 mvp;
-uniform mat4 light_mvp;
-in vec3 in_pos; in vec3 in_normal; in vec3 in_color; in float in_w;
-out vec3 v_normal; out vec3 v_color; out vec4 v_light; out float v_w;
-void main() {
-    gl_Position = mvp * vec4(in_pos, 1.0);
-    v_light = light_mvp * vec4(in_pos, 1.0);
-    v_normal = in_normal; v_color = in_color; v_w = in_w;
-}
-"""
-
-_ROBOT_VS = """
-#version 330
-uniform mat4 mvp;
-uniform mat4 light_mvp;
-in vec3 in_pos; in vec3 in_normal; in vec3 in_color; in float in_w;
-in vec3 inst_pose; in vec3 inst_color;
-out vec3 v_normal; out vec3 v_color; out vec4 v_light; out float v_w;
-void main() {
-    v_w = 0.0;
-    float c = cos(inst_pose.z), s = sin(inst_pose.z);
-    mat2 r = mat2(c, s, -s, c);
-    vec3 p = vec3(r * in_pos.xy + inst_pose.xy, in_pos.z);
-    gl_Position = mvp * vec4(p, 1.0);
-    v_light = light_mvp * vec4(p, 1.0);
-    v_normal = vec3(r * in_normal.xy, in_normal.z);
-    v_color = mix(inst_color, in_color, in_w);
-}
-"""
-
-_LIT_FS = """
-#version 330
-uniform sampler2DShadow shadow_map;
-uniform vec3 light_dir;
-uniform float texel;
-uniform float bias;
-uniform float strip_aa;  // 1: w runs across a strip; fade its edges over a pixel
-in vec3 v_normal; in vec3 v_color; in vec4 v_light; in float v_w;
-out vec4 f_color;
-float tap(vec3 p, vec2 o) { return texture(shadow_map, vec3(p.xy + o * texel, p.z)); }
-void main() {
-    float alpha = 1.0;
-    if (strip_aa > 0.5) alpha = clamp((1.0 - abs(v_w)) / max(fwidth(v_w), 1e-6) + 0.5, 0.0, 1.0);
-    float len_n = length(v_normal);
-    if (len_n < 0.5) { f_color = vec4(v_color.bgr, alpha); return; }  // emissive
-    vec3 n = v_normal / len_n;
-    float diff = dot(n, light_dir);
-    float lit = 0.0;
-    if (diff > 0.0) {
-        vec3 p = v_light.xyz / v_light.w * 0.5 + 0.5;
-        p.z -= bias * (1.0 + 3.0 * (1.0 - diff));
-        float corners = tap(p, vec2(-1.5, -1.5)) + tap(p, vec2(1.5, -1.5))
-                      + tap(p, vec2(-1.5, 1.5)) + tap(p, vec2(1.5, 1.5));
-        if (corners == 0.0 || corners == 4.0) {
-            lit = corners * 0.25;
-        } else {
-            for (int i = 0; i < 4; i++)
-                for (int j = 0; j < 4; j++)
-                    lit += tap(p, vec2(float(i) - 1.5, float(j) - 1.5));
-            lit *= 1.0 / 16.0;
-        }
-    }
-    float sky = 0.5 + 0.5 * n.z;
-    vec3 c = v_color * (0.30 + 0.16 * sky + 0.62 * max(diff, 0.0) * lit);
-    f_color = vec4(min(c, vec3(1.0)).bgr, alpha);
-}
-"""
-
-_BLOB_VS = """
-#version 330
-uniform mat4 mvp;
-in vec3 in_pos; in float in_w; in vec3 inst_pose;
-out float v_alpha;
-void main() {
-    gl_Position = mvp * vec4(in_pos.xy + inst_pose.xy, in_pos.z, 1.0);
-    v_alpha = in_w;
-}
-"""
-
-_BLOB_FS = """
-#version 330
-uniform float strength;
-in float v_alpha;
-out vec4 f_color;
-void main() { f_color = vec4(0.0, 0.0, 0.0, strength * v_alpha); }
-"""
-
-_RESTORE_VS = """
-#version 330
-uniform vec2 size;
-in vec2 in_px;
-void main() { gl_Position = vec4(in_px / size * 2.0 - 1.0, 0.0, 1.0); }
-"""
-
-_RESTORE_FS = """
-#version 330
-uniform sampler2D bg_color;
-uniform sampler2D bg_depth;
-out vec4 f_color;
-void main() {
-    ivec2 p = ivec2(gl_FragCoord.xy);
-    f_color = texelFetch(bg_color, p, 0);
-    gl_FragDepth = texelFetch(bg_depth, p, 0).r;
-}
-"""
-
-_DEPTH_FS = """
-#version 330
-void main() {}
-"""
 
 
 class _Mesh:
@@ -391,12 +195,12 @@ class GL3DRenderer:
         self._bg_image: np.ndarray | None = None
         self._bg_goals: bytes | None = None
         self._scratch: dict[str, np.ndarray] = {}
-        self._lit = ctx.program(vertex_shader=_STATIC_VS, fragment_shader=_LIT_FS)
-        self._strips = ctx.program(vertex_shader=_STATIC_VS, fragment_shader=_LIT_FS)
-        self._lit_robot = ctx.program(vertex_shader=_ROBOT_VS, fragment_shader=_LIT_FS)
-        self._depth = ctx.program(vertex_shader=_STATIC_VS, fragment_shader=_DEPTH_FS)
-        self._depth_robot = ctx.program(vertex_shader=_ROBOT_VS, fragment_shader=_DEPTH_FS)
-        self._blob = ctx.program(vertex_shader=_BLOB_VS, fragment_shader=_BLOB_FS)
+        self._lit = ctx.program(vertex_shader=glsl.STATIC_VS, fragment_shader=glsl.LIT_FS)
+        self._strips = ctx.program(vertex_shader=glsl.STATIC_VS, fragment_shader=glsl.LIT_FS)
+        self._lit_robot = ctx.program(vertex_shader=glsl.ROBOT_VS, fragment_shader=glsl.LIT_FS)
+        self._depth = ctx.program(vertex_shader=glsl.STATIC_VS, fragment_shader=glsl.DEPTH_FS)
+        self._depth_robot = ctx.program(vertex_shader=glsl.ROBOT_VS, fragment_shader=glsl.DEPTH_FS)
+        self._blob = ctx.program(vertex_shader=glsl.BLOB_VS, fragment_shader=glsl.BLOB_FS)
         self._setup_shadow()
         sc = self.scenario
         self._table = _Mesh(ctx, self._lit, data=self._table_mesh())
@@ -416,7 +220,7 @@ class GL3DRenderer:
         self._rays = _Mesh(ctx, self._strips)
         self._setup_robots()
         self._setup_blobs()
-        self._restore = ctx.program(vertex_shader=_RESTORE_VS, fragment_shader=_RESTORE_FS)
+        self._restore = ctx.program(vertex_shader=glsl.RESTORE_VS, fragment_shader=glsl.RESTORE_FS)
         self._restore["size"].value = (float(w), float(h))
         self._restore["bg_color"].value = 1
         self._restore["bg_depth"].value = 2
@@ -527,7 +331,7 @@ class GL3DRenderer:
         ]
 
     def _setup_blobs(self) -> None:
-        mesh = shadow_blob(BODY_RADIUS_MM, BODY_HEIGHT_MM, LIGHT_FROM)
+        mesh = meshes.shadow_blob(BODY_RADIUS_MM, BODY_HEIGHT_MM, LIGHT_FROM)
         self._blob_vbo = self.ctx.buffer(mesh.tobytes())
         self._blob_vertices = len(mesh)
         self._blob_vao = self.ctx.vertex_array(

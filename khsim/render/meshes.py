@@ -196,3 +196,52 @@ def robot(radius: float, height: float) -> np.ndarray:
             )
         )
     return np.concatenate(parts)
+
+
+def shadow_blob(radius: float, height: float, light_from, feather: float = 4.0) -> np.ndarray:
+    """A robot's shadow on the table (z 0.3 mm) for a lamp in direction ``light_from``:
+    the capsule swept by its base disc to its top disc's shadow, solid inside and fading
+    to nothing over ``feather`` mm either side of the outline (``w``: the opacity)."""
+    d = np.asarray(light_from, float)
+    tip = -height * d[:2] / d[2]  # where the top's centre falls
+    a = np.linspace(0.0, 2 * np.pi, 97)[:-1]
+    ring = np.column_stack([np.cos(a), np.sin(a)])
+    base, top = ring * radius, ring * radius + tip
+    pts = np.concatenate([base, top])
+    hull = pts[_hull(pts)]
+    centroid = hull.mean(axis=0)
+    nrm = hull - centroid
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    inner, outer = hull - nrm * feather, hull + nrm * feather
+    k = len(hull)
+    rows = []
+    for i in range(k):
+        j = (i + 1) % k
+        rows += [(centroid, 1.0), (inner[i], 1.0), (inner[j], 1.0)]
+        rows += [(inner[i], 1.0), (outer[i], 0.0), (outer[j], 0.0)]
+        rows += [(inner[i], 1.0), (outer[j], 0.0), (inner[j], 1.0)]
+    out = np.zeros((len(rows), ROW), np.float32)
+    out[:, 0:2] = [p for p, _ in rows]
+    out[:, 2] = 0.3
+    out[:, 9] = [w for _, w in rows]
+    return out
+
+
+def _hull(pts: np.ndarray) -> list[int]:
+    """Indices of the convex hull of ``pts`` (k, 2), counter-clockwise (monotone chain)."""
+    order = sorted(range(len(pts)), key=lambda i: (pts[i, 0], pts[i, 1]))
+
+    def half(seq):
+        out: list[int] = []
+        for i in seq:
+            while len(out) >= 2 and _turn(pts[out[-2]], pts[out[-1]], pts[i]) <= 0:
+                out.pop()
+            out.append(i)
+        return out
+
+    lower, upper = half(order), half(order[::-1])
+    return lower[:-1] + upper[:-1]
+
+
+def _turn(a, b, c) -> float:
+    return float((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
