@@ -78,7 +78,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "robot (--follow), top (straight down, the 2d view's framing)",
     )
     parser.add_argument(
-        "--follow", type=robot_id, default=0, metavar="ROBOT", help="robot for --camera follow"
+        "--follow",
+        type=robot_id,
+        default=0,
+        metavar="ROBOT",
+        help="robot for --camera follow, %(type)s (default 0)",
     )
     parser.add_argument(
         "--orbit-period",
