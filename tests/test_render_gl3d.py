@@ -207,3 +207,22 @@ def test_replay_3d_stills_at_300_dpi_and_clear_errors(tmp_path: Path) -> None:
     done = subprocess.run(bad, capture_output=True, text=True, timeout=120)
     assert done.returncode == 2 and "khsim: error: --camera" in done.stderr
     assert "Traceback" not in done.stderr
+
+
+@pytest.mark.parametrize("quality", ["video", "still"])
+def test_shadow_edges_are_soft_ramps(quality: str) -> None:
+    """Across the obstacle's shadow edge the table brightens monotonically through
+    several intermediate levels: soft, and no bands (a hard-edged or nearest-texel
+    shadow map fails this)."""
+    gl = _renderer(SCENE, 1920, 1080, camera="top", quality=quality, show_legend=False)
+    img = gl.render(_frame(POSES)).astype(int).mean(axis=2)
+    # the row y = 400 mm east of the obstacle (x = 600): shadowed, then lit ~21 mm on
+    xs = np.arange(602.0, 650.0, 0.25)
+    px = np.round(gl.project(np.column_stack([xs, np.full_like(xs, 400.0)]), 0.0)).astype(int)
+    cols = np.unique(px[:, 0])
+    profile = img[px[0, 1], cols]
+    dark, lit = profile[:3].mean(), profile[-3:].mean()
+    assert lit - dark > 40, (dark, lit)
+    assert np.all(np.diff(profile) >= -2), profile  # no band: never darker again
+    between = ((profile > dark + 8) & (profile < lit - 8)).sum()
+    assert between >= 3, profile  # a ramp, not a step

@@ -276,6 +276,7 @@ class GL3DRenderer:
             prog["texel"].value = 1.0 / size
             prog["bias"].value = 0.6 * mm_in_depth
             prog["shadow_map"].value = 0
+            prog["normal_offset"].value = 1.5 / SHADOW_TEXELS_PER_MM  # 1.5 texels
         for prog in (self._depth, self._depth_robot):  # the shadow pass sees from the lamp
             prog["mvp"].write(light)
 

@@ -13,11 +13,12 @@ STATIC_VS = """
 #version 330
 uniform mat4 mvp;
 uniform mat4 light_mvp;
+uniform float normal_offset;  // mm: shadow lookups from just off the surface (no acne)
 in vec3 in_pos; in vec3 in_normal; in vec3 in_color; in float in_w;
 out vec3 v_normal; out vec3 v_color; out vec4 v_light; out float v_w;
 void main() {
     gl_Position = mvp * vec4(in_pos, 1.0);
-    v_light = light_mvp * vec4(in_pos, 1.0);
+    v_light = light_mvp * vec4(in_pos + in_normal * normal_offset, 1.0);
     v_normal = in_normal; v_color = in_color; v_w = in_w;
 }
 """
@@ -26,6 +27,7 @@ ROBOT_VS = """
 #version 330
 uniform mat4 mvp;
 uniform mat4 light_mvp;
+uniform float normal_offset;
 in vec3 in_pos; in vec3 in_normal; in vec3 in_color; in float in_w;
 in vec3 inst_pose; in vec3 inst_color;
 out vec3 v_normal; out vec3 v_color; out vec4 v_light; out float v_w;
@@ -34,9 +36,10 @@ void main() {
     float c = cos(inst_pose.z), s = sin(inst_pose.z);
     mat2 r = mat2(c, s, -s, c);
     vec3 p = vec3(r * in_pos.xy + inst_pose.xy, in_pos.z);
+    vec3 n = vec3(r * in_normal.xy, in_normal.z);
     gl_Position = mvp * vec4(p, 1.0);
-    v_light = light_mvp * vec4(p, 1.0);
-    v_normal = vec3(r * in_normal.xy, in_normal.z);
+    v_light = light_mvp * vec4(p + n * normal_offset, 1.0);
+    v_normal = n;
     v_color = mix(inst_color, in_color, in_w);
 }
 """
