@@ -447,10 +447,12 @@ class GL3DRenderer:
     def _render_fast(self, frame: Frame, n: int) -> None:
         """A fixed camera's video frame. The static scene and the trails so far were
         drawn once, multisampled, with the HUD's title and legend (:meth:`_bake`); new
-        trail segments are drawn into that background as they come. Each frame copies
-        the background (colour and depth), draws the robots, their shadows and IR rays
-        and reads back only the rectangles they may cover (and those of the last
-        frame and of grown trails, from the background), smoothing robot edges."""
+        trail segments are drawn into that background as they come. Each frame
+        restores, from the background (colour and depth), the rectangles it drew over
+        last frame, draws the robots, their shadows and IR rays, and reads back only
+        the rectangles those may cover, smoothing the robots' edges; the image takes
+        the background's pixels in last frame's rectangles and in grown trails'.
+        """
         if self._bg_image is None or self._bg_goals != self._goal_key or self._trails_reset:
             self._bake()
         restore = self._dirty + self._add_trails()
