@@ -1,14 +1,19 @@
 """The 3D view: OpenGL 3.3 off-screen through moderngl on a headless EGL context.
 
-Runs on any EGL driver, Mesa's llvmpipe (CPU, no GPU, no display) included. Each frame
-draws a shadow map from the lamp (walls, obstacles and robots cast), then the scene
-with 4x multisampling: the table with its grid, walls, obstacle prisms, goals (ring,
-cross and flag), trails, waypoints, IR rays shaded by reading, and the robots (one
-instanced Khepera model). Shadows are filtered with 4x4 bilinear percentage-closer taps
-one texel apart, so penumbrae are smooth ramps, never bands. The fragment shader writes
-BGR and the camera's clip space puts row 0 at the top, so the read-back buffer is the
-OpenCV image as is; the HUD (title, step line, legend, robot ids) is composited onto it
-with the 2D view's own code (:class:`khsim.render.hud.Hud`).
+Runs on any EGL driver, Mesa's llvmpipe (CPU, no GPU, no display) included. The scene:
+the table with its grid, walls, obstacle prisms, goals (ring, cross and flag), trails,
+waypoints, IR rays shaded by reading, and the robots (one instanced Khepera model), lit
+by one lamp whose shadow map is filtered with 4x4 bilinear percentage-closer taps one
+texel apart, so penumbrae are smooth ramps, never bands. The fragment shader writes BGR
+and the camera's clip space puts row 0 at the top, so the read-back buffer is the OpenCV
+image as is; the HUD (title, step line, legend, robot ids) is composited onto it with
+the 2D view's own code (:class:`khsim.render.hud.Hud`).
+
+Three ways to draw a frame, by quality and camera (docs/recording.md, "The 3D view"):
+``still``: everything 4x multisampled, robots in the shadow map; a fixed camera's
+``video``: the static scene multisampled once, then per frame only the rectangles the
+robots cover (their own shadows soft-edged shapes on the table); a moving camera's
+``video``: everything once per pixel, edges smoothed after.
 """
 
 from __future__ import annotations
