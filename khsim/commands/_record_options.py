@@ -259,7 +259,9 @@ def recording_for(
         try:
             yield session
         except KeyboardInterrupt:
-            stack.close()  # the recording is finalised (status interrupted): export it too
+            # finalise the recording as interrupted (the exception reaches its exit), then
+            # export it too; the stack is empty afterwards, so leaving the block is a no-op
+            stack.__exit__(*sys.exc_info())
             if ros2 is not None and path is not None:
                 export_ros2_bag(path, ros2, args.ros2_storage, bool(args.overwrite))
             raise
