@@ -42,6 +42,11 @@ PROTOCOL_VERSION = "5.01"
 # No turret is fitted to the emulated robot: the T command letter is known, but its
 # turret-id argument names nothing, so it is answered as a bad argument.
 TURRET_ABSENT_REPLY = ERROR_PROTOCOL
+# A robot with turrets (khsim's gripper and K213 camera, firmware_emu/turrets.py) answers
+# a turret id it does not carry as above, and a bad turret letter or argument likewise
+# (the manuals name no turret error line).
+TURRET_BAD_COMMAND_REPLY = ERROR_PROTOCOL
+CAMERA_PERIOD_RANGE = (0, 255)  # T,2,U: the reading period, an 8-bit value
 
 # --- Argument ranges ----------------------------------------------------------------------
 GAIN_RANGE = (0, 32767)  # A and F: the 16-bit signed registers of the LM629-style loop

@@ -16,6 +16,7 @@ from firmware_emu import decisions, handlers, replies
 from firmware_emu.motor import MotorController
 from firmware_emu.protocol import LINE_TOO_LONG, LineAssembler
 from firmware_emu.robot_io import RobotIO
+from firmware_emu.turrets import find_turrets
 
 _TOO_LONG = replies.line_too_long()
 
@@ -35,6 +36,8 @@ class Firmware:
         # Per reading command (N, O): the last readings and their reply, reused while the
         # robot reports the same readings (see handlers._readings_reply).
         self.reading_replies: dict[str, tuple[tuple[int, ...], bytes]] = {}
+        # Turret devices by turret id (1 gripper, 2 camera); empty for a bare robot.
+        self.turrets = find_turrets(robot)
         # Counters read 0 at power-on, whatever the world's raw encoders say.
         self.motor.set_counters(robot.encoders, (0, 0))
 

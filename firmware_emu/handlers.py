@@ -10,7 +10,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from firmware_emu import decisions, replies
+from firmware_emu import decisions, replies, turrets
 from firmware_emu.protocol import is_blank, parse_line
 
 if TYPE_CHECKING:
@@ -143,8 +143,10 @@ def _write_bus(fw: Firmware, args: tuple[int, ...]) -> bytes:
     return _ACK["w"]
 
 
-def _turret(fw: Firmware, args: tuple[int, ...]) -> bytes:
-    return replies.turret_absent()
+def _turret(fw: Firmware, args: tuple) -> bytes:
+    if not fw.turrets or not args:
+        return replies.turret_absent()
+    return turrets.answer(fw.turrets, args[0])
 
 
 @dataclass(frozen=True)
@@ -236,6 +238,8 @@ def _prepare(line: bytes) -> Action:
     parsed = parse_line(line)
     if parsed.non_ascii:
         return replies.non_ascii()
+    if parsed.letter == "T":  # the turret's line is passed on whole (its letters, its args)
+        return _turret, (bytes(line),)
     return _validate(parsed.letter, parsed.args)
 
 

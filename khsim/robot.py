@@ -6,7 +6,7 @@ scripts see it.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -156,6 +156,10 @@ class Robot:
     def ambient(self) -> list[int]:
         """8 ambient-light readings 0..1023 (about 500 in the dark, lower = brighter)."""
         return self._sim._sensed()[1][self.index].tolist()
+
+    def turret(self, name: str) -> Any:
+        """The fitted turret device ``name`` (``"gripper"``, ``"camera"``), or None."""
+        return self._sim.turrets[self.index].get(name)
 
     def adc(self, channel: int) -> int:
         """10-bit ADC reading of channel 0..5 (fixed values, see ``khsim.sensors.ambient``)."""

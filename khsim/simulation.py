@@ -16,6 +16,7 @@ does not change the others.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -62,7 +63,11 @@ class Simulation:
             self.world.static_world()  # built now, not at the first ray cast
         n = len(self.world.robot_ids)
         self._drive = Drive(n, slip_rng, slip_std)
-        self._sensors = SensorSuite(scenario, ROBOT_Z_MM, ir_rng, gain_rng, amb_rng)
+        # Movable objects are not static geometry: the culling's grids would miss them,
+        # so with objects on the table every ray is cast against every body.
+        self._sensors = SensorSuite(
+            scenario, ROBOT_Z_MM, ir_rng, gain_rng, amb_rng, cull=not scenario.objects
+        )
         self._poses = self.world.read_poses()
         self._ticks = 0
         self._sensed_at = -1
@@ -70,6 +75,23 @@ class Simulation:
         self._amb = np.zeros((n, 8), dtype=np.int64)
         self._callbacks: list[TickCallback] = []
         self.robots: list[Robot] = [Robot(self, i) for i in range(n)]
+        self.turrets: list[dict[str, Any]] = self._fit_turrets()
+        if any(self.turrets):
+            self._callbacks.append(self._tick_turrets)
+
+    def _fit_turrets(self) -> list[dict[str, Any]]:
+        """Each robot's turret devices by name (none for most robots)."""
+        from khsim.turrets import build_turret
+
+        return [
+            {name: build_turret(name, self, i) for name in spec.turrets}
+            for i, spec in enumerate(self.scenario.robots)
+        ]
+
+    def _tick_turrets(self, t: float) -> None:
+        for devices in self.turrets:
+            for device in devices.values():
+                device.tick()
 
     # ----------------------------------------------------------------- clock
     @property
@@ -130,6 +152,10 @@ class Simulation:
     def poses(self) -> NDArray[np.float64]:
         """All robots' poses ``(n, 3)``: x_mm, y_mm, heading_rad (a copy)."""
         return self._poses.copy()
+
+    def object_poses(self) -> NDArray[np.float64]:
+        """Every movable object's pose ``(k, 4)``: x_mm, y_mm, z_mm, yaw_rad (a copy)."""
+        return self.world.object_poses()
 
     def encoders_array(self) -> NDArray[np.int64]:
         """All robots' raw unwrapped encoder counts ``(n, 2)`` (left, right), as ``encoders``."""

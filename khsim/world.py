@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from khsim._pybullet import pb
 from khsim.body import BODY_HEIGHT_MM, BODY_MASS_KG, BODY_RADIUS_MM, CONTROL_DT
 from khsim.geometry import convex_decompose
+from khsim.objects import GROUP_OBJECT, ObjectBodies
 from khsim.robot import DrivePlan
 from khsim.scenario import Scenario
 
@@ -138,6 +139,12 @@ class World:
             for o, pieces in zip(scenario.obstacles, self._pieces, strict=True)
         ]
         self.robot_ids: list[int] = self._add_robots() if robots else []
+        # Movable objects live in the full world only (the static ray world never sees
+        # them); robots and static bodies then collide with them too.
+        self.objects: ObjectBodies | None = None
+        self._step = self._physics_step
+        if robots and scenario.objects:
+            self._add_objects()
         self._z0 = u(ROBOT_Z_MM)
         self._level_state = np.array([self._z0, 0.0, 0.0])
         n = len(self.robot_ids)
@@ -248,6 +255,27 @@ class World:
             ids.append(body)
         return ids
 
+    def _add_objects(self) -> None:
+        c = self.client
+        everything = GROUP_ROBOT | GROUP_STATIC | GROUP_OBJECT
+        self.objects = ObjectBodies(c, self.scenario.objects, everything)
+        for body in self.wall_ids + [b for bodies in self.obstacle_ids for b in bodies]:
+            pb.setCollisionFilterGroupMask(
+                body, -1, GROUP_STATIC, GROUP_ROBOT | GROUP_OBJECT, physicsClientId=c
+            )
+        for body in self.robot_ids:
+            pb.setCollisionFilterGroupMask(body, -1, GROUP_ROBOT, everything, physicsClientId=c)
+        self._step = self._step_with_objects
+
+    def _physics_step(self) -> None:
+        pb.stepSimulation(physicsClientId=self.client)
+
+    def _step_with_objects(self) -> None:
+        assert self.objects is not None
+        self.objects.before_step()
+        pb.stepSimulation(physicsClientId=self.client)
+        self.objects.after_step()
+
     # ----------------------------------------------------------------- robot state
     def read_poses(self) -> NDArray[np.float64]:
         """``(n, 3)`` array of x_mm, y_mm, heading_rad for every robot (one call each).
@@ -293,7 +321,7 @@ class World:
         linear = zip(vx, vy, repeat(0.0))
         angular = zip(repeat(0.0), repeat(0.0), plan.omega_list)
         deque(map(pb.resetBaseVelocity, self.robot_ids, linear, angular, repeat(c)), maxlen=0)
-        pb.stepSimulation(physicsClientId=c)
+        self._step()
         self._read_poses_array(poses)
 
     def _advance_small(self, plan: DrivePlan, poses: NDArray) -> None:
@@ -309,7 +337,7 @@ class World:
         ):
             mid = h + half
             reset(body, (v * cos(mid) * scale, v * sin(mid) * scale, 0.0), spin, c)
-        pb.stepSimulation(physicsClientId=c)
+        self._step()
         xy, num, den = [], self._yaw_num, self._yaw_den
         z0, tol, level = self._z0, OFF_PLANE_TOL, True
         for i, body in enumerate(self.robot_ids):
@@ -357,7 +385,11 @@ class World:
 
     def step(self) -> None:
         """Advance the physics by one control tick."""
-        pb.stepSimulation(physicsClientId=self.client)
+        self._step()
+
+    def object_poses(self) -> NDArray[np.float64]:
+        """``(k, 4)`` object poses: x_mm, y_mm, z_mm, yaw_rad (``(0, 4)`` without objects)."""
+        return self.objects.poses() if self.objects is not None else np.zeros((0, 4))
 
     # ----------------------------------------------------------------- sensing
     def ray_fractions(self, origins_mm: NDArray, ends_mm: NDArray) -> NDArray[np.float64]:

@@ -42,6 +42,7 @@ PLANNER_SIDES = ("planner.hil", "planner.paper")
 SIMULATOR = (
     *("khsim.scenario", "khsim.clutter", "khsim.world", "khsim.robot", "khsim.calibration"),
     *("khsim.sensors", "khsim.simulation", "khsim.wander", "khsim._pybullet"),
+    *("khsim.objects", "khsim.turrets"),
 )
 
 

@@ -50,6 +50,11 @@ def scenario_to_json(scenario: Scenario) -> str:
     """The resolved scenario (millimetres, scale applied) as JSON, without its TOML text."""
     data = dataclasses.asdict(scenario)
     data.pop("text", None)
+    if not data["objects"]:  # a table without objects or turrets is written as before
+        del data["objects"]
+    for robot in data["robots"]:
+        if not robot["turrets"]:
+            del robot["turrets"]
     return json.dumps(data, indent=1)
 
 

@@ -25,7 +25,7 @@ from khsim.body import CONTROL_DT
 from khsim.errors import KhsimError
 from khsim.files import NotRegularFile, check_regular
 from khsim.recording.writer import FINAL_METADATA, RUN_METADATA, SCENARIO_JSON, SCENARIO_TOML
-from khsim.scenario import Light, Obstacle, RobotSpec, Scenario
+from khsim.scenario import Light, Obstacle, RobotSpec, Scenario, TableObject
 
 JSON = dict[str, Any]
 MAGIC = b"\x89MCAP0\r\n"
@@ -184,8 +184,24 @@ def scenario_from_json(text: str, toml_text: str | None = None) -> Scenario:
         for o in d.get("obstacles", [])
     )
     kwargs["robots"] = tuple(
-        RobotSpec(tuple(r["start"]), tuple(r["goal"]) if r.get("goal") is not None else None)
+        RobotSpec(
+            tuple(r["start"]),
+            tuple(r["goal"]) if r.get("goal") is not None else None,
+            tuple(r.get("turrets", ())),
+        )
         for r in d.get("robots", [])
+    )
+    kwargs["objects"] = tuple(
+        TableObject(
+            str(o["shape"]),
+            tuple(map(float, o["size"])),
+            tuple(map(float, o["start"])),
+            float(o["height"]),
+            float(o["mass"]),
+            int(o["grey"]),
+            int(o["resistivity"]),
+        )
+        for o in d.get("objects", [])
     )
     kwargs["lights"] = tuple(
         Light(tuple(x["position"]), float(x["height"])) for x in d.get("lights", [])

@@ -18,6 +18,10 @@ short (TOML; every key below is the complete set allowed at its level)::
     [[light]]
     position = [500, 700]
     height = 50                  # optional, times scale (default: 50 mm, not scaled)
+    [[object]]                   # a movable object (see khsim.scenario.objects)
+    shape = "cylinder"           # or "box" with size = [x, y]
+    radius = 12
+    start = [300, 300]           # x, y[, heading]; height, mass, grey, resistivity optional
 
 Every problem raises :class:`khsim.errors.ScenarioError` with ``file: field: reason``;
 indices in fields count from 0 in file order (``obstacle[2]`` is the third obstacle).
@@ -48,6 +52,7 @@ from khsim.scenario.model import (
     Point,
     RobotSpec,
     Scenario,
+    TableObject,
 )
 from khsim.scenario.validate import validate_scenario
 from khsim.scenario.write import scenario_to_toml
@@ -64,6 +69,7 @@ __all__ = [
     "Point",
     "RobotSpec",
     "Scenario",
+    "TableObject",
     "list_builtin_scenarios",
     "load_scenario",
     "parse_scenario",

@@ -31,3 +31,12 @@ GOAL_SPACING_MM = 2 * BODY_RADIUS_MM
 # A scenario file: the largest legal content (100,000 vertices at about 24 bytes, 20,000
 # robots at about 40) is near 3 MB; tomllib parses about 1 MB/s.
 MAX_FILE_BYTES = 4 * 1024 * 1024
+
+# Movable objects ([[object]]): each is one PyBullet body and, with the gripper or the
+# camera, a few rays; sizes (a cylinder's radius, a box's sides, after scale) and masses
+# stay where Bullet's contacts with a 70 mm robot are well behaved.
+MAX_OBJECTS = 1_000
+MIN_OBJECT_SIZE_MM = 2.0
+MAX_OBJECT_SIZE_MM = 1_000.0
+MIN_OBJECT_MASS_G = 1.0
+MAX_OBJECT_MASS_G = 10_000.0

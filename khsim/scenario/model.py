@@ -15,6 +15,12 @@ Point = tuple[float, float]
 
 DEFAULT_OBSTACLE_HEIGHT_MM = 50.0
 DEFAULT_LIGHT_HEIGHT_MM = 50.0
+DEFAULT_OBJECT_HEIGHT_MM = 30.0
+DEFAULT_OBJECT_MASS_G = 20.0
+DEFAULT_OBJECT_GREY = 128  # 0 black .. 255 white, what the K213 camera sees
+DEFAULT_OBJECT_RESISTIVITY = 0  # what the gripper's sensor reads across it (0: insulator)
+OBJECT_SHAPES = ("cylinder", "box")
+TURRETS = ("gripper", "camera")  # bottom to top on a robot
 
 
 @dataclass(frozen=True)
@@ -27,6 +33,33 @@ class Obstacle:
 class RobotSpec:
     start: tuple[float, float, float]  # x_mm, y_mm, heading_deg
     goal: Point | None = None
+    turrets: tuple[str, ...] = ()  # fitted turrets, bottom to top (names of TURRETS)
+
+
+@dataclass(frozen=True)
+class TableObject:
+    """A movable object on the table: a vertical cylinder (``size`` = (radius,)) or a box
+    (``size`` = (x extent, y extent) in its own frame), standing at ``start``."""
+
+    shape: str  # "cylinder" or "box"
+    size: tuple[float, ...]  # mm: (radius,) or (x, y)
+    start: tuple[float, float, float]  # x_mm, y_mm, heading_deg
+    height: float = DEFAULT_OBJECT_HEIGHT_MM  # mm
+    mass: float = DEFAULT_OBJECT_MASS_G  # grams
+    grey: int = DEFAULT_OBJECT_GREY
+    resistivity: int = DEFAULT_OBJECT_RESISTIVITY
+
+    @property
+    def radius(self) -> float:
+        """Radius of the footprint's enclosing circle (mm)."""
+        if self.shape == "cylinder":
+            return self.size[0]
+        return 0.5 * math.hypot(self.size[0], self.size[1])
+
+    @property
+    def width(self) -> float:
+        """The footprint's smallest extent (mm): what the gripper's fingers close across."""
+        return 2 * self.size[0] if self.shape == "cylinder" else min(self.size)
 
 
 @dataclass(frozen=True)
@@ -47,6 +80,7 @@ class Scenario:
     source: str = "<dict>"  # path, "builtin:NAME" or "<dict>"
     text: str | None = field(default=None, compare=False)  # original TOML text, if any
     description: str = ""  # one line, from the file's optional `description`
+    objects: tuple[TableObject, ...] = ()  # movable objects ([[object]])
 
     def start_poses(self) -> list[tuple[float, float, float]]:
         """Every robot's start pose as (x_mm, y_mm, heading_rad)."""

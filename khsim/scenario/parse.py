@@ -35,10 +35,11 @@ from khsim.scenario.model import (
     RobotSpec,
     Scenario,
 )
+from khsim.scenario.objects import parse_object, parse_turrets, scale_object
 from khsim.scenario.text import kind, limit_text, mm_text, number_text
 
 _REAL = (int, float)  # exact types (not bool) for the quick vertex pass
-TOP_KEYS = ("name", "description", "scale", "arena", "obstacle", "robot", "light")
+TOP_KEYS = ("name", "description", "scale", "arena", "obstacle", "robot", "light", "object")
 
 
 def parse_mapping(raw: Any, source: str, default_name: str = "scenario") -> Scenario:
@@ -144,6 +145,10 @@ class _Parser:
             self.light(li, f"light[{i}]", scale)
             for i, li in enumerate(self.array_of_tables(raw, "light"))
         )
+        objects = tuple(
+            parse_object(self, o, f"object[{i}]", scale)
+            for i, o in enumerate(self.array_of_tables(raw, "object"))
+        )
         return Scenario(
             name,
             width,
@@ -154,6 +159,7 @@ class _Parser:
             scale,
             self.source,
             description=description,
+            objects=objects,
         )
 
     def vertex_total(self, obstacles: list[Any]) -> None:
@@ -195,7 +201,7 @@ class _Parser:
         return Obstacle(polygon, self.height(raw, where, scale, DEFAULT_OBSTACLE_HEIGHT_MM))
 
     def robot(self, raw: Any, where: str) -> RobotSpec:
-        self.keys(raw, where, ("start", "goal"), required=("start",))
+        self.keys(raw, where, ("start", "goal", "turret"), required=("start",))
         start = self.vector(raw["start"], f"{where}.start", (2, 3))
         if len(start) == 2:
             start = (*start, 0.0)
@@ -207,7 +213,8 @@ class _Parser:
             )
         goal = raw.get("goal")
         goal = None if goal is None else self.vector(goal, f"{where}.goal", (2,))
-        return RobotSpec(start, goal)
+        turrets = parse_turrets(self, raw.get("turret"), f"{where}.turret")
+        return RobotSpec(start, goal, turrets)
 
     def light(self, raw: Any, where: str, scale: float) -> Light:
         self.keys(raw, where, ("position", "height"), required=("position",))
@@ -249,9 +256,12 @@ def apply_scale(s: Scenario) -> Scenario:
         obstacles=tuple(Obstacle(tuple(pt(p) for p in o.polygon), o.height) for o in s.obstacles),
         robots=tuple(
             RobotSpec(
-                (r.start[0] * k, r.start[1] * k, r.start[2]), None if r.goal is None else pt(r.goal)
+                (r.start[0] * k, r.start[1] * k, r.start[2]),
+                None if r.goal is None else pt(r.goal),
+                r.turrets,
             )
             for r in s.robots
         ),
+        objects=tuple(scale_object(o, k) for o in s.objects),
         lights=tuple(Light(pt(li.position), li.height) for li in s.lights),
     )

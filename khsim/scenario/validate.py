@@ -17,6 +17,7 @@ from khsim.body import BODY_RADIUS_MM
 from khsim.errors import ScenarioError
 from khsim.scenario.limits import GOAL_SPACING_MM, MAX_TABLE_SIDE_MM, MIN_TABLE_SIDE_MM
 from khsim.scenario.model import Scenario
+from khsim.scenario.objects import validate_objects
 from khsim.scenario.text import limit_text, mm_text
 
 
@@ -33,6 +34,7 @@ def validate(s: Scenario, source: str, mm_per_unit: float) -> None:
     polygons = [np.asarray(o.polygon) for o in s.obstacles]
     _check_starts(s, source, polygons, radius, mm_per_unit)
     _check_goals(s, source, polygons, radius, mm_per_unit)
+    validate_objects(s, source, mm_per_unit)
     for i, light in enumerate(s.lights):
         x, y = light.position
         if not (0 <= x <= s.width and 0 <= y <= s.height):

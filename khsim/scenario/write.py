@@ -24,8 +24,20 @@ def scenario_to_toml(s: Scenario) -> str:
         lines += ["", "[[robot]]", f"start = [{', '.join(num(v) for v in r.start)}]"]
         if r.goal is not None:
             lines.append(f"goal = [{num(r.goal[0])}, {num(r.goal[1])}]")
+        if r.turrets:
+            lines.append(f"turret = {json.dumps(list(r.turrets))}")
     for light in s.lights:
         x, y = light.position
         lines += ["", "[[light]]", f"position = [{num(x)}, {num(y)}]"]
         lines.append(f"height = {num(light.height)}")
+    for o in s.objects:
+        size = (
+            f"radius = {num(o.size[0])}"
+            if o.shape == "cylinder"
+            else f"size = [{num(o.size[0])}, {num(o.size[1])}]"
+        )
+        lines += ["", "[[object]]", f"shape = {json.dumps(o.shape)}", size]
+        lines += [f"height = {num(o.height)}", f"mass = {num(o.mass)}"]
+        lines += [f"grey = {o.grey}", f"resistivity = {o.resistivity}"]
+        lines.append(f"start = [{', '.join(num(v) for v in o.start)}]")
     return "\n".join(lines) + "\n"

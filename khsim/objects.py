@@ -1,0 +1,201 @@
+"""Movable objects on the table: PyBullet bodies that robots push, IR rays see, and a
+gripper holds by a fixed constraint.
+
+The world has no gravity (robots are velocity-driven on the plane), so the table's pull on
+an object is modelled here: every tick, before the physics step, a free object's planar
+speed and spin lose what Coulomb friction with the table takes in 10 ms
+(``TABLE_FRICTION`` times g), and any vertical speed or tilt is removed; after the step an
+object that a contact nudged off the table is put back on it, level, at its x, y and yaw.
+A held object is the gripper's: it follows its constraint and is neither slowed nor
+levelled. None of this runs in a world without objects.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from khsim._pybullet import pb
+from khsim.body import CONTROL_DT
+from khsim.scenario import TableObject
+
+MM_PER_UNIT = 100.0  # as khsim.world (1 world unit = 1 dm)
+GRAVITY_MM_S2 = 9810.0
+TABLE_FRICTION = 0.4  # object-table Coulomb coefficient (plastic or wood on a table)
+OFF_TABLE_TOL_MM = 0.2  # re-placed on the table beyond this height error
+TILT_TOL = 2e-3  # or this much tilt (quaternion x/y)
+OBJECT_CONTACT_FRICTION = 0.5  # object-robot and object-object contacts
+CONSTRAINT_FORCE = 50.0  # N-like units: far above what 10 g to 1 kg need to follow a robot
+
+GROUP_OBJECT = 4  # collision group of free objects (khsim.world: robots 1, static 2)
+
+
+def _u(mm: float) -> float:
+    return mm / MM_PER_UNIT
+
+
+class ObjectBodies:
+    """The scenario's objects in one PyBullet client, with their friction and grips."""
+
+    def __init__(self, client: int, objects: tuple[TableObject, ...], mask: int) -> None:
+        self.client = client
+        self.specs = objects
+        self.mask = mask
+        self.ids: list[int] = [self._add(o) for o in objects]
+        self.held: dict[int, int] = {}  # object index -> constraint id
+        self._decel = TABLE_FRICTION * GRAVITY_MM_S2 * CONTROL_DT / MM_PER_UNIT  # units/s/tick
+        self._lifted: set[int] = set()
+        self._parting: dict[int, int] = {}  # released object -> its holder, while they overlap
+
+    def _add(self, o: TableObject) -> int:
+        c = self.client
+        h = _u(o.height)
+        if o.shape == "cylinder":
+            col = pb.createCollisionShape(
+                pb.GEOM_CYLINDER, radius=_u(o.size[0]), height=h, physicsClientId=c
+            )
+        else:
+            half = [_u(o.size[0]) / 2, _u(o.size[1]) / 2, h / 2]
+            col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
+        x, y, heading = o.start
+        body = pb.createMultiBody(
+            o.mass / 1000.0,
+            col,
+            -1,
+            basePosition=[_u(x), _u(y), h / 2],
+            baseOrientation=pb.getQuaternionFromEuler([0, 0, math.radians(heading)]),
+            useMaximalCoordinates=True,
+            physicsClientId=c,
+        )
+        pb.changeDynamics(
+            body,
+            -1,
+            lateralFriction=OBJECT_CONTACT_FRICTION,
+            restitution=0.0,
+            linearDamping=0.0,
+            angularDamping=0.0,
+            activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING,
+            physicsClientId=c,
+        )
+        pb.setCollisionFilterGroupMask(body, -1, GROUP_OBJECT, self.mask, physicsClientId=c)
+        return body
+
+    # ----------------------------------------------------------------- per tick
+    def before_step(self) -> None:
+        """Table friction on every free object's planar motion; no vertical motion."""
+        c, get, reset, dv = self.client, pb.getBaseVelocity, pb.resetBaseVelocity, self._decel
+        for k, body in enumerate(self.ids):
+            if k in self.held:
+                continue
+            (vx, vy, _), (_, _, wz) = get(body, c)
+            speed = math.hypot(vx, vy)
+            keep = max(0.0, speed - dv) / speed if speed > 0.0 else 0.0
+            r = _u(self.specs[k].radius)
+            spin = max(0.0, abs(wz) - 2.0 * dv / r)
+            reset(body, (vx * keep, vy * keep, 0.0), (0.0, 0.0, math.copysign(spin, wz)), c)
+
+    def after_step(self) -> None:
+        """Free objects nudged off the table are put back on it, level, at their yaw."""
+        c, get = self.client, pb.getBasePositionAndOrientation
+        if self._parting:
+            self._part()
+        for k, body in enumerate(self.ids):
+            if k in self.held:
+                continue
+            (x, y, z), (qx, qy, qz, qw) = get(body, c)
+            z0 = _u(self.specs[k].height) / 2
+            if (
+                abs(z - z0) * MM_PER_UNIT > OFF_TABLE_TOL_MM
+                or abs(qx) > TILT_TOL
+                or abs(qy) > TILT_TOL
+            ):
+                yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+                quat = pb.getQuaternionFromEuler([0.0, 0.0, yaw])
+                pb.resetBasePositionAndOrientation(body, [x, y, z0], quat, physicsClientId=c)
+
+    # ----------------------------------------------------------------- state
+    def poses(self) -> NDArray[np.float64]:
+        """``(k, 4)``: x_mm, y_mm, z_mm (of the centre) and yaw (rad) of every object."""
+        out = np.empty((len(self.ids), 4))
+        for k, body in enumerate(self.ids):
+            (x, y, z), (qx, qy, qz, qw) = pb.getBasePositionAndOrientation(
+                body, physicsClientId=self.client
+            )
+            yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+            out[k] = (x * MM_PER_UNIT, y * MM_PER_UNIT, z * MM_PER_UNIT, yaw)
+        return out
+
+    def index_of(self, body: int) -> int | None:
+        """The object index of PyBullet body ``body``, or None."""
+        try:
+            return self.ids.index(body)
+        except ValueError:
+            return None
+
+    # ----------------------------------------------------------------- grips
+    def grip(self, k: int, robot_body: int, offset_mm: tuple[float, float, float]) -> None:
+        """Hold object ``k`` at ``offset_mm`` in the robot's frame, keeping its yaw relative
+        to the robot; it no longer touches its holder."""
+        c = self.client
+        pb.setCollisionFilterPair(robot_body, self.ids[k], -1, -1, 0, physicsClientId=c)
+        self.held[k] = -1
+        self.move_grip(k, robot_body, offset_mm)
+
+    def move_grip(self, k: int, robot_body: int, offset_mm: tuple[float, float, float]) -> None:
+        """Move held object ``k`` to ``offset_mm`` in its holder's frame (the arm moved)."""
+        c = self.client
+        old = self.held.get(k, -1)
+        _, q_robot = pb.getBasePositionAndOrientation(robot_body, physicsClientId=c)
+        _, q_obj = pb.getBasePositionAndOrientation(self.ids[k], physicsClientId=c)
+        _, q_rel = pb.multiplyTransforms(
+            [0, 0, 0], pb.invertTransform([0, 0, 0], q_robot)[1], [0, 0, 0], q_obj
+        )
+        if old >= 0:
+            pb.removeConstraint(old, physicsClientId=c)
+        cid = pb.createConstraint(
+            robot_body,
+            -1,
+            self.ids[k],
+            -1,
+            pb.JOINT_FIXED,
+            [0, 0, 0],
+            [_u(v) for v in offset_mm],
+            [0, 0, 0],
+            parentFrameOrientation=q_rel,
+            physicsClientId=c,
+        )
+        pb.changeConstraint(cid, maxForce=CONSTRAINT_FORCE, physicsClientId=c)
+        self.held[k] = cid
+
+    def set_clear(self, k: int, clear: bool) -> None:
+        """A lifted object (``clear``) collides with nothing and no ray sees it."""
+        if clear == (k in self._lifted):
+            return
+        group, mask = (0, 0) if clear else (GROUP_OBJECT, self.mask)
+        pb.setCollisionFilterGroupMask(self.ids[k], -1, group, mask, physicsClientId=self.client)
+        (self._lifted.add if clear else self._lifted.discard)(k)
+
+    def release(self, k: int, robot_body: int) -> None:
+        """Let go of object ``k`` where it is (back on the table if it was lifted)."""
+        c = self.client
+        cid = self.held.pop(k)
+        if cid >= 0:
+            pb.removeConstraint(cid, physicsClientId=c)
+        self.set_clear(k, False)
+        self._parting[k] = robot_body
+        pb.resetBaseVelocity(self.ids[k], [0, 0, 0], [0, 0, 0], physicsClientId=c)
+
+    def _part(self) -> None:
+        """A released object touches its former holder again once they no longer overlap
+        (one dropped from above the robot would otherwise be shot out of it)."""
+        c = self.client
+        for k, robot_body in list(self._parting.items()):
+            if k in self.held:
+                del self._parting[k]
+                continue
+            points = pb.getClosestPoints(robot_body, self.ids[k], 0.0, physicsClientId=c)
+            if not points:
+                pb.setCollisionFilterPair(robot_body, self.ids[k], -1, -1, 1, physicsClientId=c)
+                del self._parting[k]
