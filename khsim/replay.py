@@ -21,7 +21,7 @@ import contextlib
 import math
 import re
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -212,6 +212,7 @@ class _Recorded:
     rx: list[tuple[int, int, int, bytes]]  # (tick, order, robot, data)
     poses: list[tuple[int, np.ndarray]]  # (tick, (n, 3)): x_m, y_m, heading_rad as in /tf
     tx: dict[int, bytes]
+    objects: dict[int, np.ndarray] = field(default_factory=dict)  # tick -> (k, 3) m
 
 
 def _collect(rec: Recording) -> _Recorded:
@@ -220,6 +221,7 @@ def _collect(rec: Recording) -> _Recorded:
     rx: list[tuple[int, int, int, bytes]] = []
     poses: list[tuple[int, np.ndarray]] = []
     tx: dict[int, bytes] = {}
+    objects: dict[int, np.ndarray] = {}
     for k, m in enumerate(rec.messages(["/serial", "/tf"])):
         if m.topic == "/serial":
             data = base64.b64decode(m.data["data_base64"])
@@ -230,10 +232,31 @@ def _collect(rec: Recording) -> _Recorded:
             else:
                 tx[robot] = tx.get(robot, b"") + data
         else:
-            poses.append((int(round(m.t / CONTROL_DT)), _tf_poses(m.data)))
+            tick = int(round(m.t / CONTROL_DT))
+            poses.append((tick, _tf_poses(m.data)))
+            found = _tf_objects(m.data)
+            if len(found):
+                objects[tick] = found
     rx.sort()
     poses.sort(key=lambda p: p[0])
-    return _Recorded(rx, poses, tx)
+    return _Recorded(rx, poses, tx, objects)
+
+
+def _tf_objects(message: JSON) -> np.ndarray:
+    """``/tf`` object frames as rows (x_m, y_m, z_m), indexed by object number."""
+    rows = {
+        int(tf["child_frame_id"][6:]): (
+            tf["translation"]["x"],
+            tf["translation"]["y"],
+            tf["translation"]["z"],
+        )
+        for tf in message["transforms"]
+        if tf["child_frame_id"].startswith("object")
+    }
+    arr = np.full((max(rows) + 1 if rows else 0, 3), np.nan)
+    for k, row in rows.items():
+        arr[k] = row
+    return arr
 
 
 def _tf_poses(message: JSON) -> np.ndarray:
@@ -276,6 +299,7 @@ def resimulate(rec: Recording, scenario: Scenario | None = None, seed: int | Non
     err_head = np.zeros(n)
     final_pos = np.full(n, np.nan)
     samples = 0
+    object_err = 0.0
     replies: dict[int, bytes] = {i: b"" for i in range(n)}
     with Simulation(scenario, seed=seed or 0, sensing=sensing) as sim:
         fws = [Firmware(r, robot_id=i) for i, r in enumerate(sim.robots)]
@@ -296,11 +320,14 @@ def resimulate(rec: Recording, scenario: Scenario | None = None, seed: int | Non
                 err_head[:m] = np.fmax(err_head[:m], dh)
                 final_pos[:m] = d
                 samples += 1
+                if tick in data.objects:
+                    object_err = max(object_err, _object_error(sim, data.objects[tick]))
             else:
                 robot, payload = feed
                 if robot < n:
                     replies[robot] += b"".join(fws[robot].feed(payload))
         end_poses = sim.poses()
+        end_objects = sim.object_poses()
     robots = []
     for i in range(n):
         robots.append({"robot": i, **_compare_replies(replies[i], data.tx.get(i, b""))})
@@ -318,6 +345,30 @@ def resimulate(rec: Recording, scenario: Scenario | None = None, seed: int | Non
         "pose_samples": samples,
         "max_position_error_mm": float(err_pos.max()) if samples and n else None,
         "robots": robots,
+        **_objects_result(scenario, data, object_err, end_objects),
+    }
+
+
+def _object_error(sim: Any, recorded: np.ndarray) -> float:
+    """Largest distance (mm, 3D) between the fresh objects and the recorded ones, through
+    the recorder's own conversion."""
+    now = sim.object_poses()
+    fresh = _tf_objects({"transforms": foxglove.object_transforms(sim.time, now.tolist())})
+    m = min(len(fresh), len(recorded))
+    if not m:
+        return 0.0
+    return float(1000.0 * np.sqrt(((fresh[:m] - recorded[:m]) ** 2).sum(axis=1)).max())
+
+
+def _objects_result(scenario: Scenario, data: _Recorded, err: float, end: np.ndarray) -> JSON:
+    """The objects' part of a resimulation's result (nothing for a table without them)."""
+    if not scenario.objects:
+        return {}
+    return {
+        "objects": len(scenario.objects),
+        "object_pose_samples": len(data.objects),
+        "max_object_position_error_mm": err if data.objects else None,
+        "final_object_poses": [[float(v) for v in row] for row in end],
     }
 
 
@@ -361,4 +412,11 @@ def format_divergence(result: JSON) -> str:
             )
         line += f", encoder gap {r['max_encoder_gap_mm']:.3g} mm"
         lines.append(line)
+    if result.get("objects"):
+        err = result["max_object_position_error_mm"]
+        shown = "no object poses recorded" if err is None else f"max {err:.6g} mm"
+        lines.append(
+            f"  objects: {result['objects']}, {result['object_pose_samples']} pose samples "
+            f"compared, divergence {shown}"
+        )
     return "\n".join(lines)

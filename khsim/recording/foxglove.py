@@ -88,6 +88,45 @@ def _frame_name(robot_id: int) -> str:
     return robot_frame(robot_id)
 
 
+def object_frame(index: int) -> str:
+    return f"object{index}"
+
+
+def object_transforms(t: float, poses: list[list[float]]) -> list[JSON]:
+    """``world`` -> ``object<k>`` transforms (origin at the object's centre) for
+    object poses ``(x_mm, y_mm, z_mm, yaw_rad)``, to append to a ``/tf`` message."""
+    ts = stamp(t)
+    return [
+        {
+            "timestamp": ts,
+            "parent_frame_id": WORLD,
+            "child_frame_id": object_frame(k),
+            "translation": {"x": x * MM, "y": y * MM, "z": z * MM},
+            "rotation": {"x": 0.0, "y": 0.0, "z": math.sin(0.5 * h), "w": math.cos(0.5 * h)},
+        }
+        for k, (x, y, z, h) in enumerate(poses)
+    ]
+
+
+def _object_entity(t: float, k: int, o: Any) -> JSON:
+    """One movable object, locked to its ``object<k>`` frame."""
+    g = o.grey / 255.0
+    shape = {
+        "pose": pose(0.0, 0.0, 0.0),
+        "color": color((g, g, 0.6 * g + 0.2)),
+    }
+    if o.shape == "cylinder":
+        d = 2 * o.size[0] * MM
+        shape |= {
+            "size": {"x": d, "y": d, "z": o.height * MM},
+            "bottom_scale": 1.0,
+            "top_scale": 1.0,
+        }
+        return _entity(t, object_frame(k), object_frame(k), cylinders=[shape])
+    shape["size"] = {"x": o.size[0] * MM, "y": o.size[1] * MM, "z": o.height * MM}
+    return _entity(t, object_frame(k), object_frame(k), cubes=[shape])
+
+
 def log(t: float, level: int, message: str, name: str, file: str = "", line: int = 0) -> JSON:
     """``foxglove.Log``. ``level``: 1 DEBUG, 2 INFO, 3 WARNING, 4 ERROR, 5 FATAL."""
     return {
@@ -249,6 +288,7 @@ def scene_update(scenario: Scenario, t: float = 0.0) -> JSON:
                 "color": color(rgb, 0.8),
             }
             entities.append(_entity(t, f"goal{i}", cylinders=[goal]))
+    entities += [_object_entity(t, k, o) for k, o in enumerate(scenario.objects)]
     return {"deletions": [], "entities": entities}
 
 

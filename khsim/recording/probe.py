@@ -68,6 +68,9 @@ class SimProbe:
         self._sim_poses = getattr(sim, "poses", None)
         self._sim_prox = getattr(sim, "proximity_array", None)
         self._sim_amb = getattr(sim, "ambient_array", None)
+        scenario = getattr(sim, "scenario", None)
+        has_objects = bool(getattr(scenario, "objects", ()))
+        self._sim_objects = getattr(sim, "object_poses", None) if has_objects else None
 
     def attach(self) -> SimProbe:
         """Register on the simulation's control tick (``sim.add_tick_callback``)."""
@@ -136,7 +139,10 @@ class SimProbe:
         return [kind(p[0]) for p in pairs], [kind(p[1]) for p in pairs]
 
     def _publish_poses(self, t: float) -> None:
-        self._publish("/tf", foxglove.frame_transforms(t, self.ids, self._poses()), t)
+        message = foxglove.frame_transforms(t, self.ids, self._poses())
+        if self._sim_objects is not None:  # movable objects: their frames follow the robots'
+            message["transforms"] += foxglove.object_transforms(t, self._sim_objects().tolist())
+        self._publish("/tf", message, t)
 
     def _readings(self, t: float, values: list[list[int]]) -> JSON:
         return {"timestamp": foxglove.stamp(t), "robots": self.ids, "values": values}

@@ -39,6 +39,7 @@ class Frame:
     planner_step: int | None = None
     best_fitness: float | None = None
     optimiser: str | None = None
+    objects: np.ndarray | None = None  # (k, 4): x_mm, y_mm, z_mm, yaw_rad; None: no objects
 
     def copy(self) -> Frame:
         return Frame(
@@ -52,6 +53,7 @@ class Frame:
             self.planner_step,
             self.best_fitness,
             self.optimiser,
+            None if self.objects is None else self.objects.copy(),
         )
 
 
@@ -100,6 +102,12 @@ class FrameBuilder:
         self.planner_step: int | None = None
         self.best_fitness: float | None = None
         self.optimiser: str | None = None
+        self.objects: np.ndarray | None = None
+        if scenario.objects:
+            self.objects = np.array(
+                [(o.start[0], o.start[1], 0.5 * o.height, math.radians(o.start[2]))
+                 for o in scenario.objects]
+            )  # fmt: skip
 
     def apply(self, topic: str, message: JSON, t: float) -> None:
         """Fold one recorded message into the state (unknown topics are ignored)."""
@@ -112,6 +120,8 @@ class FrameBuilder:
             self._moved(t)
         elif topic == "/tf" and not self._have_poses_topic:
             self._apply_tf(message, t)
+        elif topic == "/tf" and self.objects is not None:
+            self._apply_objects(message)
         elif topic == "/robots/proximity":
             if self.proximity is None:
                 self.proximity = np.zeros((len(self.poses), 8))
@@ -119,7 +129,24 @@ class FrameBuilder:
         elif topic == "/planner/steps":
             self._apply_planner_step(message)
 
+    def _apply_objects(self, message: JSON) -> None:
+        assert self.objects is not None
+        for tf in message["transforms"]:
+            child = tf["child_frame_id"]
+            if child.startswith("object"):
+                k = int(child[6:])
+                if k < len(self.objects):
+                    tr, q = tf["translation"], tf["rotation"]
+                    self.objects[k] = (
+                        tr["x"] * 1000.0,
+                        tr["y"] * 1000.0,
+                        tr["z"] * 1000.0,
+                        2.0 * math.atan2(q["z"], q["w"]),
+                    )
+
     def _apply_tf(self, message: JSON, t: float) -> None:
+        if self.objects is not None:
+            self._apply_objects(message)
         for tf in message["transforms"]:
             child = tf["child_frame_id"]
             if not child.startswith("robot"):
@@ -161,6 +188,7 @@ class FrameBuilder:
             planner_step=self.planner_step,
             best_fitness=self.best_fitness,
             optimiser=self.optimiser,
+            objects=None if self.objects is None else self.objects.copy(),
         )
 
 

@@ -14,7 +14,7 @@ import math
 import cv2
 import numpy as np
 
-from khsim.body import BODY_RADIUS_MM, IR_DIRECTION_DEG, IR_POLAR_DEG
+from khsim.body import BODY_HEIGHT_MM, BODY_RADIUS_MM, IR_DIRECTION_DEG, IR_POLAR_DEG
 from khsim.render.frame import Frame
 from khsim.render.palette import robot_color_bgr
 from khsim.scenario import Scenario
@@ -220,9 +220,39 @@ class TopDownRenderer:
         self._draw_waypoints(img, frame)
         if self.show_rays and frame.proximity is not None:
             self._draw_rays(img, frame)
+        if frame.objects is not None:
+            self._draw_objects(img, frame, lifted=False)
         self._draw_robots(img, frame)
+        if frame.objects is not None:
+            self._draw_objects(img, frame, lifted=True)
         self._draw_hud(img, frame)
         return img
+
+    def _draw_objects(self, img: np.ndarray, frame: Frame, lifted: bool) -> None:
+        """Movable objects in their grey levels (outlined); those held above a robot's
+        top (``lifted``) are drawn over the robots."""
+        assert frame.objects is not None
+        rim = self._thick(1)
+        for o, (x, y, z, yaw) in zip(self.scenario.objects, frame.objects.tolist(), strict=False):
+            if (z - 0.5 * o.height > BODY_HEIGHT_MM) != lifted:
+                continue
+            g = int(o.grey)
+            fill, edge = (g, g, g), (30, 30, 30) if g > 90 else (200, 200, 200)
+            if o.shape == "cylinder":
+                c = self._fx(np.array([x, y]))
+                r = self._px(o.size[0])
+                cv2.circle(img, (int(c[0]), int(c[1])), r, fill, -1, AA, SHIFT)
+                cv2.circle(img, (int(c[0]), int(c[1])), r, edge, rim, AA, SHIFT)
+            else:
+                hx, hy = 0.5 * o.size[0], 0.5 * o.size[1]
+                cs, sn = math.cos(yaw), math.sin(yaw)
+                corners = np.array(
+                    [(x + cs * a - sn * b, y + sn * a + cs * b)
+                     for a, b in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy))]
+                )  # fmt: skip
+                pts = self._fx(corners).reshape(-1, 1, 2)
+                cv2.fillPoly(img, [pts], fill, AA, SHIFT)
+                cv2.polylines(img, [pts], True, edge, rim, AA, SHIFT)
 
     def _update_trail_layer(self, frame: Frame) -> None:
         """Draw the trail points added since the last frame; restart if trails shrank or

@@ -364,6 +364,101 @@ class Khepera:
         command = encode_command("T", _check_int("turret id", turret_id), *args)
         return self.exchange(command, None, numeric=False)
 
+    def _turret_values(self, turret_id: int, letter: str, *args: int, count: int = 0) -> list[int]:
+        """One turret command; its reply checked strictly: ``t,<id>,<letter>`` and
+        exactly ``count`` integers."""
+        command = b",".join(
+            [b"T,%d" % turret_id, letter.encode("ascii"), *(b"%d" % a for a in args)]
+        )
+        fields = self.exchange(command, None, numeric=False)
+        if fields[:2] != [str(turret_id), letter.lower()] or len(fields) != count + 2:
+            raise KheperaGarbled(
+                f"reply to {command!r} is not t,{turret_id},{letter.lower()} with {count} values: {fields!r}"
+            )
+        try:
+            return [int(v) for v in fields[2:]]
+        except ValueError:
+            raise KheperaGarbled(f"reply to {command!r} holds a non-integer: {fields!r}") from None
+
+    # -- the gripper turret (id 1) -----------------------------------------------------
+    def gripper_version(self) -> int:
+        """T,1,B: the gripper's software version (raises if no gripper answers)."""
+        return self._turret_values(1, "B", count=1)[0]
+
+    def set_fingers(self, closed: bool) -> None:
+        """T,1,D: close (grip) or open the fingers."""
+        self._turret_values(1, "D", int(bool(closed)))
+
+    def set_arm(self, position: int) -> None:
+        """T,1,E: move the arm to an 8-bit position (180 up, 249 down)."""
+        self._turret_values(1, "E", _check_int("arm position", position, 0, 255))
+
+    def read_resistivity(self) -> int:
+        """T,1,F: the resistivity measured across the fingers."""
+        return self._turret_values(1, "F", count=1)[0]
+
+    def read_barrier(self) -> int:
+        """T,1,G: the optical barrier (non-zero: an object between the fingers)."""
+        return self._turret_values(1, "G", count=1)[0]
+
+    def read_fingers(self) -> int:
+        """T,1,H,0: the finger state (0 open, non-zero closed)."""
+        return self._turret_values(1, "H", 0, count=1)[0]
+
+    def read_arm(self) -> int:
+        """T,1,H,1: the arm's position now (it moves over about a second)."""
+        return self._turret_values(1, "H", 1, count=1)[0]
+
+    def read_jumpers(self) -> int:
+        """T,1,J: the gripper's jumpers."""
+        return self._turret_values(1, "J", count=1)[0]
+
+    # -- the K213 linear camera (id 2) -------------------------------------------------
+    def camera_version(self) -> int:
+        """T,2,B: the K213's version."""
+        return self._turret_values(2, "B", count=1)[0]
+
+    def read_light(self) -> int:
+        """T,2,L: the global light intensity, 16 bits."""
+        high, low = self._turret_values(2, "L", count=2)
+        return high * 256 + low
+
+    def read_image(self) -> list[int]:
+        """T,2,N: the 64-pixel image, pixel 0 on the left."""
+        return self._turret_values(2, "N", count=64)
+
+    def read_image32(self) -> list[int]:
+        """T,2,M: the 32-pixel image."""
+        return self._turret_values(2, "M", count=32)
+
+    def brightest_pixel(self) -> int:
+        """T,2,O: index of the brightest pixel."""
+        return self._turret_values(2, "O", count=1)[0]
+
+    def darkest_pixel(self) -> int:
+        """T,2,P: index of the darkest pixel."""
+        return self._turret_values(2, "P", count=1)[0]
+
+    def read_pixels8(self, first: int) -> list[int]:
+        """T,2,Q: 8 pixels from pixel ``first`` (0..56)."""
+        return self._turret_values(2, "Q", _check_int("pixel", first, 0, 56), count=8)
+
+    def read_pixels16(self, first: int) -> list[int]:
+        """T,2,R: 16 pixels from pixel ``first`` (0..48)."""
+        return self._turret_values(2, "R", _check_int("pixel", first, 0, 48), count=16)
+
+    def read_image_even(self) -> list[int]:
+        """T,2,S: every second pixel (32 values)."""
+        return self._turret_values(2, "S", count=32)
+
+    def read_image_quarter(self) -> list[int]:
+        """T,2,T: every fourth pixel (16 values)."""
+        return self._turret_values(2, "T", count=16)
+
+    def set_camera_period(self, period: int) -> None:
+        """T,2,U: the reading period (0..255)."""
+        self._turret_values(2, "U", _check_int("period", period, 0, 255))
+
     # -- SI-friendly ---------------------------------------------------------------------
     def stop(self) -> None:
         """Both wheels to speed 0."""
