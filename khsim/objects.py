@@ -127,6 +127,29 @@ class ObjectBodies:
             out[k] = (x * MM_PER_UNIT, y * MM_PER_UNIT, z * MM_PER_UNIT, yaw)
         return out
 
+    def contains(self, points_mm: NDArray) -> NDArray[np.bool_]:
+        """Which points ``(m, 3)`` (mm) lie inside an object that rays can see (a ray
+        starting there hits it at once: Bullet's ray test does not see a body from
+        inside it)."""
+        inside = np.zeros(len(points_mm), dtype=bool)
+        if not len(points_mm):
+            return inside
+        p = np.asarray(points_mm, dtype=float)
+        for k, (x, y, z, yaw) in enumerate(self.poses().tolist()):
+            if k in self._lifted:
+                continue
+            o = self.specs[k]
+            dx, dy = p[:, 0] - x, p[:, 1] - y
+            within = np.abs(p[:, 2] - z) <= 0.5 * o.height
+            if o.shape == "cylinder":
+                within &= dx * dx + dy * dy < o.size[0] * o.size[0]
+            else:
+                c, s = math.cos(yaw), math.sin(yaw)
+                within &= np.abs(c * dx + s * dy) < 0.5 * o.size[0]
+                within &= np.abs(-s * dx + c * dy) < 0.5 * o.size[1]
+            inside |= within
+        return inside
+
     def index_of(self, body: int) -> int | None:
         """The object index of PyBullet body ``body``, or None."""
         try:

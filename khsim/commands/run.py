@@ -12,6 +12,7 @@ import time
 import numpy as np
 
 from khsim import argtypes
+from khsim.commands._controlled_run import add_controlled_arguments
 from khsim.commands._planned_run import add_planned_arguments
 from khsim.errors import KhsimError
 
@@ -30,13 +31,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--seconds",
         type=argtypes.sim_seconds,
-        default=10.0,
-        help="simulated seconds, %(type)s (default 10)",
+        default=None,
+        help="simulated seconds, %(type)s (default 10; with --controller 600)",
     )
     parser.add_argument(
         "--seed", type=argtypes.seed, default=0, help="random seed, %(type)s (default 0)"
     )
     add_planned_arguments(parser)
+    add_controlled_arguments(parser)
     from khsim.commands._record_options import add_live_arguments, add_record_arguments
 
     add_record_arguments(parser)
@@ -100,10 +102,18 @@ def main(args: argparse.Namespace) -> int:
     from khsim.commands._record_options import check_output_paths
 
     check_output_paths(args)  # an existing --record/--video file: refused before the run
+    if args.planner is not None and getattr(args, "controller", None) is not None:
+        raise KhsimError("--planner and --controller: choose one")
     if args.planner is not None:
         from khsim.commands._planned_run import main as planned_main
 
         return planned_main(args)
+    if args.controller is not None:
+        from khsim.commands._controlled_run import main as controlled_main
+
+        return controlled_main(args)
+    if args.seconds is None:
+        args.seconds = 10.0
     from khsim.commands._record_options import recording_for
     from khsim.live.options import loop_control
 

@@ -237,6 +237,9 @@ class SensorSuite:
         if len(check):
             inside = self._inside.in_obstacle(start[check, :2])
             f[check[inside]] = 0.0
+        objects = getattr(rays, "objects", None)
+        if objects is not None and len(ray):  # movable objects (never culled): touching
+            f[objects.contains(start)] = 0.0
         if len(ray):
             prox = self._readings(robot, ray, f, ir_noise, prox)
         if self.ambient.rays_per_robot:
