@@ -27,13 +27,23 @@ TABLE_FRICTION = 0.4  # object-table Coulomb coefficient (plastic or wood on a t
 OFF_TABLE_TOL_MM = 0.2  # re-placed on the table beyond this height error
 TILT_TOL = 2e-3  # or this much tilt (quaternion x/y)
 OBJECT_CONTACT_FRICTION = 0.5  # object-robot and object-object contacts
-CONSTRAINT_FORCE = 50.0  # N-like units: far above what 10 g to 1 kg need to follow a robot
+CONSTRAINT_FORCE = 500.0  # far above what a 1 kg object needs to follow a robot at full speed
+
+# Held, an object weighs next to nothing to the solver: the constraint and the velocity it
+# is given each tick carry it, and it does not tilt or slow the robot (whose motors, on the
+# real robot, hold their speed under a gripped load of a few tens of grams).
+HELD_MASS_KG = 1e-4
 
 GROUP_OBJECT = 4  # collision group of free objects (khsim.world: robots 1, static 2)
 
 
 def _u(mm: float) -> float:
     return mm / MM_PER_UNIT
+
+
+def _yaw(q: tuple[float, ...]) -> float:
+    qx, qy, qz, qw = q
+    return math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
 
 
 class ObjectBodies:
@@ -48,6 +58,7 @@ class ObjectBodies:
         self._decel = TABLE_FRICTION * GRAVITY_MM_S2 * CONTROL_DT / MM_PER_UNIT  # units/s/tick
         self._lifted: set[int] = set()
         self._parting: dict[int, int] = {}  # released object -> its holder, while they overlap
+        self._grips: dict[int, list] = {}  # held object -> [holder body, offset mm, yaw]
 
     def _add(self, o: TableObject) -> int:
         c = self.client
@@ -86,6 +97,8 @@ class ObjectBodies:
     def before_step(self) -> None:
         """Table friction on every free object's planar motion; no vertical motion."""
         c, get, reset, dv = self.client, pb.getBaseVelocity, pb.resetBaseVelocity, self._decel
+        if self.held:
+            self._steer_held()
         for k, body in enumerate(self.ids):
             if k in self.held:
                 continue
@@ -163,34 +176,63 @@ class ObjectBodies:
         to the robot; it no longer touches its holder."""
         c = self.client
         pb.setCollisionFilterPair(robot_body, self.ids[k], -1, -1, 0, physicsClientId=c)
+        _, q_robot = pb.getBasePositionAndOrientation(robot_body, physicsClientId=c)
+        _, q_obj = pb.getBasePositionAndOrientation(self.ids[k], physicsClientId=c)
+        self._grips[k] = [robot_body, offset_mm, _yaw(q_obj) - _yaw(q_robot)]
         self.held[k] = -1
-        self.move_grip(k, robot_body, offset_mm)
+        pb.changeDynamics(self.ids[k], -1, mass=HELD_MASS_KG, physicsClientId=c)
+        self._constrain(k)
 
     def move_grip(self, k: int, robot_body: int, offset_mm: tuple[float, float, float]) -> None:
         """Move held object ``k`` to ``offset_mm`` in its holder's frame (the arm moved)."""
+        self._grips[k][1] = offset_mm
+        self._constrain(k)
+
+    def _constrain(self, k: int) -> None:
+        """The fixed constraint holding object ``k`` to its holder at the grip's offset."""
         c = self.client
-        old = self.held.get(k, -1)
-        _, q_robot = pb.getBasePositionAndOrientation(robot_body, physicsClientId=c)
-        _, q_obj = pb.getBasePositionAndOrientation(self.ids[k], physicsClientId=c)
-        _, q_rel = pb.multiplyTransforms(
-            [0, 0, 0], pb.invertTransform([0, 0, 0], q_robot)[1], [0, 0, 0], q_obj
-        )
-        if old >= 0:
-            pb.removeConstraint(old, physicsClientId=c)
+        robot_body, offset, yaw = self._grips[k]
+        if self.held[k] >= 0:
+            pb.removeConstraint(self.held[k], physicsClientId=c)
         cid = pb.createConstraint(
-            robot_body,
-            -1,
-            self.ids[k],
-            -1,
-            pb.JOINT_FIXED,
-            [0, 0, 0],
-            [_u(v) for v in offset_mm],
-            [0, 0, 0],
-            parentFrameOrientation=q_rel,
+            robot_body, -1, self.ids[k], -1, pb.JOINT_FIXED, [0, 0, 0],
+            [_u(v) for v in offset], [0, 0, 0],
+            parentFrameOrientation=pb.getQuaternionFromEuler([0.0, 0.0, yaw]),
             physicsClientId=c,
-        )
+        )  # fmt: skip
         pb.changeConstraint(cid, maxForce=CONSTRAINT_FORCE, physicsClientId=c)
         self.held[k] = cid
+
+    def _target(
+        self, robot_body: int, offset_mm: tuple[float, float, float], yaw: float, ahead: float
+    ) -> tuple[list[float], tuple[float, ...]]:
+        """Where a held object belongs: its holder's pose ``ahead`` seconds on (at its
+        velocity now), composed with the grip's offset and relative yaw (world units)."""
+        c = self.client
+        (x, y, z), q = pb.getBasePositionAndOrientation(robot_body, physicsClientId=c)
+        h = _yaw(q)
+        if ahead:
+            (vx, vy, _), (_, _, wz) = pb.getBaseVelocity(robot_body, physicsClientId=c)
+            x, y, h = x + vx * ahead, y + vy * ahead, h + wz * ahead
+        ox, oy, oz = (_u(v) for v in offset_mm)
+        cs, sn = math.cos(h), math.sin(h)
+        target = [x + cs * ox - sn * oy, y + sn * ox + cs * oy, z + oz]
+        return target, pb.getQuaternionFromEuler([0.0, 0.0, h + yaw])
+
+    def _steer_held(self) -> None:
+        """Every held object moving as its gripper will move in this step: the constraint
+        then holds it with next to no force, so it neither lags (a fixed constraint alone
+        lags a fast-turning holder by centimetres) nor shakes the robot."""
+        c = self.client
+        for k in self.held:
+            robot_body, offset, yaw = self._grips[k]
+            target, orn = self._target(robot_body, offset, yaw, ahead=CONTROL_DT)
+            pos, q = pb.getBasePositionAndOrientation(self.ids[k], physicsClientId=c)
+            turn = math.remainder(_yaw(orn) - _yaw(q), 2 * math.pi)
+            velocity = [(t - p) / CONTROL_DT for t, p in zip(target, pos, strict=True)]
+            pb.resetBaseVelocity(
+                self.ids[k], velocity, [0.0, 0.0, turn / CONTROL_DT], physicsClientId=c
+            )
 
     def set_clear(self, k: int, clear: bool) -> None:
         """A lifted object (``clear``) collides with nothing and no ray sees it."""
@@ -203,9 +245,9 @@ class ObjectBodies:
     def release(self, k: int, robot_body: int) -> None:
         """Let go of object ``k`` where it is (back on the table if it was lifted)."""
         c = self.client
-        cid = self.held.pop(k)
-        if cid >= 0:
-            pb.removeConstraint(cid, physicsClientId=c)
+        pb.removeConstraint(self.held.pop(k), physicsClientId=c)
+        del self._grips[k]
+        pb.changeDynamics(self.ids[k], -1, mass=self.specs[k].mass / 1000.0, physicsClientId=c)
         self.set_clear(k, False)
         self._parting[k] = robot_body
         pb.resetBaseVelocity(self.ids[k], [0, 0, 0], [0, 0, 0], physicsClientId=c)

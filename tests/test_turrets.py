@@ -174,6 +174,7 @@ def test_grip_carry_release_moves_the_object_by_the_robots_path(gripper) -> None
         (b"D,127,-127", 1.0),  # spinning on the spot at full speed
         (b"D,-127,127", 0.5),
         (b"D,127,60", 1.0),  # an arc
+        (b"D,40,40", 1.0),
         (b"D,0,0", 0.3),
     ]:
         _ask(fw, command)
