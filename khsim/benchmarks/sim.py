@@ -56,6 +56,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=2,
         help="timed runs per side (best counts), %(type)s",
     )
+    parser.add_argument(
+        "--camera",
+        action="store_true",
+        help="instead: what one K213 scan (64 rays, one batch) costs beside a 10 ms tick, "
+        "on the foraging table",
+    )
 
 
 def _seconds(n: int, override: float | None) -> float:
@@ -147,7 +153,48 @@ def measure(n: int, seconds: float, repeat: int) -> dict:
     }
 
 
+def measure_camera(seconds: float, repeat: int) -> dict:
+    """The K213's cost on the ``foraging`` table: the mean wall time of a 10 ms tick (its
+    two robots driving, every object in play) and of one scan of robot 1's camera, timed
+    in the same run; best of ``repeat``."""
+    from khsim.scenario import load_scenario
+    from khsim.simulation import Simulation
+
+    best_tick, best_scan = float("inf"), float("inf")
+    ticks = max(10, round(seconds / 0.01))
+    for _ in range(max(1, repeat)):
+        with Simulation(load_scenario("foraging"), seed=SEED) as sim:
+            sim.set_wheel_speeds_array(_speeds(len(sim.robots)))
+            camera = sim.robots[1].turret("camera")
+            sim.step(0.04)
+            t0 = time.perf_counter()
+            sim.step(ticks * 0.01)
+            best_tick = min(best_tick, (time.perf_counter() - t0) / ticks)
+            scans = 200
+            t0 = time.perf_counter()
+            for _ in range(scans):
+                camera.cast()
+            best_scan = min(best_scan, (time.perf_counter() - t0) / scans)
+    return {
+        "scenario": "foraging",
+        "tick_us": round(best_tick * 1e6, 1),
+        "camera_scan_us": round(best_scan * 1e6, 1),
+        "scan_per_tick": round(best_scan / best_tick, 3),
+        "ticks": ticks,
+    }
+
+
 def main(args: argparse.Namespace) -> int:
+    if args.camera:
+        row = measure_camera(args.seconds or 10.0, args.repeat)
+        if args.json:
+            print(json.dumps(row))
+        else:
+            print(
+                f"foraging table: a 10 ms tick {row['tick_us']:.0f} us, one K213 scan "
+                f"(64 rays) {row['camera_scan_us']:.0f} us = {row['scan_per_tick']:.2f} tick"
+            )
+        return 0
     if not args.json:
         print(
             f"{'robots':>7} {'sim x real time':>16} {'bare PyBullet':>14} {'overhead':>9}  rays/20ms"

@@ -38,6 +38,7 @@ BACKGROUND = 0
 WALL_GREY = 220
 OBSTACLE_GREY = 90
 ROBOT_GREY = 40
+WALL_GAP_MM = 0.05  # rays stop this short of the walls' faces
 DEFAULT_PERIOD = 20  # ms, T,2,U's value at power-on
 MM_PER_UNIT = 100.0
 # pixel i looks at +18 deg - (i + 0.5) * 36/64 deg (left of the axis is positive)
@@ -90,23 +91,41 @@ class LinearCamera:
         e = self._illumination(np.array([[x, y, CAMERA_Z_MM]]))[0]
         return int(min(65535, round(1000.0 * e)))
 
-    def rays(self) -> tuple[NDArray, NDArray]:
-        """The 64 rays' starts and ends, mm ``(64, 3)`` each."""
+    def rays(self) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
+        """The 64 rays' starts and ends, mm ``(64, 3)`` each, and which end on a wall.
+
+        A ray stops just short of the table's walls (where the table's edge cuts it):
+        Bullet's test against the long wall boxes costs some 20 times a test against
+        anything else, and a ray that reaches its end has met the wall there."""
         x, y, h = self.sim._poses[self.index].tolist()
         a = h + PIXEL_ANGLES
-        d = np.column_stack((np.cos(a), np.sin(a), np.zeros(PIXELS)))
+        c, s = np.cos(a), np.sin(a)
+        width, height = self.sim.scenario.width, self.sim.scenario.height
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tx = np.where(c > 0, (width - x) / c, np.where(c < 0, -x / c, np.inf))
+            ty = np.where(s > 0, (height - y) / s, np.where(s < 0, -y / s, np.inf))
+        reach = np.minimum(np.minimum(tx, ty) - WALL_GAP_MM, RANGE_MM)
+        wall = np.minimum(tx, ty) - WALL_GAP_MM <= RANGE_MM
+        d = np.column_stack((c, s, np.zeros(PIXELS)))
         centre = np.array([x, y, CAMERA_Z_MM])
-        return centre + (BODY_RADIUS_MM + 1.0) * d, centre + RANGE_MM * d
+        start = centre + (BODY_RADIUS_MM + 1.0) * d
+        return start, centre + np.maximum(reach, BODY_RADIUS_MM + 1.0)[:, None] * d, wall
 
     def cast(self) -> list[int]:
         """Cast the 64 pixel rays now (one ray batch) and shade what they hit."""
         self.casts += 1
-        start, end = self.rays()
+        start, end, wall = self.rays()
         hits = pb.rayTestBatch(
-            start / MM_PER_UNIT, end / MM_PER_UNIT, physicsClientId=self.sim.world.client
+            start / MM_PER_UNIT,
+            end / MM_PER_UNIT,
+            numThreads=1,  # 64 rays: starting threads would cost more than they save
+            physicsClientId=self.sim.world.client,
         )
         grey = np.array([self._grey.get(h[0], BACKGROUND) if h[0] >= 0 else -1 for h in hits])
         points = np.array([h[3] for h in hits], dtype=float) * MM_PER_UNIT
+        to_wall = (grey < 0) & wall
+        grey[to_wall] = WALL_GREY
+        points[to_wall] = end[to_wall]
         lit = grey * self._illumination(points) / (AMBIENT + 1.0)
         pixels = np.where(grey < 0, BACKGROUND, np.clip(np.round(lit), 0, 255))
         return [int(v) for v in pixels]
