@@ -34,7 +34,10 @@ def _load(objects=None, robot=None, scale=None):
         ({**CYL, "shape": "cone"}, "object[0].shape: unknown shape 'cone'"),
         ({"shape": "cylinder", "start": [300, 200]}, "object[0].radius: missing"),
         ({**CYL, "size": [1, 2]}, "object[0].size: not a key of a cylinder"),
-        ({"shape": "box", "radius": 5, "start": [300, 200]}, "object[0].radius: not a key of a box"),
+        (
+            {"shape": "box", "radius": 5, "start": [300, 200]},
+            "object[0].radius: not a key of a box",
+        ),
         ({"shape": "box", "size": [10], "start": [300, 200]}, "object[0].size: expected [x, y]"),
         ({**CYL, "radius": 0.5}, "object[0].radius: 0.5 mm is outside 2..1000 mm"),
         ({**CYL, "radius": -3}, "object[0].radius: must be positive"),
@@ -59,7 +62,11 @@ def test_object_errors_name_the_field(obj, message: str) -> None:
 def test_objects_overlapping_each_other_or_an_obstacle_are_refused() -> None:
     with pytest.raises(ScenarioError, match=r"object\[1\]\.start: .* overlaps object\[0\]"):
         _load([CYL, {**CYL, "start": [310, 200]}])
-    raw = {**BASE, "object": [CYL], "obstacle": [{"polygon": [[305, 190], [340, 190], [340, 230], [305, 230]]}]}
+    raw = {
+        **BASE,
+        "object": [CYL],
+        "obstacle": [{"polygon": [[305, 190], [340, 190], [340, 230], [305, 230]]}],
+    }
     with pytest.raises(ScenarioError, match=r"object\[0\]\.start: .* overlaps an obstacle"):
         load_scenario(raw)
 

@@ -26,7 +26,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from khsim.body import IR_DIRECTION_DEG
+from khsim.errors import KhsimError
 from planner.hil.khepera import Khepera, KheperaErrorReply
+
+
+class ForageError(KhsimError):
+    """The robots cannot forage (one has no gripper)."""
+
 
 ARM_UP, ARM_DOWN = 180, 249
 CRUISE = 8  # speed units (8 mm/s each): 64 mm/s
@@ -192,8 +198,15 @@ def has_camera(robot: Khepera) -> bool:
 def forage(robots: list[Khepera], stop: Callable[[], bool]) -> list[Forager]:
     """Forage with every robot in turn until ``stop()``; the robots are stopped at the end.
     Every robot must carry the gripper (``T,1,B`` is asked first)."""
-    for r in robots:
-        r.gripper_version()  # raises KheperaErrorReply on a robot without the gripper
+    for i, r in enumerate(robots):
+        try:
+            r.gripper_version()
+        except KheperaErrorReply as err:
+            answer = err.reply.decode("ascii", "replace")
+            raise ForageError(
+                f"robot {i} has no gripper turret (T,1,B answered {answer}): the forage "
+                'controller needs one on every robot (turret = "gripper" in the scenario)'
+            ) from None
     team = [Forager(r, camera=has_camera(r)) for r in robots]
     while not stop():
         for f in team:
