@@ -31,7 +31,11 @@ def main(args: argparse.Namespace) -> int:
             failed += 1
             print(f"khsim: error: {err}", file=sys.stderr, flush=True)
             continue
-        print(f"{source}: ok ({len(s.obstacles)} obstacles, {len(s.robots)} robots)", flush=True)
+        objects = f", {len(s.objects)} objects" if s.objects else ""
+        print(
+            f"{source}: ok ({len(s.obstacles)} obstacles, {len(s.robots)} robots{objects})",
+            flush=True,
+        )
     if failed and len(args.scenarios) > 1:
         print(f"khsim: {failed} of {len(args.scenarios)} scenarios failed", file=sys.stderr)
     return 2 if failed else 0

@@ -123,6 +123,8 @@ class TopDownRenderer:
         corners = self._fx(np.array([[0, 0], [sc.width, 0], [sc.width, sc.height], [0, sc.height]]))
         wall = self._px(12.0)
         cv2.fillPoly(img, [corners], TABLE, AA, SHIFT)
+        if sc.objects:  # a table with things to carry: its lamps mark where they go
+            self._draw_lamp_glow(img, corners)
         self._draw_grid(img)
         for obstacle in sc.obstacles:
             poly = np.asarray(obstacle.polygon, dtype=float)
@@ -133,11 +135,32 @@ class TopDownRenderer:
             cv2.fillPoly(img, [pts], OBSTACLE, AA, SHIFT)
             cv2.polylines(img, [pts], True, OBSTACLE_EDGE, self._thick(2), AA, SHIFT)
         cv2.polylines(img, [corners], True, WALL, max(1, wall // ONE), AA, SHIFT)
+        if sc.objects:
+            self._draw_lamps(img)
         self._draw_hud_panel(img)
         if self.show_legend:
             self._draw_legend(img)
         self._draw_scale_bar(img)
         return img
+
+    def _draw_lamp_glow(self, img: np.ndarray, corners: np.ndarray) -> None:
+        """A warm glow 200 mm round each lamp (the foraging nest's radius), on the table."""
+        glow = img.copy()
+        for light in self.scenario.lights:
+            c = self._fx(np.asarray(light.position, dtype=float))
+            cv2.circle(glow, (int(c[0]), int(c[1])), self._px(200.0), LAMP_GLOW, -1, AA, SHIFT)
+        table = np.zeros(img.shape[:2], np.uint8)
+        cv2.fillPoly(table, [corners], 255, cv2.LINE_8, SHIFT)
+        inside = table > 0
+        img[inside] = (0.35 * glow[inside] + 0.65 * img[inside]).astype(np.uint8)
+
+    def _draw_lamps(self, img: np.ndarray) -> None:
+        """Each lamp's bright core."""
+        for light in self.scenario.lights:
+            c = self._fx(np.asarray(light.position, dtype=float))
+            centre = (int(c[0]), int(c[1]))
+            cv2.circle(img, centre, self._px(14.0), LAMP_CORE, -1, AA, SHIFT)
+            cv2.circle(img, centre, self._px(14.0), OBSTACLE_EDGE, self._thick(1), AA, SHIFT)
 
     def _draw_grid(self, img: np.ndarray) -> None:
         sc = self.scenario
@@ -373,6 +396,10 @@ class TopDownRenderer:
             elif frame.optimiser:
                 text += f" ({frame.optimiser})"
         self._text(img, text, self._hud_org, 0.9)
+
+
+LAMP_GLOW = (120, 215, 250)  # BGR
+LAMP_CORE = (60, 200, 255)
 
 
 def robot_pixel(renderer: TopDownRenderer, x_mm: float, y_mm: float) -> tuple[int, int]:
