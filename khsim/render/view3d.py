@@ -1,7 +1,8 @@
 """The 3D view: PyBullet's TinyRenderer (CPU, headless), fixed or following camera.
 
 The view builds its own small PyBullet scene in a private DIRECT client (table, walls,
-obstacle prisms, goal markers, one coloured cylinder per robot with a heading marker), so
+obstacle prisms, goal markers, one coloured cylinder per robot with a heading marker,
+movable objects in their grey levels), so
 it draws live frames and frames read from a file alike, and never touches a running
 simulation's physics client. Units inside are metres.
 """
@@ -117,6 +118,28 @@ class View3DRenderer:
                 physicsClientId=c,
             )
             self._robots.append(uid)
+        self._objects = [self._object(o) for o in sc.objects]
+
+    def _object(self, o) -> int:
+        """A movable object in its grey level, placed by each frame's object poses."""
+        g = o.grey / 255.0
+        rgba = [g, g, 0.6 * g + 0.2, 1]
+        if o.shape == "cylinder":
+            vis = p.createVisualShape(
+                p.GEOM_CYLINDER, radius=o.size[0] * M, length=o.height * M, rgbaColor=rgba,
+                physicsClientId=self.client,
+            )  # fmt: skip
+        else:
+            half = [o.size[0] * M / 2, o.size[1] * M / 2, o.height * M / 2]
+            vis = p.createVisualShape(
+                p.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=self.client
+            )
+        x, y, heading = o.start
+        return p.createMultiBody(
+            0, -1, vis, basePosition=[x * M, y * M, o.height * M / 2],
+            baseOrientation=p.getQuaternionFromEuler([0, 0, math.radians(heading)]),
+            physicsClientId=self.client,
+        )  # fmt: skip
 
     def _prism(self, polygon, height_mm: float) -> None:
         n = len(polygon)
@@ -161,6 +184,12 @@ class View3DRenderer:
                 p.getQuaternionFromEuler([0, 0, h]),
                 physicsClientId=c,
             )
+        if frame.objects is not None:
+            for uid, (x, y, z, h) in zip(self._objects, frame.objects.tolist(), strict=False):
+                p.resetBasePositionAndOrientation(
+                    uid, [x * M, y * M, z * M], p.getQuaternionFromEuler([0, 0, h]),
+                    physicsClientId=c,
+                )  # fmt: skip
         proj = p.computeProjectionMatrixFOV(50, self.width / self.height, 0.01, 50.0)
         _, _, rgba, _, _ = p.getCameraImage(
             self.width,
