@@ -62,7 +62,7 @@ def test_scenarios_lists_builtins(capsys):
     assert main(["scenarios"]) == 0
     lines = capsys.readouterr().out.splitlines()
     names = [line.split()[0] for line in lines]
-    assert names[:3] == ["corridor", "empty", "paper-table1"]
+    assert names[:4] == ["corridor", "empty", "foraging", "paper-table1"]
     assert names[-1].startswith("clutter-")
     assert all(len(line.split(None, 1)) == 2 for line in lines)  # each has a description
 

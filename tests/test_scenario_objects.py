@@ -113,3 +113,12 @@ def test_a_table_without_objects_is_recorded_as_before() -> None:
 def test_the_known_map_leaves_objects_to_the_bumper() -> None:
     bare, with_objects = load_scenario(BASE), _load([CYL, {**CYL, "start": [450, 300]}])
     assert (KnownMap.from_scenario(with_objects).edges == KnownMap.from_scenario(bare).edges).all()
+
+
+def test_the_browser_views_edit_mode_keeps_objects_and_turrets() -> None:
+    from khsim.view import edit
+
+    foraging = load_scenario("foraging")
+    scenario, text = edit.check(edit.draft(foraging))
+    assert scenario.objects == foraging.objects and scenario.robots == foraging.robots
+    assert "[[object]]" in text and 'turret = ["gripper", "camera"]' in text

@@ -2,7 +2,7 @@
 validator itself (:func:`khsim.scenario.load_scenario`), written as TOML.
 
 The page sends the draft shaped like the TOML file (``name``, ``arena``, ``obstacle``,
-``robot``, ``light``); :func:`check` answers with the TOML text or the validator's
+``robot``, ``light``, and ``object``, which the page carries through unedited); :func:`check` answers with the TOML text or the validator's
 ``field: reason``, which the page shows next to the thing the field names
 (``obstacle[2].polygon``, ``robot[0].goal``, ``arena.width``, ...).
 """
@@ -36,10 +36,28 @@ def draft(scenario: Scenario) -> JSON:
             for o in scenario.obstacles
         ],
         "robot": [
-            {"start": list(r.start), **({"goal": list(r.goal)} if r.goal is not None else {})}
+            {
+                "start": list(r.start),
+                **({"goal": list(r.goal)} if r.goal is not None else {}),
+                **({"turret": list(r.turrets)} if r.turrets else {}),
+            }
             for r in scenario.robots
         ],
         "light": [{"position": list(x.position), "height": x.height} for x in scenario.lights],
+        "object": [_object_draft(o) for o in scenario.objects],
+    }
+
+
+def _object_draft(o: Any) -> JSON:
+    size = {"radius": o.size[0]} if o.shape == "cylinder" else {"size": list(o.size)}
+    return {
+        "shape": o.shape,
+        **size,
+        "height": o.height,
+        "mass": o.mass,
+        "grey": o.grey,
+        "resistivity": o.resistivity,
+        "start": list(o.start),
     }
 
 
@@ -48,7 +66,7 @@ def check(raw: Any) -> tuple[Scenario, str]:
     if not isinstance(raw, dict):
         raise ScenarioError("<page>", "file", f"expected a table, got {type(raw).__name__}")
     clean = {k: v for k, v in raw.items() if not (k == "description" and not v)}
-    for key in ("obstacle", "robot", "light"):
+    for key in ("obstacle", "robot", "light", "object"):
         if clean.get(key) == []:
             del clean[key]
     scenario = load_scenario(clean)

@@ -565,14 +565,23 @@
       name: s.name, description: s.description || "",
       arena: { width: s.width, height: s.height },
       obstacle: s.obstacles.map((o) => ({ polygon: o.polygon.map((p) => [p[0], p[1]]), height: o.height })),
-      robot: s.robots.map((r) => (r.goal ? { start: [...r.start], goal: [...r.goal] } : { start: [...r.start] })),
+      robot: s.robots.map((r) => ({
+        start: [...r.start], ...(r.goal ? { goal: [...r.goal] } : {}),
+        ...(r.turrets && r.turrets.length ? { turret: [...r.turrets] } : {}),
+      })),
       light: (s.lights || []).map((l) => ({ position: [...l.position], height: l.height })),
+      // movable objects are carried through edit mode as they are (not drawn or edited here)
+      object: (s.objects || []).map((o) => ({
+        shape: o.shape, ...(o.shape === "cylinder" ? { radius: o.size[0] } : { size: [...o.size] }),
+        height: o.height, mass: o.mass, grey: o.grey, resistivity: o.resistivity, start: [...o.start],
+      })),
     };
   }
   function sceneFromDraft(d) {
     return {
       name: d.name, width: d.arena.width, height: d.arena.height,
       obstacles: d.obstacle, robots: d.robot, lights: d.light.map((l) => ({ position: l.position, height: l.height })),
+      objects: (d.object || []).map((o) => ({ ...o, size: o.shape === "cylinder" ? [o.radius] : o.size })),
     };
   }
   const clone = (d) => JSON.parse(JSON.stringify(d));
