@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import tomllib
 
+import numpy as np
 import pytest
 
 from khsim.errors import ScenarioError
@@ -122,3 +123,23 @@ def test_the_browser_views_edit_mode_keeps_objects_and_turrets() -> None:
     scenario, text = edit.check(edit.draft(foraging))
     assert scenario.objects == foraging.objects and scenario.robots == foraging.robots
     assert "[[object]]" in text and 'turret = ["gripper", "camera"]' in text
+
+
+def test_the_browser_views_frames_and_timeline_carry_the_objects(tmp_path) -> None:
+    from khsim.recording import foxglove
+    from khsim.view.frames import frame_size, pack_frame, unpack_frame
+    from khsim.view.state import LiveState
+
+    scenario = _load([CYL, {**CYL, "start": [450, 300]}])
+    state = LiveState(scenario)
+    assert state.objects.shape == (2, 4) and state.objects[0, 2] == 15.0
+    poses = [[300.0, 200.0, 15.0, 0.0], [455.5, 301.25, 80.0, 1.0]]
+    message = foxglove.frame_transforms(1.0, [0], [(100.0, 100.0, 0.0)])
+    message["transforms"] += foxglove.object_transforms(1.0, poses)
+    state.apply("/tf", message, 1.0)
+    frame = pack_frame(state)
+    assert len(frame) == frame_size(1, 2) and frame_size(1, 2) % 4 == 0
+    assert frame_size(1) == 24 + 61  # a table without objects: the frame as before
+    back = unpack_frame(frame)
+    assert np.allclose(back["objects"], poses, atol=1e-3)
+    assert np.allclose(back["poses"][0][:2], [100.0, 100.0])

@@ -17,7 +17,9 @@ endian, every array aligned to its item size::
     ..      float32[n,2]  wheel speeds, mm/s
     ..      uint8[n]      1 where a client holds the robot's serial link
 
-24 + 61 n bytes: 390 bytes for 6 robots, 6.1 kB for 100. The same state as compact JSON
+24 + 61 n bytes: 390 bytes for 6 robots, 6.1 kB for 100. A table with ``k`` movable
+objects appends, from the next multiple of 4, ``float32[k,4]`` object poses (x mm, y mm,
+z mm, yaw rad); the page knows ``k`` from the scene. The same state as compact JSON
 is about twice as large and 5-10 times slower to build, and the page would parse it
 instead of viewing the bytes as typed arrays (``khsim bench view`` measures both).
 Everything else (the scene, events, serial lines, planner waypoints, replies) is JSON
@@ -41,9 +43,15 @@ HEADER = struct.Struct("<BBHIdd")
 PAUSED = 1
 
 
-def frame_size(n: int) -> int:
-    """Bytes of a frame for ``n`` robots."""
-    return HEADER.size + 61 * n
+def frame_size(n: int, k: int = 0) -> int:
+    """Bytes of a frame for ``n`` robots and ``k`` movable objects."""
+    size = HEADER.size + 61 * n
+    return size if not k else _objects_offset(n) + 16 * k
+
+
+def _objects_offset(n: int) -> int:
+    size = HEADER.size + 61 * n
+    return size + (-size) % 4
 
 
 def pack_frame(state: LiveState, held: np.ndarray | None = None, paused: bool = False) -> bytes:
@@ -63,14 +71,24 @@ def pack_frame(state: LiveState, held: np.ndarray | None = None, paused: bool = 
             state.encoders.astype("<i4").tobytes(),
             state.speeds.astype("<f4").tobytes(),
             held_bytes,
+            *_objects_part(state),
         )
     )
+
+
+def _objects_part(state: LiveState) -> tuple[bytes, ...]:
+    """The padding and object poses a frame ends with (nothing without objects)."""
+    if not len(state.objects):
+        return ()
+    pad = _objects_offset(state.n) - (HEADER.size + 61 * state.n)
+    return (b"\0" * pad, state.objects.astype("<f4").tobytes())
 
 
 def unpack_frame(data: bytes) -> JSON:
     """A frame back as arrays (what the page does; for tests and the benchmark)."""
     kind, flags, n, seq, t, stamp = HEADER.unpack_from(data)
-    if kind != FRAME_KIND or len(data) != frame_size(n):
+    k = max(0, (len(data) - _objects_offset(n)) // 16) if len(data) > frame_size(n) else 0
+    if kind != FRAME_KIND or len(data) != frame_size(n, k):
         raise ValueError(f"not a frame of {n} robots ({len(data)} bytes)")
     out: JSON = {"paused": bool(flags & PAUSED), "n": n, "seq": seq, "t": t, "stamp": stamp}
     offset = HEADER.size
@@ -86,6 +104,10 @@ def unpack_frame(data: bytes) -> JSON:
         arr = np.frombuffer(data, dtype=dtype, count=count, offset=offset)
         out[name] = arr.reshape(n, width) if width > 1 else arr
         offset += count * arr.itemsize
+    if k:
+        out["objects"] = np.frombuffer(
+            data, dtype="<f4", count=4 * k, offset=_objects_offset(n)
+        ).reshape(k, 4)
     return out
 
 

@@ -25,7 +25,7 @@ import numpy as np
 from khsim.errors import KhsimError
 from khsim.scenario import Scenario
 from khsim.view.frames import scene_json
-from khsim.view.state import event_from_log
+from khsim.view.state import event_from_log, fold_objects, object_starts
 
 JSON = dict[str, Any]
 MAX_SERIAL = 50_000  # serial lines sent to the page (the first ones; the count is said)
@@ -137,6 +137,8 @@ def _read_messages(rec: Any, tl: Timeline) -> None:
         "encoders": _Series(n, 2, "<i4"),
         "speeds": _Series(n, 2, "<f4"),
     }
+    if scenario.objects:
+        series["objects"] = _Series(len(scenario.objects), 4, "<f4", object_starts(scenario))
     try:
         for m in rec.messages(TOPICS):
             _fold(m.topic, m.data, m.t, series, tl)
@@ -160,6 +162,10 @@ def _fold(topic: str, data: JSON, t: float, series: dict[str, _Series], tl: Time
                 values.append((tr["x"] * 1000.0, tr["y"] * 1000.0, heading))
         if ids:
             series["poses"].add(t, np.array(ids), np.array(values))
+        if "objects" in series:
+            objects = series["objects"].last.astype(float)
+            fold_objects(data, objects)
+            series["objects"].add(t, np.arange(len(objects)), objects)
     elif topic in ("/robots/proximity", "/robots/ambient"):
         name = topic.rsplit("/", 1)[1]
         ids = np.asarray(data["robots"], dtype=np.int64)

@@ -119,6 +119,8 @@ class LiveState:
         self.planner: JSON = {}
         self.metrics: JSON | None = None
         self.ended: str | None = None  # the run's final status, once it ended
+        # movable objects: x mm, y mm, z mm, yaw rad (from /tf's object<k> frames)
+        self.objects = object_starts(scenario)
 
     # ------------------------------------------------------------ folding messages
 
@@ -134,6 +136,8 @@ class LiveState:
 
     def _tf(self, message: JSON, t: float) -> str | None:
         rows, values = [], []
+        if len(self.objects):
+            fold_objects(message, self.objects)
         for tf in message["transforms"]:
             child = tf["child_frame_id"]
             if not child.startswith("robot"):
@@ -281,3 +285,30 @@ _HANDLERS = {
     "/metrics": LiveState._metrics,
 }
 TOPICS = frozenset(_HANDLERS)
+
+
+def object_starts(scenario: Scenario) -> np.ndarray:
+    """``(k, 4)`` start poses of the scenario's objects (x, y, z of the centre mm, yaw)."""
+    return np.array(
+        [
+            (o.start[0], o.start[1], 0.5 * o.height, math.radians(o.start[2]))
+            for o in scenario.objects
+        ],
+        dtype=float,
+    ).reshape(-1, 4)
+
+
+def fold_objects(message: JSON, objects: np.ndarray) -> None:
+    """A ``/tf`` message's ``object<k>`` frames into ``objects`` ``(k, 4)`` (in place)."""
+    for tf in message["transforms"]:
+        child = tf["child_frame_id"]
+        if child.startswith("object"):
+            k = int(child[6:])
+            if 0 <= k < len(objects):
+                tr, q = tf["translation"], tf["rotation"]
+                objects[k] = (
+                    tr["x"] * 1000.0,
+                    tr["y"] * 1000.0,
+                    tr["z"] * 1000.0,
+                    2.0 * math.atan2(q["z"], q["w"]),
+                )

@@ -7,6 +7,7 @@
 (() => {
   // ------------------------------------------------------------------ constants
   const BODY_R = 35.0; // mm (khsim.body.BODY_RADIUS_MM)
+  const BODY_H = 30.0; // mm (khsim.body.BODY_HEIGHT_MM): an object held higher is drawn over the robots
   const IR_POLAR = [68, 43, 13, -13, -43, -68, -158, 158].map((d) => (d * Math.PI) / 180);
   const IR_DIR = [90, 45, 10, -10, -45, -90, 180, 180].map((d) => (d * Math.PI) / 180);
   const RAY_MIN = 6, RAY_MAX = 60, RAY_LEVELS = 6; // mm; a ray's length follows its reading
@@ -172,7 +173,7 @@
     ctx.setTransform(G.dpr, 0, 0, G.dpr, 0, 0);
     if (V.editing) { drawDraft(); return; }
     if (!V.scene) return;
-    drawGoals(); drawWaypoints(); drawRays(); drawRobots();
+    drawGoals(); drawWaypoints(); drawRays(); drawObjects(false); drawRobots(); drawObjects(true);
     if (drag && drag.moved) drawGhost(drag.robot, drag.x, drag.y);
   }
   function drawGoals() {
@@ -248,6 +249,27 @@
       ctx.setLineDash([]);
     }
   }
+  function drawObjects(lifted) { // movable objects in their grey levels; held high: over the robots
+    const objs = V.scene.objects || [], P = V.objects;
+    if (!objs.length || !P) return;
+    objs.forEach((o, k) => {
+      const x = P[4 * k], y = P[4 * k + 1], z = P[4 * k + 2], h = P[4 * k + 3];
+      if ((z - o.height / 2 > BODY_H) !== lifted) return;
+      const g = o.grey, [px, py] = toPx(x, y);
+      ctx.fillStyle = `rgb(${g},${g},${g})`; ctx.strokeStyle = g > 90 ? "rgb(30,30,30)" : "rgb(200,200,200)";
+      ctx.lineWidth = 1; ctx.beginPath();
+      if (o.shape === "cylinder") ctx.arc(px, py, o.size[0] * G.scale, 0, 2 * Math.PI);
+      else {
+        const hx = o.size[0] / 2, hy = o.size[1] / 2, c = Math.cos(h), s = Math.sin(h);
+        [[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]].forEach(([a, b], j) => {
+          const [qx, qy] = toPx(x + c * a - s * b, y + s * a + c * b);
+          j ? ctx.lineTo(qx, qy) : ctx.moveTo(qx, qy);
+        });
+        ctx.closePath();
+      }
+      ctx.fill(); ctx.stroke();
+    });
+  }
   function drawGhost(i, x, y) {
     const [px, py] = toPx(x, y);
     ctx.globalAlpha = 0.45; ctx.beginPath(); ctx.arc(px, py, BODY_R * G.scale, 0, 2 * Math.PI);
@@ -284,6 +306,9 @@
     V.poses = new Float32Array(3 * n);
     scene.robots.forEach((r, i) => { V.poses[3 * i] = r.start[0]; V.poses[3 * i + 1] = r.start[1]; V.poses[3 * i + 2] = (r.start[2] * Math.PI) / 180; });
     V.startPoses = V.poses.slice();
+    V.objects = new Float32Array(4 * (scene.objects || []).length);
+    (scene.objects || []).forEach((o, k) => { V.objects.set([o.start[0], o.start[1], o.height / 2, (o.start[2] * Math.PI) / 180], 4 * k); });
+    V.startObjects = V.objects.slice();
     V.prox = new Uint16Array(8 * n); V.amb = new Uint16Array(8 * n);
     V.enc = new Int32Array(2 * n); V.speeds = new Float32Array(2 * n); V.held = new Uint8Array(n);
     V.goals = scene.robots.map((r) => (r.goal ? [r.goal[0], r.goal[1]] : null));
@@ -349,7 +374,9 @@
     V.amb = new Uint16Array(buf, o, 8 * n); o += 16 * n;
     V.enc = new Int32Array(buf, o, 2 * n); o += 8 * n;
     V.speeds = new Float32Array(buf, o, 2 * n); o += 8 * n;
-    V.held = new Uint8Array(buf, o, n);
+    V.held = new Uint8Array(buf, o, n); o += n;
+    const k = V.scene && V.scene.objects ? V.scene.objects.length : 0;
+    if (k && buf.byteLength >= o + ((4 - (o % 4)) % 4) + 16 * k) { o += (4 - (o % 4)) % 4; V.objects = new Float32Array(buf, o, 4 * k); }
     V.paused = (flags & 1) === 1;
     addTrailPoints();
     const now = performance.now();
@@ -884,6 +911,7 @@
     V.amb = row("ambient", 8, t, new Uint16Array(8 * n));
     V.enc = row("encoders", 2, t, new Int32Array(2 * n));
     V.speeds = row("speeds", 2, t, new Float32Array(2 * n));
+    if (PB.A.objects_t) { const k = index(PB.A.objects_t, t), m = V.startObjects.length; V.objects = k < 0 ? V.startObjects : PB.A.objects.subarray(k * m, (k + 1) * m); }
     V.goals = V.scene.robots.map((r) => (r.goal ? [r.goal[0], r.goal[1]] : null));
     for (const e of PB.header.events) {
       if (e.t > t) break;
