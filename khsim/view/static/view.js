@@ -1054,7 +1054,7 @@
       mode: V.mode, editing: V.editing, t: V.t, seq: V.seq, paused: V.paused, speed: V.speed,
       ended: V.ended, n: V.n, poses: Array.from(V.poses), goals: V.goals, selected: V.selected,
       held: Array.from(V.held), connected: V.connected, playing: PB.playing,
-      duration: PB.duration, events: V.events.length,
+      duration: PB.duration, events: V.events.length, objects: Array.from(V.objects || []),
     }),
     pixel: (px, py) => Array.from(ctx.getImageData(Math.round(px * G.dpr), Math.round(py * G.dpr), 1, 1).data),
     redraw: () => { V.dirty = true; return stats.frames; },
