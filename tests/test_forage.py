@@ -99,3 +99,42 @@ def test_at_least_three_objects_reach_the_nest_well_within_600_seconds() -> None
     run = run_controlled(load_scenario("foraging"), "forage", seconds=150, transport="inproc")
     assert run.delivered >= 3
     assert sum(f.delivered for f in run.result) >= run.delivered  # each put down at the nest
+
+
+def test_khsim_serve_foraging_serves_the_turrets_to_an_outside_client(tmp_path) -> None:
+    """``khsim serve foraging`` over ptys: robot 0 answers the gripper and refuses the
+    camera, robot 1 answers both; the arm moves in time (realtime clock)."""
+    import signal
+    import time
+
+    from planner.hil.khepera import Khepera, KheperaErrorReply
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cmd = [sys.executable, "-m", "khsim", "serve", "foraging", "--json", "--baud", "115200"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env, cwd=tmp_path)  # fmt: skip
+    try:
+        lines = []
+        while not (lines and lines[-1].get("ready")):
+            line = proc.stdout.readline()
+            assert line, proc.stderr.read()
+            lines.append(json.loads(line))
+        ports = [rec["port"] for rec in lines if "robot" in rec]
+        with (
+            Khepera(ports[0], baud=115200, timeout=1.0) as a,
+            Khepera(ports[1], baud=115200, timeout=1.0) as b,
+        ):
+            assert a.gripper_version() == b.gripper_version() == 1 == b.camera_version()
+            with pytest.raises(KheperaErrorReply):
+                a.camera_version()
+            a.set_arm(249)
+            seen = []
+            deadline = time.monotonic() + 10
+            while (not seen or seen[-1] != 249) and time.monotonic() < deadline:
+                seen.append(a.read_arm())
+                time.sleep(0.05)
+            assert seen[-1] == 249 and any(180 < v < 249 for v in seen)  # it moved, in time
+            assert len(b.read_image()) == 64
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=20) == 0
