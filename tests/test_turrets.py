@@ -126,7 +126,7 @@ def test_the_arm_takes_its_mechanical_time_on_the_simulation_clock(gripper) -> N
 def test_closing_on_nothing_reads_closed_and_empty(gripper) -> None:
     sim, fw = gripper
     _ask(fw, b"T,1,D,1")
-    assert _value(fw, b"T,1,H,0") > 0 or True  # (read at once: just started)
+    assert _value(fw, b"T,1,H,0") == 0  # the fingers start moving on the next tick
     sim.step(0.1)
     assert 0 < _value(fw, b"T,1,H,0") < grip.FINGER_CLOSED  # still closing
     sim.step(0.6)

@@ -58,6 +58,7 @@ class Forager:
     _count: int = 0
     _stuck: int = 0
     _turn: int = 1
+    _last_fingers: int = -1
 
     def step(self) -> None:
         getattr(self, "_" + self.state)()
@@ -133,8 +134,6 @@ class Forager:
             r.set_fingers(False)
             r.set_speed(-CRUISE, -CRUISE)
             self._go("back")
-
-    _last_fingers: int = -1
 
     def _lift(self) -> None:
         if self._wait_arm(ARM_UP):
