@@ -219,6 +219,17 @@ class ObjectBodies:
         target = [x + cs * ox - sn * oy, y + sn * ox + cs * oy, z + oz]
         return target, pb.getQuaternionFromEuler([0.0, 0.0, h + yaw])
 
+    def snap_held(self, robot_body: int) -> None:
+        """Put the objects ``robot_body`` holds where its gripper is now (after a teleport,
+        which would otherwise fling them there in one step)."""
+        c = self.client
+        for k in self.held:
+            holder, offset, yaw = self._grips[k]
+            if holder == robot_body:
+                target, orn = self._target(holder, offset, yaw, ahead=0.0)
+                pb.resetBasePositionAndOrientation(self.ids[k], target, orn, physicsClientId=c)
+                pb.resetBaseVelocity(self.ids[k], [0, 0, 0], [0, 0, 0], physicsClientId=c)
+
     def _steer_held(self) -> None:
         """Every held object moving as its gripper will move in this step: the constraint
         then holds it with next to no force, so it neither lags (a fixed constraint alone

@@ -171,6 +171,8 @@ class Simulation:
 
     def _place(self, index: int, x_mm: float, y_mm: float, heading_rad: float) -> None:
         self.world.set_pose(index, x_mm, y_mm, heading_rad)
+        if self.world.objects is not None and self.world.objects.held:
+            self.world.objects.snap_held(self.world.robot_ids[index])  # it keeps its grip
         h = float(np.arctan2(np.sin(heading_rad), np.cos(heading_rad)))
         self._poses[index] = (x_mm, y_mm, h)
         self._sensed_at = -1 if not self.sensing else self._sensed_at

@@ -203,6 +203,17 @@ def test_grip_carry_release_moves_the_object_by_the_robots_path(gripper) -> None
     assert np.hypot(*(sim.object_poses()[0][:2] - released[:2])) < 1.0
 
 
+def test_a_teleported_robot_keeps_its_grip(gripper) -> None:
+    sim, fw = gripper
+    _pick_up(sim, fw)
+    held = _local(sim)
+    sim.robots[0].place(700.0, 300.0, 1.0)
+    assert np.allclose(_local(sim), held, atol=0.5)  # at once, not flung there by a step
+    sim.step(0.5)
+    assert np.allclose(_local(sim), held, atol=1.0)
+    assert _value(fw, b"T,1,G") == 255
+
+
 def _ray_through_object(sim: Simulation) -> float:
     """Hit fraction of a ray across the table through object 0's centre, at its height."""
     x, y, z, _ = sim.object_poses()[0]
