@@ -64,3 +64,52 @@ def test_playback_draws_the_objects_where_they_were(tmp_path: Path) -> None:
             assert errors == []
     finally:
         server.close()
+
+
+def test_edit_mode_draws_drags_and_saves_the_objects(tmp_path: Path) -> None:
+    from khsim.scenario import load_scenario
+    from khsim.view.server import ViewServer
+
+    foraging = load_scenario("foraging")
+    server = ViewServer("edit", scenario=foraging, port=0, save_dir=tmp_path)
+    url = server.start()
+    try:
+        with chromium(1100, 700) as context:
+            page = context.new_page()
+            errors: list[str] = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(url)
+            page.wait_for_function(
+                "() => { const s = window.khsim && window.khsim.snapshot(); "
+                "return s && s.editing && !window.khsim.editBusy(); }"
+            )
+
+            def client_xy(x: float, y: float) -> tuple[float, float]:
+                return tuple(page.evaluate(f"window.khsim.toClient({x}, {y})"))
+
+            x, y = foraging.objects[2].start[:2]  # (450, 500)
+            page.mouse.move(*client_xy(x, y))
+            page.mouse.down()
+            page.mouse.move(*client_xy(x + 60, y - 40), steps=5)
+            page.mouse.up()
+            page.wait_for_function(
+                "() => !window.khsim.editBusy() && "
+                f"Math.abs(window.khsim.draft().object[2].start[0] - {x + 60}) < 3"
+            )
+            draft = page.evaluate("window.khsim.draft()")
+            assert len(draft["object"]) == 10 and draft["robot"][1]["turret"] == [
+                "gripper",
+                "camera",
+            ]
+            page.fill("#ed-file", "moved")
+            page.click("#ed-save")
+            page.wait_for_function(
+                "() => document.querySelector('#ed-saved').textContent.startsWith('saved')"
+            )
+            assert errors == []
+    finally:
+        server.close()
+    saved = load_scenario(tmp_path / "moved.toml")
+    assert len(saved.objects) == 10 and saved.robots == foraging.robots
+    assert saved.objects[2].start[:2] == pytest.approx((x + 60, y - 40), abs=3.0)
+    assert saved.objects[0] == foraging.objects[0]

@@ -255,21 +255,25 @@
     objs.forEach((o, k) => {
       const x = P[4 * k], y = P[4 * k + 1], z = P[4 * k + 2], h = P[4 * k + 3];
       if ((z - o.height / 2 > BODY_H) !== lifted) return;
-      const g = o.grey, [px, py] = toPx(x, y);
-      ctx.fillStyle = `rgb(${g},${g},${g})`; ctx.strokeStyle = g > 90 ? "rgb(30,30,30)" : "rgb(200,200,200)";
-      ctx.lineWidth = 1; ctx.beginPath();
-      if (o.shape === "cylinder") ctx.arc(px, py, o.size[0] * G.scale, 0, 2 * Math.PI);
-      else {
-        const hx = o.size[0] / 2, hy = o.size[1] / 2, c = Math.cos(h), s = Math.sin(h);
-        [[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]].forEach(([a, b], j) => {
-          const [qx, qy] = toPx(x + c * a - s * b, y + s * a + c * b);
-          j ? ctx.lineTo(qx, qy) : ctx.moveTo(qx, qy);
-        });
-        ctx.closePath();
-      }
-      ctx.fill(); ctx.stroke();
+      drawObjectShape(o, x, y, h);
     });
   }
+  function drawObjectShape(o, x, y, h) { // o: {shape, size: [r] or [x, y], grey}
+    const g = o.grey, [px, py] = toPx(x, y);
+    ctx.fillStyle = `rgb(${g},${g},${g})`; ctx.strokeStyle = g > 90 ? "rgb(30,30,30)" : "rgb(200,200,200)";
+    ctx.lineWidth = 1; ctx.beginPath();
+    if (o.shape === "cylinder") ctx.arc(px, py, o.size[0] * G.scale, 0, 2 * Math.PI);
+    else {
+      const hx = o.size[0] / 2, hy = o.size[1] / 2, c = Math.cos(h), s = Math.sin(h);
+      [[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]].forEach(([a, b], j) => {
+        const [qx, qy] = toPx(x + c * a - s * b, y + s * a + c * b);
+        j ? ctx.lineTo(qx, qy) : ctx.moveTo(qx, qy);
+      });
+      ctx.closePath();
+    }
+    ctx.fill(); ctx.stroke();
+  }
+  const objectSize = (o) => (o.shape === "cylinder" ? [o.radius] : o.size); // a draft's object
   function drawGhost(i, x, y) {
     const [px, py] = toPx(x, y);
     ctx.globalAlpha = 0.45; ctx.beginPath(); ctx.arc(px, py, BODY_R * G.scale, 0, 2 * Math.PI);
@@ -597,7 +601,7 @@
         ...(r.turrets && r.turrets.length ? { turret: [...r.turrets] } : {}),
       })),
       light: (s.lights || []).map((l) => ({ position: [...l.position], height: l.height })),
-      // movable objects are carried through edit mode as they are (not drawn or edited here)
+      // movable objects: drawn, moved (Move tool) and deleted in edit mode; their other values kept
       object: (s.objects || []).map((o) => ({
         shape: o.shape, ...(o.shape === "cylinder" ? { radius: o.size[0] } : { size: [...o.size] }),
         height: o.height, mass: o.mass, grey: o.grey, resistivity: o.resistivity, start: [...o.start],
@@ -670,7 +674,7 @@
     return r.ok;
   }
   function thingAt(d, field) { // where on the table the validator's field is
-    const m = /^(obstacle|robot|light)\[(\d+)\](?:\.(\w+))?/.exec(field || "");
+    const m = /^(obstacle|robot|light|object)\[(\d+)\](?:\.(\w+))?/.exec(field || "");
     if (!m) return null;
     const k = +m[2];
     if (m[1] === "obstacle" && d.obstacle[k]) {
@@ -682,6 +686,7 @@
       return { kind: goal ? "goal" : "robot", index: k, xy: goal ? d.robot[k].goal : d.robot[k].start };
     }
     if (m[1] === "light" && d.light[k]) return { kind: "light", index: k, xy: d.light[k].position };
+    if (m[1] === "object" && d.object && d.object[k]) return { kind: "object", index: k, xy: d.object[k].start };
     return null;
   }
   function showEditError(r, candidate) {
@@ -716,6 +721,8 @@
     for (let k = d.robot.length - 1; k >= 0; k--) if (near(d.robot[k].start, BODY_R + 4)) return { kind: "robot", index: k };
     for (let k = d.robot.length - 1; k >= 0; k--) if (d.robot[k].goal && near(d.robot[k].goal, GOAL_R + 4)) return { kind: "goal", index: k };
     for (let k = d.light.length - 1; k >= 0; k--) if (near(d.light[k].position, LAMP_R * 2)) return { kind: "light", index: k };
+    const objs = d.object || [];
+    for (let k = objs.length - 1; k >= 0; k--) if (near(objs[k].start, Math.max(...objectSize(objs[k])) + 4)) return { kind: "object", index: k };
     for (let k = d.obstacle.length - 1; k >= 0; k--) if (pointInPolygon(x, y, d.obstacle[k].polygon)) return { kind: "obstacle", index: k };
     return null;
   }
@@ -748,6 +755,7 @@
       if (hit.kind === "robot") { c.robot.splice(hit.index, 1); E.sel = null; }
       else if (hit.kind === "goal") delete c.robot[hit.index].goal;
       else if (hit.kind === "light") c.light.splice(hit.index, 1);
+      else if (hit.kind === "object") c.object.splice(hit.index, 1);
       else c.obstacle.splice(hit.index, 1);
       commit(c);
     }
@@ -764,6 +772,7 @@
     if (m.kind === "robot") shift(c.robot[k].start);
     else if (m.kind === "goal") shift(c.robot[k].goal);
     else if (m.kind === "light") shift(c.light[k].position);
+    else if (m.kind === "object") shift(c.object[k].start);
     else c.obstacle[k].polygon.forEach(shift);
     return c;
   }
@@ -799,6 +808,7 @@
       polygonPath(ctx, d.obstacle[E.moving.index].polygon, 0, 0);
       ctx.fillStyle = "rgba(78,84,92,0.8)"; ctx.fill();
     }
+    for (const o of d.object || []) drawObjectShape({ ...o, size: objectSize(o) }, o.start[0], o.start[1], (o.start[2] * Math.PI) / 180);
     const r = BODY_R * G.scale;
     d.robot.forEach((rb, i) => {
       if (rb.goal) {
