@@ -16,6 +16,7 @@ does not change the others.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -62,7 +63,11 @@ class Simulation:
             self.world.static_world()  # built now, not at the first ray cast
         n = len(self.world.robot_ids)
         self._drive = Drive(n, slip_rng, slip_std)
-        self._sensors = SensorSuite(scenario, ROBOT_Z_MM, ir_rng, gain_rng, amb_rng)
+        # Movable objects are not static geometry: the culling's grids would miss them,
+        # so with objects on the table every ray is cast against every body.
+        self._sensors = SensorSuite(
+            scenario, ROBOT_Z_MM, ir_rng, gain_rng, amb_rng, cull=not scenario.objects
+        )
         self._poses = self.world.read_poses()
         self._ticks = 0
         self._sensed_at = -1
@@ -70,6 +75,23 @@ class Simulation:
         self._amb = np.zeros((n, 8), dtype=np.int64)
         self._callbacks: list[TickCallback] = []
         self.robots: list[Robot] = [Robot(self, i) for i in range(n)]
+        self.turrets: list[dict[str, Any]] = self._fit_turrets()
+        if any(self.turrets):
+            self._callbacks.append(self._tick_turrets)
+
+    def _fit_turrets(self) -> list[dict[str, Any]]:
+        """Each robot's turret devices by name (none for most robots)."""
+        from khsim.turrets import build_turret
+
+        return [
+            {name: build_turret(name, self, i) for name in spec.turrets}
+            for i, spec in enumerate(self.scenario.robots)
+        ]
+
+    def _tick_turrets(self, t: float) -> None:
+        for devices in self.turrets:
+            for device in devices.values():
+                device.tick()
 
     # ----------------------------------------------------------------- clock
     @property
@@ -131,6 +153,10 @@ class Simulation:
         """All robots' poses ``(n, 3)``: x_mm, y_mm, heading_rad (a copy)."""
         return self._poses.copy()
 
+    def object_poses(self) -> NDArray[np.float64]:
+        """Every movable object's pose ``(k, 4)``: x_mm, y_mm, z_mm, yaw_rad (a copy)."""
+        return self.world.object_poses()
+
     def encoders_array(self) -> NDArray[np.int64]:
         """All robots' raw unwrapped encoder counts ``(n, 2)`` (left, right), as ``encoders``."""
         return np.floor(self._drive.pulses).astype(np.int64)
@@ -145,6 +171,8 @@ class Simulation:
 
     def _place(self, index: int, x_mm: float, y_mm: float, heading_rad: float) -> None:
         self.world.set_pose(index, x_mm, y_mm, heading_rad)
+        if self.world.objects is not None and self.world.objects.held:
+            self.world.objects.snap_held(self.world.robot_ids[index])  # it keeps its grip
         h = float(np.arctan2(np.sin(heading_rad), np.cos(heading_rad)))
         self._poses[index] = (x_mm, y_mm, h)
         self._sensed_at = -1 if not self.sensing else self._sensed_at

@@ -33,6 +33,8 @@ def main(args: argparse.Namespace) -> int:
             print(f"khsim: error: {err}", file=sys.stderr, flush=True)
             continue
         counts = f"{plural(len(s.obstacles), 'obstacle')}, {plural(len(s.robots), 'robot')}"
+        if s.objects:
+            counts += f", {plural(len(s.objects), 'object')}"
         print(f"{source}: ok ({counts})", flush=True)
     if failed and len(args.scenarios) > 1:
         print(f"khsim: {failed} of {len(args.scenarios)} scenarios failed", file=sys.stderr)

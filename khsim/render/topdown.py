@@ -14,7 +14,7 @@ import math
 import cv2
 import numpy as np
 
-from khsim.body import BODY_RADIUS_MM, IR_DIRECTION_DEG, IR_POLAR_DEG
+from khsim.body import BODY_HEIGHT_MM, BODY_RADIUS_MM, IR_DIRECTION_DEG, IR_POLAR_DEG
 from khsim.render.frame import Frame
 from khsim.render.hud import FONT, Hud, hud_margins
 from khsim.render.palette import robot_color_bgr
@@ -93,7 +93,9 @@ class TopDownRenderer:
         self._trail_drawn = np.zeros(n, dtype=np.int64)
         self._trail_first = np.full((n, 2), np.nan)
         # The canvas keeps last frame: only the rectangles drawn over since are restored.
-        self._incremental = True
+        # only what moved is redrawn each frame; objects move too, and are not tracked, so a
+        # table with objects is redrawn whole
+        self._incremental = not scenario.objects
         self._canvas_valid = False
         self._dirty: list[tuple[int, int, int, int]] = []
         self._changed: list[tuple[int, int, int, int]] | None = []
@@ -138,6 +140,8 @@ class TopDownRenderer:
         corners = self._fx(np.array([[0, 0], [sc.width, 0], [sc.width, sc.height], [0, sc.height]]))
         wall = self._px(12.0)
         cv2.fillPoly(img, [corners], TABLE, AA, SHIFT)
+        if sc.objects:  # a table with things to carry: its lamps mark where they go
+            self._draw_lamp_glow(img, corners)
         self._draw_grid(img)
         for obstacle in sc.obstacles:
             poly = np.asarray(obstacle.polygon, dtype=float)
@@ -148,12 +152,33 @@ class TopDownRenderer:
             cv2.fillPoly(img, [pts], OBSTACLE, AA, SHIFT)
             cv2.polylines(img, [pts], True, OBSTACLE_EDGE, self._thick(2), AA, SHIFT)
         cv2.polylines(img, [corners], True, WALL, max(1, wall // ONE), AA, SHIFT)
+        if sc.objects:
+            self._draw_lamps(img)
         self.hud.draw_title(img)
         if self.show_legend:
             self.hud.draw_legend(img)
         y = min(self.height - 6, int(self.origin_y + self.margin * 0.6))
         self.hud.draw_scale_bar(img, int(self.origin_x), y, self.scale)
         return img
+
+    def _draw_lamp_glow(self, img: np.ndarray, corners: np.ndarray) -> None:
+        """A warm glow 200 mm round each lamp (the foraging nest's radius), on the table."""
+        glow = img.copy()
+        for light in self.scenario.lights:
+            c = self._fx(np.asarray(light.position, dtype=float))
+            cv2.circle(glow, (int(c[0]), int(c[1])), self._px(200.0), LAMP_GLOW, -1, AA, SHIFT)
+        table = np.zeros(img.shape[:2], np.uint8)
+        cv2.fillPoly(table, [corners], 255, cv2.LINE_8, SHIFT)
+        inside = table > 0
+        img[inside] = (0.35 * glow[inside] + 0.65 * img[inside]).astype(np.uint8)
+
+    def _draw_lamps(self, img: np.ndarray) -> None:
+        """Each lamp's bright core."""
+        for light in self.scenario.lights:
+            c = self._fx(np.asarray(light.position, dtype=float))
+            centre = (int(c[0]), int(c[1]))
+            cv2.circle(img, centre, self._px(14.0), LAMP_CORE, -1, AA, SHIFT)
+            cv2.circle(img, centre, self._px(14.0), OBSTACLE_EDGE, self._thick(1), AA, SHIFT)
 
     def _draw_grid(self, img: np.ndarray) -> None:
         sc = self.scenario
@@ -188,7 +213,11 @@ class TopDownRenderer:
         self._draw_waypoints(img, frame)
         if self.show_rays and frame.proximity is not None:
             self._draw_rays(img, frame)
+        if frame.objects is not None:
+            self._draw_objects(img, frame, lifted=False)
         self._draw_robots(img, frame)
+        if frame.objects is not None:
+            self._draw_objects(img, frame, lifted=True)
         self._draw_hud(img, frame)
         self._dirty = self._robot_rects(frame)
         return img
@@ -222,6 +251,32 @@ class TopDownRenderer:
             (x0, y0), (x1, y1) = px.min(axis=0) - pad, px.max(axis=0) + pad
             rects.append(self._clip(x0, y0, x1, y1))
         return rects
+
+    def _draw_objects(self, img: np.ndarray, frame: Frame, lifted: bool) -> None:
+        """Movable objects in their grey levels (outlined); those held above a robot's
+        top (``lifted``) are drawn over the robots."""
+        assert frame.objects is not None
+        rim = self._thick(1)
+        for o, (x, y, z, yaw) in zip(self.scenario.objects, frame.objects.tolist(), strict=False):
+            if (z - 0.5 * o.height > BODY_HEIGHT_MM) != lifted:
+                continue
+            g = int(o.grey)
+            fill, edge = (g, g, g), (30, 30, 30) if g > 90 else (200, 200, 200)
+            if o.shape == "cylinder":
+                c = self._fx(np.array([x, y]))
+                r = self._px(o.size[0])
+                cv2.circle(img, (int(c[0]), int(c[1])), r, fill, -1, AA, SHIFT)
+                cv2.circle(img, (int(c[0]), int(c[1])), r, edge, rim, AA, SHIFT)
+            else:
+                hx, hy = 0.5 * o.size[0], 0.5 * o.size[1]
+                cs, sn = math.cos(yaw), math.sin(yaw)
+                corners = np.array(
+                    [(x + cs * a - sn * b, y + sn * a + cs * b)
+                     for a, b in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy))]
+                )  # fmt: skip
+                pts = self._fx(corners).reshape(-1, 1, 2)
+                cv2.fillPoly(img, [pts], fill, AA, SHIFT)
+                cv2.polylines(img, [pts], True, edge, rim, AA, SHIFT)
 
     def _update_trail_layer(self, frame: Frame) -> None:
         """Draw the trail points added since the last frame; restart if trails shrank or
@@ -343,6 +398,10 @@ class TopDownRenderer:
 
     def _draw_hud(self, img: np.ndarray, frame: Frame) -> None:
         self.hud.draw_status(img, frame)
+
+
+LAMP_GLOW = (120, 215, 250)  # BGR
+LAMP_CORE = (60, 200, 255)
 
 
 def robot_pixel(renderer: TopDownRenderer, x_mm: float, y_mm: float) -> tuple[int, int]:

@@ -36,3 +36,11 @@ MAX_FILE_BYTES = 4 * 1024 * 1024
 # (obstacle = [{ polygon = [[x, y]] }]); tomllib and every check that compares values
 # recurse once or twice per level, and Python's stack ends near 500 levels of TOML.
 MAX_NESTING = 32
+# Movable objects ([[object]]): each is one PyBullet body and, with the gripper or the
+# camera, a few rays; sizes (a cylinder's radius, a box's sides, after scale) and masses
+# stay where Bullet's contacts with a 70 mm robot are well behaved.
+MAX_OBJECTS = 1_000
+MIN_OBJECT_SIZE_MM = 2.0
+MAX_OBJECT_SIZE_MM = 1_000.0
+MIN_OBJECT_MASS_G = 1.0
+MAX_OBJECT_MASS_G = 10_000.0

@@ -35,11 +35,22 @@ from khsim.scenario.model import (
     RobotSpec,
     Scenario,
 )
+from khsim.scenario.objects import parse_object, parse_turrets, scale_object
 from khsim.scenario.text import kind, limit_text, mm_text, number_text
 from khsim.scenario.toml_guard import check_nesting, nesting_reason
 
 _REAL = (int, float)  # exact types (not bool) for the quick vertex pass
-TOP_KEYS = ("name", "description", "scale", "arena", "obstacle", "robot", "light", "profile")
+TOP_KEYS = (
+    "name",
+    "description",
+    "scale",
+    "arena",
+    "obstacle",
+    "robot",
+    "light",
+    "profile",
+    "object",
+)
 
 
 def parse_mapping(raw: Any, source: str, default_name: str = "scenario") -> Scenario:
@@ -153,6 +164,10 @@ class _Parser:
             self.light(li, f"light[{i}]", scale)
             for i, li in enumerate(self.array_of_tables(raw, "light"))
         )
+        objects = tuple(
+            parse_object(self, o, f"object[{i}]", scale)
+            for i, o in enumerate(self.array_of_tables(raw, "object"))
+        )
         return Scenario(
             name,
             width,
@@ -164,6 +179,7 @@ class _Parser:
             self.source,
             description=description,
             profile=self.profile(raw, "profile"),
+            objects=objects,
         )
 
     def profile(self, raw: Mapping[str, Any], fld: str) -> str | None:
@@ -215,7 +231,7 @@ class _Parser:
         return Obstacle(polygon, self.height(raw, where, scale, DEFAULT_OBSTACLE_HEIGHT_MM))
 
     def robot(self, raw: Any, where: str) -> RobotSpec:
-        self.keys(raw, where, ("start", "goal", "profile"), required=("start",))
+        self.keys(raw, where, ("start", "goal", "profile", "turret"), required=("start",))
         start = self.vector(raw["start"], f"{where}.start", (2, 3))
         if len(start) == 2:
             start = (*start, 0.0)
@@ -227,7 +243,8 @@ class _Parser:
             )
         goal = raw.get("goal")
         goal = None if goal is None else self.vector(goal, f"{where}.goal", (2,))
-        return RobotSpec(start, goal, self.profile(raw, f"{where}.profile"))
+        turrets = parse_turrets(self, raw.get("turret"), f"{where}.turret")
+        return RobotSpec(start, goal, self.profile(raw, f"{where}.profile"), turrets)
 
     def light(self, raw: Any, where: str, scale: float) -> Light:
         self.keys(raw, where, ("position", "height"), required=("position",))
@@ -275,5 +292,6 @@ def apply_scale(s: Scenario) -> Scenario:
             )
             for r in s.robots
         ),
+        objects=tuple(scale_object(o, k) for o in s.objects),
         lights=tuple(Light(pt(li.position), li.height) for li in s.lights),
     )

@@ -9,6 +9,7 @@
   const plural = (count, noun) => `${count} ${noun}${count === 1 ? "" : "s"}`;
   // ------------------------------------------------------------------ constants
   const BODY_R = 35.0; // mm (khsim.body.BODY_RADIUS_MM)
+  const BODY_H = 30.0; // mm (khsim.body.BODY_HEIGHT_MM): an object held higher is drawn over the robots
   const IR_POLAR = [68, 43, 13, -13, -43, -68, -158, 158].map((d) => (d * Math.PI) / 180);
   const IR_DIR = [90, 45, 10, -10, -45, -90, 180, 180].map((d) => (d * Math.PI) / 180);
   const RAY_MIN = 6, RAY_MAX = 60, RAY_LEVELS = 6; // mm; a ray's length follows its reading
@@ -179,7 +180,7 @@
     ctx.setTransform(G.dpr, 0, 0, G.dpr, 0, 0);
     if (V.editing) { drawDraft(); return; }
     if (!V.scene) return;
-    drawGoals(); drawWaypoints(); drawRays(); drawRobots();
+    drawGoals(); drawWaypoints(); drawRays(); drawObjects(false); drawRobots(); drawObjects(true);
     if (drag && drag.moved) drawGhost(drag.robot, drag.x, drag.y);
   }
   function drawGoals() {
@@ -255,6 +256,31 @@
       ctx.setLineDash([]);
     }
   }
+  function drawObjects(lifted) { // movable objects in their grey levels; held high: over the robots
+    const objs = V.scene.objects || [], P = V.objects;
+    if (!objs.length || !P) return;
+    objs.forEach((o, k) => {
+      const x = P[4 * k], y = P[4 * k + 1], z = P[4 * k + 2], h = P[4 * k + 3];
+      if ((z - o.height / 2 > BODY_H) !== lifted) return;
+      drawObjectShape(o, x, y, h);
+    });
+  }
+  function drawObjectShape(o, x, y, h) { // o: {shape, size: [r] or [x, y], grey}
+    const g = o.grey, [px, py] = toPx(x, y);
+    ctx.fillStyle = `rgb(${g},${g},${g})`; ctx.strokeStyle = g > 90 ? "rgb(30,30,30)" : "rgb(200,200,200)";
+    ctx.lineWidth = 1; ctx.beginPath();
+    if (o.shape === "cylinder") ctx.arc(px, py, o.size[0] * G.scale, 0, 2 * Math.PI);
+    else {
+      const hx = o.size[0] / 2, hy = o.size[1] / 2, c = Math.cos(h), s = Math.sin(h);
+      [[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]].forEach(([a, b], j) => {
+        const [qx, qy] = toPx(x + c * a - s * b, y + s * a + c * b);
+        j ? ctx.lineTo(qx, qy) : ctx.moveTo(qx, qy);
+      });
+      ctx.closePath();
+    }
+    ctx.fill(); ctx.stroke();
+  }
+  const objectSize = (o) => (o.shape === "cylinder" ? [o.radius] : o.size); // a draft's object
   function drawGhost(i, x, y) {
     const [px, py] = toPx(x, y);
     ctx.globalAlpha = 0.45; ctx.beginPath(); ctx.arc(px, py, BODY_R * G.scale, 0, 2 * Math.PI);
@@ -291,6 +317,9 @@
     V.poses = new Float32Array(3 * n);
     scene.robots.forEach((r, i) => { V.poses[3 * i] = r.start[0]; V.poses[3 * i + 1] = r.start[1]; V.poses[3 * i + 2] = (r.start[2] * Math.PI) / 180; });
     V.startPoses = V.poses.slice();
+    V.objects = new Float32Array(4 * (scene.objects || []).length);
+    (scene.objects || []).forEach((o, k) => { V.objects.set([o.start[0], o.start[1], o.height / 2, (o.start[2] * Math.PI) / 180], 4 * k); });
+    V.startObjects = V.objects.slice();
     V.prox = new Uint16Array(8 * n); V.amb = new Uint16Array(8 * n);
     V.enc = new Int32Array(2 * n); V.speeds = new Float32Array(2 * n); V.held = new Uint8Array(n);
     V.goals = scene.robots.map((r) => (r.goal ? [r.goal[0], r.goal[1]] : null));
@@ -357,7 +386,9 @@
     V.amb = new Uint16Array(buf, o, 8 * n); o += 16 * n;
     V.enc = new Int32Array(buf, o, 2 * n); o += 8 * n;
     V.speeds = new Float32Array(buf, o, 2 * n); o += 8 * n;
-    V.held = new Uint8Array(buf, o, n);
+    V.held = new Uint8Array(buf, o, n); o += n;
+    const k = V.scene && V.scene.objects ? V.scene.objects.length : 0;
+    if (k && buf.byteLength >= o + ((4 - (o % 4)) % 4) + 16 * k) { o += (4 - (o % 4)) % 4; V.objects = new Float32Array(buf, o, 4 * k); }
     V.paused = (flags & 1) === 1;
     addTrailPoints();
     const now = performance.now();
@@ -573,14 +604,23 @@
       name: s.name, description: s.description || "",
       arena: { width: s.width, height: s.height },
       obstacle: s.obstacles.map((o) => ({ polygon: o.polygon.map((p) => [p[0], p[1]]), height: o.height })),
-      robot: s.robots.map((r) => (r.goal ? { start: [...r.start], goal: [...r.goal] } : { start: [...r.start] })),
+      robot: s.robots.map((r) => ({
+        start: [...r.start], ...(r.goal ? { goal: [...r.goal] } : {}),
+        ...(r.turrets && r.turrets.length ? { turret: [...r.turrets] } : {}),
+      })),
       light: (s.lights || []).map((l) => ({ position: [...l.position], height: l.height })),
+      // movable objects: drawn, moved (Move tool) and deleted in edit mode; their other values kept
+      object: (s.objects || []).map((o) => ({
+        shape: o.shape, ...(o.shape === "cylinder" ? { radius: o.size[0] } : { size: [...o.size] }),
+        height: o.height, mass: o.mass, grey: o.grey, resistivity: o.resistivity, start: [...o.start],
+      })),
     };
   }
   function sceneFromDraft(d) {
     return {
       name: d.name, width: d.arena.width, height: d.arena.height,
       obstacles: d.obstacle, robots: d.robot, lights: d.light.map((l) => ({ position: l.position, height: l.height })),
+      objects: (d.object || []).map((o) => ({ ...o, size: o.shape === "cylinder" ? [o.radius] : o.size })),
     };
   }
   const clone = (d) => JSON.parse(JSON.stringify(d));
@@ -642,7 +682,7 @@
     return r.ok;
   }
   function thingAt(d, field) { // where on the table the validator's field is
-    const m = /^(obstacle|robot|light)\[(\d+)\](?:\.(\w+))?/.exec(field || "");
+    const m = /^(obstacle|robot|light|object)\[(\d+)\](?:\.(\w+))?/.exec(field || "");
     if (!m) return null;
     const k = +m[2];
     if (m[1] === "obstacle" && d.obstacle[k]) {
@@ -654,6 +694,7 @@
       return { kind: goal ? "goal" : "robot", index: k, xy: goal ? d.robot[k].goal : d.robot[k].start };
     }
     if (m[1] === "light" && d.light[k]) return { kind: "light", index: k, xy: d.light[k].position };
+    if (m[1] === "object" && d.object && d.object[k]) return { kind: "object", index: k, xy: d.object[k].start };
     return null;
   }
   function showEditError(r, candidate) {
@@ -688,6 +729,8 @@
     for (let k = d.robot.length - 1; k >= 0; k--) if (near(d.robot[k].start, BODY_R + 4)) return { kind: "robot", index: k };
     for (let k = d.robot.length - 1; k >= 0; k--) if (d.robot[k].goal && near(d.robot[k].goal, GOAL_R + 4)) return { kind: "goal", index: k };
     for (let k = d.light.length - 1; k >= 0; k--) if (near(d.light[k].position, LAMP_R * 2)) return { kind: "light", index: k };
+    const objs = d.object || [];
+    for (let k = objs.length - 1; k >= 0; k--) if (near(objs[k].start, Math.max(...objectSize(objs[k])) + 4)) return { kind: "object", index: k };
     for (let k = d.obstacle.length - 1; k >= 0; k--) if (pointInPolygon(x, y, d.obstacle[k].polygon)) return { kind: "obstacle", index: k };
     return null;
   }
@@ -720,6 +763,7 @@
       if (hit.kind === "robot") { c.robot.splice(hit.index, 1); E.sel = null; }
       else if (hit.kind === "goal") delete c.robot[hit.index].goal;
       else if (hit.kind === "light") c.light.splice(hit.index, 1);
+      else if (hit.kind === "object") c.object.splice(hit.index, 1);
       else c.obstacle.splice(hit.index, 1);
       commit(c);
     }
@@ -736,6 +780,7 @@
     if (m.kind === "robot") shift(c.robot[k].start);
     else if (m.kind === "goal") shift(c.robot[k].goal);
     else if (m.kind === "light") shift(c.light[k].position);
+    else if (m.kind === "object") shift(c.object[k].start);
     else c.obstacle[k].polygon.forEach(shift);
     return c;
   }
@@ -771,6 +816,7 @@
       polygonPath(ctx, d.obstacle[E.moving.index].polygon, 0, 0);
       ctx.fillStyle = "rgba(78,84,92,0.8)"; ctx.fill();
     }
+    for (const o of d.object || []) drawObjectShape({ ...o, size: objectSize(o) }, o.start[0], o.start[1], (o.start[2] * Math.PI) / 180);
     const r = BODY_R * G.scale;
     d.robot.forEach((rb, i) => {
       if (rb.goal) {
@@ -883,6 +929,7 @@
     V.amb = row("ambient", 8, t, new Uint16Array(8 * n));
     V.enc = row("encoders", 2, t, new Int32Array(2 * n));
     V.speeds = row("speeds", 2, t, new Float32Array(2 * n));
+    if (PB.A.objects_t) { const k = index(PB.A.objects_t, t), m = V.startObjects.length; V.objects = k < 0 ? V.startObjects : PB.A.objects.subarray(k * m, (k + 1) * m); }
     V.goals = V.scene.robots.map((r) => (r.goal ? [r.goal[0], r.goal[1]] : null));
     for (const e of PB.header.events) {
       if (e.t > t) break;
@@ -1025,7 +1072,7 @@
       mode: V.mode, editing: V.editing, t: V.t, seq: V.seq, paused: V.paused, speed: V.speed,
       ended: V.ended, n: V.n, poses: Array.from(V.poses), goals: V.goals, selected: V.selected,
       held: Array.from(V.held), connected: V.connected, playing: PB.playing,
-      duration: PB.duration, events: V.events.length,
+      duration: PB.duration, events: V.events.length, objects: Array.from(V.objects || []),
     }),
     pixel: (px, py) => Array.from(ctx.getImageData(Math.round(px * G.dpr), Math.round(py * G.dpr), 1, 1).data),
     redraw: () => { V.dirty = true; return stats.frames; },
