@@ -38,4 +38,4 @@ def test_bench_sim_json_lines_are_pure_json():
     )
     rows = [json.loads(line) for line in out.stdout.splitlines()]
     assert [r["robots"] for r in rows] == [1]
-    assert {"realtime_factor", "bare_realtime_factor", "overhead_ratio"} <= set(rows[0])
+    assert {"realtime_factor", "bare_realtime_factor", "cost_ratio"} <= set(rows[0])

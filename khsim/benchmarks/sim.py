@@ -12,8 +12,9 @@ the robots):
   simulation's robots were half-way through its run and the rays are theirs from there,
   so both sides test rays against the same crowding (rays that hit cost more).
 
-``overhead_ratio = bare_realtime_factor / realtime_factor`` (1.0 = no cost beyond
-PyBullet's). Each side is timed ``--repeat`` times, alternating, and the best run counts
+``cost_ratio = bare_realtime_factor / realtime_factor``: what a simulated second costs
+relative to bare PyBullet stepping the same bodies with the same rays (1.0 = the same;
+below 1 the simulation is cheaper, because it casts only the rays that can hit). Each side is timed ``--repeat`` times, alternating, and the best run counts
 (the least disturbed by other processes on a shared machine).
 """
 
@@ -146,7 +147,7 @@ def measure(n: int, seconds: float, repeat: int) -> dict:
         "robots": n,
         "realtime_factor": round(sim_best, 3),
         "bare_realtime_factor": round(bare_best, 3),
-        "overhead_ratio": round(bare_best / sim_best, 3),
+        "cost_ratio": round(bare_best / sim_best, 3),
         "seconds": seconds,
         "rays_per_sensing_tick": int(rays),
         "arena_mm": [scenario.width, scenario.height],
@@ -197,7 +198,8 @@ def main(args: argparse.Namespace) -> int:
         return 0
     if not args.json:
         print(
-            f"{'robots':>7} {'sim x real time':>16} {'bare PyBullet':>14} {'overhead':>9}  rays/20ms"
+            f"{'robots':>7} {'sim x real time':>16} {'bare PyBullet':>14} "
+            f"{'cost vs bare':>13}  rays/20ms"
         )
     for n in args.robots:
         row = measure(n, _seconds(n, args.seconds), args.repeat)
@@ -206,7 +208,7 @@ def main(args: argparse.Namespace) -> int:
         else:
             print(
                 f"{n:>7} {row['realtime_factor']:>15.2f}x {row['bare_realtime_factor']:>13.2f}x "
-                f"{row['overhead_ratio']:>8.2f}x  {row['rays_per_sensing_tick']}",
+                f"{row['cost_ratio']:>13.2f}  {row['rays_per_sensing_tick']}",
                 flush=True,
             )
     return 0
