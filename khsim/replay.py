@@ -74,6 +74,12 @@ def format_summary(summary: JSON) -> str:
         f"{summary['planner_steps']} planner steps, status {summary['status']}",
         "messages   " + ", ".join(f"{k} {v}" for k, v in summary["messages"].items()),
     ]
+    skipped = summary.get("skipped")
+    if skipped:
+        lines.append(
+            f"skipped    {sum(skipped.values())} damaged messages: "
+            + ", ".join(f"{k} {v}" for k, v in skipped.items())
+        )
     metrics = summary.get("metrics")
     if metrics:
         lines.append(
@@ -96,10 +102,11 @@ def frames_at(
     rec: Recording, times: list[float], scenario: Scenario | None = None
 ) -> Iterator[Frame]:
     """One frame per instant in ``times`` (ascending), each showing the state then."""
-    builder = FrameBuilder(_scenario(rec, scenario))
+    scenario = _scenario(rec, scenario)
+    builder = FrameBuilder(scenario)
     pending = sorted(times)
     k = 0
-    for m in rec.messages(FRAME_TOPICS):
+    for m in rec.messages(FRAME_TOPICS, robots=len(scenario.robots)):
         while k < len(pending) and pending[k] < m.t - 1e-9:
             yield builder.frame(pending[k]).copy()
             k += 1
@@ -169,8 +176,9 @@ def write_video(
         raise ReplayError("--fps and --speed must be positive")
     s, e = time_range(rec, start, end)
     total = int(math.floor((e - s) * fps / speed + 1e-9)) + 1
+    scenario = _scenario(rec)
     maker = MovieMaker(
-        _scenario(rec),
+        scenario,
         out,
         width,
         height,
@@ -187,7 +195,7 @@ def write_video(
 
     try:
         with interrupt_on_sigterm():  # SIGTERM, too, ends the loop with KeyboardInterrupt
-            for m in rec.messages(FRAME_TOPICS):
+            for m in rec.messages(FRAME_TOPICS, robots=len(scenario.robots)):
                 maker(m.topic, m.data, m.t)
     except KeyboardInterrupt:  # keep what was rendered: a shorter, playable video
         maker.close(maker.sampler.builder.time)
@@ -214,13 +222,15 @@ class _Recorded:
     tx: dict[int, bytes]
 
 
-def _collect(rec: Recording) -> _Recorded:
+def _collect(rec: Recording, robots: int) -> _Recorded:
+    """The recorded commands, poses and replies (messages checked for robots below
+    ``robots``; damaged ones skipped, see ``rec.skipped``)."""
     import base64
 
     rx: list[tuple[int, int, int, bytes]] = []
     poses: list[tuple[int, np.ndarray]] = []
     tx: dict[int, bytes] = {}
-    for k, m in enumerate(rec.messages(["/serial", "/tf"])):
+    for k, m in enumerate(rec.messages(["/serial", "/tf"], robots=robots)):
         if m.topic == "/serial":
             data = base64.b64decode(m.data["data_base64"])
             robot = int(m.data["robot"])
@@ -265,7 +275,7 @@ def resimulate(rec: Recording, scenario: Scenario | None = None, seed: int | Non
 
     scenario = _scenario(rec, scenario)
     seed = rec.seed if seed is None else seed
-    data = _collect(rec)
+    data = _collect(rec, len(scenario.robots))
     if not data.rx:
         raise ReplayError(
             f"{rec.path}: no serial commands recorded (/serial rx): nothing to resimulate"
@@ -318,6 +328,7 @@ def resimulate(rec: Recording, scenario: Scenario | None = None, seed: int | Non
         "pose_samples": samples,
         "max_position_error_mm": float(err_pos.max()) if samples and n else None,
         "robots": robots,
+        "skipped": rec.skipped.as_dict(),  # damaged /serial and /tf messages left out
     }
 
 
@@ -352,6 +363,9 @@ def format_divergence(result: JSON) -> str:
         f"resimulated {result['commands']} serial commands of {result['scenario']} "
         f"(seed {result['seed']}), {result['pose_samples']} pose samples compared"
     ]
+    if result.get("skipped"):
+        n = sum(result["skipped"].values())
+        lines.append(f"  {n} damaged messages left out: " + ", ".join(result["skipped"]))
     for r in result["robots"]:
         line = f"  robot {r['robot']}: replies {r['replies_identical']}/{r['replies_compared']} identical"
         if "max_position_error_mm" in r:

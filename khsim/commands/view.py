@@ -72,6 +72,8 @@ def _play_back(args: argparse.Namespace, path: Path) -> int:
     timeline = load_timeline(path)
     if timeline.error:  # the page says it too; what can be read is still shown
         print(f"khsim: warning: {timeline.error}", file=sys.stderr, flush=True)
+    if timeline.skipped_text:  # the page's top bar says it too
+        print(f"khsim: warning: {path}: {timeline.skipped_text}", file=sys.stderr, flush=True)
     return _serve_page(args, "playback", timeline=timeline)
 
 

@@ -29,6 +29,12 @@ from khsim.view.state import event_from_log
 
 JSON = dict[str, Any]
 MAX_SERIAL = 50_000  # serial lines sent to the page (the first ones; the count is said)
+MAX_TEXT = 256  # characters of a serial line or an event sent to the page
+# What one timeline may hold (arrays, events, steps): a browser tab holds it all. Six
+# robots for an hour at the default rates take about 150 MB; a recording beyond the
+# bound plays up to where it was reached, and the page says so.
+MAX_TIMELINE_BYTES = 384 * 2**20
+STEP_BYTES = 48  # one /planner/steps row in the header's JSON, about
 TOPICS = (
     "/tf",
     "/robots/proximity",
@@ -55,6 +61,19 @@ class Timeline:
     steps: list[list[float]] = field(default_factory=list)  # [t, robot, x, y, step]
     serial: list[list[Any]] = field(default_factory=list)  # [t, robot, dir, text]
     serial_total: int = 0
+    skipped: dict[str, int] = field(default_factory=dict)  # damaged messages left out
+    skipped_text: str = ""
+    budget: int = MAX_TIMELINE_BYTES  # bytes left for arrays, events and steps
+
+    def spend(self, nbytes: int) -> None:
+        """Take ``nbytes`` from the budget; raises :class:`TimelineFull` when it is spent."""
+        self.budget -= nbytes
+        if self.budget < 0:
+            raise TimelineFull(
+                f"{self.path}: the timeline reached its bound of {MAX_TIMELINE_BYTES // 2**20} MiB "
+                f"({len(self.scenario.robots) if self.scenario else 0} robots); "
+                f"showing the first {self.duration:.2f} s"
+            )
 
     @property
     def duration(self) -> float:
@@ -75,13 +94,22 @@ class Timeline:
             "steps": self.steps,
             "serial": self.serial,
             "serial_total": self.serial_total,
+            "skipped": self.skipped,
+            "skipped_text": self.skipped_text,
         }
+
+
+class TimelineFull(KhsimError):
+    """The recording holds more than :data:`MAX_TIMELINE_BYTES` of timeline."""
 
 
 class _Series:
     """Rows of one stream: a time and an (n, k) block each, the last row carried on."""
 
-    def __init__(self, n: int, k: int, dtype: str, first: np.ndarray | None = None) -> None:
+    def __init__(
+        self, tl: Timeline, n: int, k: int, dtype: str, first: np.ndarray | None = None
+    ) -> None:
+        self.tl = tl
         self.times: list[float] = []
         self.rows: list[np.ndarray] = []
         self.last = np.zeros((n, k), dtype=dtype) if first is None else first.astype(dtype)
@@ -93,6 +121,7 @@ class _Series:
         if self.times and t == self.times[-1]:
             self.rows[-1] = row
         else:
+            self.tl.spend(row.nbytes + 8)
             self.times.append(t)
             self.rows.append(row)
         self.last = row
@@ -131,19 +160,21 @@ def _read_messages(rec: Any, tl: Timeline) -> None:
     n = len(scenario.robots)
     starts = np.array(scenario.start_poses()).reshape(n, 3)
     series = {
-        "poses": _Series(n, 3, "<f4", starts),
-        "proximity": _Series(n, 8, "<u2"),
-        "ambient": _Series(n, 8, "<u2"),
-        "encoders": _Series(n, 2, "<i4"),
-        "speeds": _Series(n, 2, "<f4"),
+        "poses": _Series(tl, n, 3, "<f4", starts),
+        "proximity": _Series(tl, n, 8, "<u2"),
+        "ambient": _Series(tl, n, 8, "<u2"),
+        "encoders": _Series(tl, n, 2, "<i4"),
+        "speeds": _Series(tl, n, 2, "<f4"),
     }
-    try:
+    try:  # every message is checked by the reader: damaged ones are skipped and counted
         for m in rec.messages(TOPICS):
             _fold(m.topic, m.data, m.t, series, tl)
+    except TimelineFull as err:
+        tl.error = str(err)
     except KhsimError as err:
         tl.error = f"{err} (showing the {tl.duration:.2f} s read before it)"
-    except (KeyError, TypeError, ValueError) as err:
-        tl.error = f"{rec.path}: a message khsim cannot read ({err!r}); showing what came before"
+    tl.skipped = rec.skipped.as_dict()
+    tl.skipped_text = rec.skipped.text()
     for name, s in series.items():
         tl.arrays.update(s.arrays(name, s.last.dtype.str))
 
@@ -175,14 +206,22 @@ def _fold(topic: str, data: JSON, t: float, series: dict[str, _Series], tl: Time
     elif topic == "/serial":
         tl.serial_total += 1
         if len(tl.serial) < MAX_SERIAL:
-            tl.serial.append([round(t, 4), int(data["robot"]), data["direction"], data["text"]])
+            text = _short(data["text"])
+            tl.serial.append([round(t, 4), data["robot"], data["direction"], text])
     elif topic == "/log":
         event = event_from_log(data, t)
         if event is not None:
+            event["kind"], event["text"] = _short(event["kind"]), _short(event["text"])
+            tl.spend(STEP_BYTES + len(event["kind"]) + len(event["text"]))
             tl.events.append(event)
     elif topic == "/planner/steps":
         wp = data["waypoint"]
-        tl.steps.append([round(t, 4), int(data["robot"]), wp["x"], wp["y"], int(data["step"])])
+        tl.spend(STEP_BYTES)
+        tl.steps.append([round(t, 4), data["robot"], wp["x"], wp["y"], data["step"]])
+
+
+def _short(text: str) -> str:
+    return text if len(text) <= MAX_TEXT else text[: MAX_TEXT - 1] + "…"
 
 
 def pack_timeline(tl: Timeline) -> bytes:
@@ -195,13 +234,13 @@ def pack_timeline(tl: Timeline) -> bytes:
     # offsets depend on the header's length, which depends on the offsets: fix the width
     for spec in specs:
         spec["offset"] = 0
-    text = json.dumps(header).encode()
+    text = json.dumps(header, allow_nan=False).encode()  # the reader lets no NaN through
     start = _align(4 + len(text) + 16 * len(specs) + 64)
     offset = start
     for spec, arr in zip(specs, tl.arrays.values(), strict=True):
         spec["offset"] = offset
         offset = _align(offset + arr.nbytes)
-    text = json.dumps(header).encode()
+    text = json.dumps(header, allow_nan=False).encode()
     assert 4 + len(text) <= start, "timeline header outgrew its room"
     out = bytearray(offset)
     struct.pack_into("<I", out, 0, len(text))

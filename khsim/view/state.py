@@ -27,7 +27,7 @@ SERIAL_LINES = 16  # exchanges kept per robot for the side panel
 MAX_EVENTS = 500  # events kept for a tab that connects later
 TRAIL_MIN_STEP_MM = 2.0
 TRAIL_POINTS = 4000  # per robot; beyond it the trail is thinned (every other point)
-_ROBOT_PREFIX = re.compile(r"^robot (\d+): ")
+_ROBOT_PREFIX = re.compile(r"^robot ([0-9]{1,9}): ")  # a robot id, not any digits
 
 # What apply() reports: which kind of update a page may want to hear of.
 FRAME, EVENT, PLANNER, SERIAL = "frame", "event", "planner", "serial"

@@ -845,6 +845,7 @@
     $("edit-toggle").hidden = false;
     let note = `${header.path}: ${header.complete ? "complete" : "truncated (no footer: the writer was stopped)"}, ${PB.duration.toFixed(2)} s`;
     if (header.serial_total > header.serial.length) note += `, first ${header.serial.length} of ${header.serial_total} serial lines`;
+    if (header.skipped_text) note += `; ${header.skipped_text}`;
     $("note").textContent = note;
     if (header.error) showMessage(header.error);
     if (!PB.A.poses_t || PB.A.poses_t.length === 0) showMessage((header.error ? header.error + "\n" : "") + "no poses recorded (a tapped link?): the robots stay at their starts");

@@ -1,0 +1,139 @@
+"""What a recording says about its run, checked: the scenario attachments and the run
+metadata.
+
+``scenario.json`` (the resolved scenario playback rebuilds the table from) goes through
+the same checks as a scenario file (:func:`khsim.scenario.parse_scenario`: keys, types,
+limits, geometry), so a recording holds no table that ``khsim check`` would refuse;
+``scenario.toml`` (the file as loaded) must be what a scenario file may be: UTF-8, at
+most :data:`~khsim.scenario.limits.MAX_FILE_BYTES`. The ``khsim.run`` values playback
+uses (seed, baud, sensing) must be what khsim writes. Each failure is one
+:class:`AttachmentError` line naming the file, the record and the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from khsim.errors import KhsimError, ScenarioError
+from khsim.scenario import Scenario, parse_scenario
+from khsim.scenario.limits import MAX_FILE_BYTES, MAX_SCALE, MIN_SCALE
+
+# scenario.json is indented JSON: about 1.6 times the TOML of the same scenario
+MAX_SCENARIO_JSON_BYTES = 2 * MAX_FILE_BYTES
+MAX_SEED = 2**32 - 1
+MAX_BAUD = 4_000_000
+JSON_KEYS = ("name", "width", "height", "obstacles", "robots", "lights", "scale", "source")
+JSON_KEYS += ("description",)
+
+
+class AttachmentError(KhsimError):
+    """A recording's attachment or metadata is not what khsim writes."""
+
+
+def scenario_from_attachments(
+    path: Path, json_bytes: bytes, toml_bytes: bytes | None, json_name: str, toml_name: str
+) -> Scenario:
+    """The scenario of ``scenario.json``, validated like a scenario file, carrying the
+    text of ``scenario.toml`` (when there is one)."""
+    toml_text = None if toml_bytes is None else _text(path, toml_name, toml_bytes, MAX_FILE_BYTES)
+    text = _text(path, json_name, json_bytes, MAX_SCENARIO_JSON_BYTES)
+    where = f"{path}: {json_name}"
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise AttachmentError(f"{where}: not JSON ({err.msg} at line {err.lineno})") from None
+    except RecursionError:
+        raise AttachmentError(f"{where}: not JSON (nested too deep)") from None
+    try:
+        return _scenario(d, where, toml_text)
+    except ScenarioError as err:
+        raise AttachmentError(str(err)) from None
+    except (RecursionError, OverflowError) as err:  # the parser's own limits
+        raise AttachmentError(f"{where}: {type(err).__name__} while checking it") from None
+
+
+def _text(path: Path, name: str, data: bytes, cap: int) -> str:
+    if len(data) > cap:
+        raise AttachmentError(
+            f"{path}: {name}: {len(data)} bytes; at most {cap} ({cap // 2**20} MiB) are read"
+        )
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise AttachmentError(
+            f"{path}: {name}: not UTF-8 text ({err.reason} at byte {err.start})"
+        ) from None
+
+
+def _scenario(d: Any, where: str, toml_text: str | None) -> Scenario:
+    """``scenario.json`` (millimetres, ``scale`` already applied) as the TOML-shaped
+    mapping :func:`parse_scenario` checks; ``scale`` and ``source`` are the original's."""
+    if not isinstance(d, dict):
+        raise ScenarioError(where, "file", f"expected a JSON object, got {type(d).__name__}")
+    for key in d:
+        if key not in JSON_KEYS:
+            raise ScenarioError(
+                where, str(key)[:80], f"unknown key (allowed: {', '.join(JSON_KEYS)})"
+            )
+    for key in ("width", "height"):
+        if key not in d:
+            raise ScenarioError(where, key, "missing")
+    raw: dict[str, Any] = {"arena": {"width": d["width"], "height": d["height"]}}
+    for key in ("name", "description"):
+        if key in d:
+            raw[key] = d[key]
+    for key, table in (("obstacles", "obstacle"), ("robots", "robot"), ("lights", "light")):
+        if key in d:
+            raw[table] = _drop_nulls(d[key])
+    scenario = parse_scenario(raw, where, default_name="scenario", text=toml_text)
+    return dataclasses.replace(
+        scenario, scale=_scale(d.get("scale", 1.0), where), source=_source(d, where)
+    )
+
+
+def _drop_nulls(items: Any) -> Any:
+    """``"goal": null`` (a robot without a goal) is how the JSON says what TOML leaves out."""
+    if not isinstance(items, list):
+        return items
+    return [
+        {k: v for k, v in item.items() if v is not None} if isinstance(item, dict) else item
+        for item in items
+    ]
+
+
+def _scale(value: Any, where: str) -> float:
+    ok = isinstance(value, int | float) and not isinstance(value, bool)
+    if not ok or not math.isfinite(value) or not MIN_SCALE <= value <= MAX_SCALE:
+        raise ScenarioError(where, "scale", f"expected a number {MIN_SCALE:g}..{MAX_SCALE:g}")
+    return float(value)
+
+
+def _source(d: dict, where: str) -> str:
+    source = d.get("source", "<dict>")
+    if not isinstance(source, str) or len(source) > 4096:
+        raise ScenarioError(where, "source", "expected a string (a path or builtin:NAME)")
+    return source
+
+
+# ---------------------------------------------------------------- run metadata
+
+
+def check_run_info(path: Path, name: str, info: dict[str, str]) -> None:
+    """The ``khsim.run`` values playback reads: ``seed`` and ``baud`` whole numbers in
+    range (or empty), ``sensing`` ``True`` or ``False``."""
+    for key, hi in (("seed", MAX_SEED), ("baud", MAX_BAUD)):
+        value = info.get(key, "")
+        digits = value.isascii() and value.isdigit() and len(value) <= 10
+        if value and not (digits and int(value) <= hi):
+            raise AttachmentError(
+                f"{path}: {name} metadata: {key}: {value[:40]!r} is not a whole number "
+                f"from 0 to {hi}"
+            )
+    if info.get("sensing", "True") not in ("True", "False"):
+        raise AttachmentError(
+            f"{path}: {name} metadata: sensing: {info['sensing'][:40]!r} is not True or False"
+        )
