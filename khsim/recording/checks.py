@@ -236,3 +236,4 @@ _CHECKS: dict[str, Callable[[dict, float, int], None]] = {
     "/planner/steps": _planner_step,
     "/metrics": _metrics,
 }
+CHECKED_TOPICS = frozenset(_CHECKS)  # the topics playback reads, checked field by field

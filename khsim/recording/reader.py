@@ -40,7 +40,7 @@ from khsim.recording.bounds import (
     check_indexed_chunks,
     iter_bounded_records,
 )
-from khsim.recording.checks import Skipped, problem
+from khsim.recording.checks import CHECKED_TOPICS, Skipped, problem
 from khsim.recording.writer import FINAL_METADATA, RUN_METADATA, SCENARIO_JSON, SCENARIO_TOML
 from khsim.scenario import Scenario
 from khsim.scenario.limits import MAX_FILE_BYTES
@@ -49,7 +49,6 @@ JSON = dict[str, Any]
 MAGIC = b"\x89MCAP0\r\n"
 MAX_MESSAGE_BYTES = 32 * 2**20  # one message decoded (a /tf of 20,000 robots: about 5 MB)
 ATTACHED = {SCENARIO_JSON: MAX_SCENARIO_JSON_BYTES, SCENARIO_TOML: MAX_FILE_BYTES}  # read
-SUMMARY_TOPICS = ("/planner/steps", "/metrics", "/serial")  # decoded by summary()
 
 
 class RecordingReadError(KhsimError):
@@ -350,7 +349,7 @@ class Recording:
             topic = channel.topic
             counts[topic] = counts.get(topic, 0) + 1
             t_end = max(t_end, message.log_time / 1e9)
-            if topic not in SUMMARY_TOPICS:
+            if topic not in CHECKED_TOPICS:  # /scene, markers, rays: counted only
                 continue
             m = _checked(schema, channel, message, robots, skipped)
             if m is None:

@@ -115,19 +115,15 @@ def _check_starts(s, source, polygons, radius, mm) -> None:
                     f"{BODY_RADIUS_MM:g} mm)"
                 ),
             )
-    if len(xy) > 1:
-        from scipy.spatial import cKDTree
-
-        pairs = cKDTree(xy).query_pairs(2 * radius, output_type="ndarray")
-        if len(pairs):
-            pairs = np.sort(pairs, axis=1)
-            a, b = pairs[np.lexsort((pairs[:, 0], pairs[:, 1]))[0]]
-            gap = float(np.hypot(*(xy[a] - xy[b]))) * mm
-            bad.setdefault(
-                int(b),
-                f"overlaps robot[{a}] (centres {gap:.1f} mm apart, "
-                f"need more than {2 * BODY_RADIUS_MM:g} mm)",
-            )
+    pair = first_close_pair(xy, 2 * radius)
+    if pair is not None:
+        a, b = pair
+        gap = float(np.hypot(*(xy[a] - xy[b]))) * mm
+        bad.setdefault(
+            b,
+            f"overlaps robot[{a}] (centres {gap:.1f} mm apart, "
+            f"need more than {2 * BODY_RADIUS_MM:g} mm)",
+        )
     if bad:
         i = min(bad)
         raise ScenarioError(source, f"robot[{i}].start", bad[i])
@@ -185,20 +181,39 @@ def _check_goal_spacing(source: str, idx: list[int], goals: np.ndarray, mm: floa
     """No two goals closer than :data:`GOAL_SPACING_MM`: both robots could not stand there."""
     if len(goals) < 2:
         return
-    from scipy.spatial import cKDTree
-
     reach = np.nextafter(GOAL_SPACING_MM / mm, 0.0)  # strictly closer than the spacing
-    pairs = cKDTree(goals).query_pairs(reach, output_type="ndarray")
-    if not len(pairs):
+    pair = first_close_pair(goals, reach)
+    if pair is None:
         return
-    pairs = np.sort(pairs, axis=1)
-    a, b = pairs[np.lexsort((pairs[:, 0], pairs[:, 1]))[0]]
+    a, b = pair
     gap = float(np.hypot(*(goals[a] - goals[b]))) * mm
     raise ScenarioError(
         source,
         f"robot[{idx[b]}].goal",
         f"within {GOAL_SPACING_MM:g} mm of robot[{idx[a]}].goal ({gap:.1f} mm apart)",
     )
+
+
+def first_close_pair(xy: np.ndarray, dist: float) -> tuple[int, int] | None:
+    """The pair ``a < b`` of points at most ``dist`` apart with the smallest ``b``, then
+    the smallest ``a``; ``None`` if there is none. Never every pair (20,000 robots on one
+    spot are 200 million): the points that have a neighbour that close are found on the
+    distinct points (a k-d tree of equal points degenerates), then searched in order."""
+    if len(xy) < 2:
+        return None
+    from scipy.spatial import cKDTree
+
+    uniq, inverse, counts = np.unique(xy, axis=0, return_inverse=True, return_counts=True)
+    close = counts > 1
+    if len(uniq) > 1:
+        nearest, _ = cKDTree(uniq).query(uniq, k=2)
+        close |= nearest[:, 1] <= dist
+    tree = cKDTree(xy)
+    for b in np.flatnonzero(close[inverse.reshape(-1)]):
+        earlier = [a for a in tree.query_ball_point(xy[b], dist) if a < b]
+        if earlier:
+            return int(min(earlier)), int(b)
+    return None
 
 
 def _pair(p) -> str:

@@ -63,7 +63,7 @@ class Timeline:
     serial_total: int = 0
     skipped: dict[str, int] = field(default_factory=dict)  # damaged messages left out
     skipped_text: str = ""
-    budget: int = MAX_TIMELINE_BYTES  # bytes left for arrays, events and steps
+    budget: int = field(default_factory=lambda: MAX_TIMELINE_BYTES)  # left for arrays, ...
 
     def spend(self, nbytes: int) -> None:
         """Take ``nbytes`` from the budget; raises :class:`TimelineFull` when it is spent."""
