@@ -32,9 +32,12 @@ def rewrite(
     edit: Edit | None = None,
     extra: list[tuple[str, float, bytes]] = (),
     chunk_size: int = 1024 * 1024,
+    compression: CompressionType = CompressionType.ZSTD,
 ) -> Path:
     """``src`` written again to ``dst`` with the changes asked for (see the module doc);
-    ``extra`` messages ``(topic, t, payload)`` go on existing channels, at the end."""
+    ``extra`` messages ``(topic, t, payload)`` go on existing channels, at the end;
+    ``compression``: the chunks' (``NONE`` leaves every message's JSON as it is on disk,
+    where a flipped bit lands in a field and not in a compressed stream)."""
     with open(src, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
@@ -45,7 +48,7 @@ def rewrite(
             for _s, c, m in reader.iter_messages(log_time_order=False)
         ]
     with open(dst, "wb") as out:
-        w = Writer(out, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        w = Writer(out, chunk_size=chunk_size, compression=compression)
         w.start(profile="khsim", library="khsim tests")
         channel_ids = {}
         for cid, ch in summary.channels.items():

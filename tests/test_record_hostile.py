@@ -15,16 +15,19 @@ view's timeline (what ``/api/timeline`` serves):
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import pytest
 from damaged_recordings import BOMB_BYTES, bomb_recording, cut, flip_bits, rewrite
+from mcap.writer import CompressionType
 from recording_helpers import served_run
 
 from khsim import cli
@@ -298,7 +301,7 @@ def test_a_chunk_that_would_inflate_beyond_the_bound_is_refused(
     path = bomb_recording(
         served_run(), tmp_path / "bomb.mcap", declare_size=declare_size, record_size=record_size
     )
-    assert path.stat().st_size < 2 * served_run().stat().st_size  # a small file
+    assert path.stat().st_size < 2**20  # under 1 MB on disk, 600 MB inflated
     if truncated:
         path = cut(path, tmp_path / "bomb-cut.mcap")
     for extra in (["--json"], ["--resimulate"]):
@@ -318,14 +321,25 @@ def _view_error_or_partial(path: Path, words: str) -> None:
 # ---------------------------------------------------------------- bit flips
 
 
-@pytest.mark.parametrize("seed", range(24))
+@functools.cache
+def _uncompressed() -> Path:
+    """The served run with its chunks stored as they are: a flipped bit lands in a
+    message's JSON, an attachment or an index, not in a zstd stream (which then fails whole)."""
+    out = Path(tempfile.mkdtemp(prefix="khsim-flips-")) / "plain.mcap"
+    return rewrite(served_run(), out, compression=CompressionType.NONE)
+
+
+@pytest.mark.parametrize("seed", range(16))
+@pytest.mark.parametrize(("kind", "flips"), [("zstd", 30), ("plain", 4)])
 def test_random_bit_flips_give_an_error_or_a_summary(
-    tmp_path: Path, capsys: pytest.CaptureFixture, seed: int
+    tmp_path: Path, capsys: pytest.CaptureFixture, kind: str, flips: int, seed: int
 ) -> None:
-    """30 bit flips anywhere in a small real recording: exit 0 or 2, a one-line error,
-    and the view's timeline is valid JSON; no exception escapes."""
+    """Bits flipped anywhere in a small real recording (30 in the zstd file, 4 in the
+    uncompressed one; fixed seeds): exit 0 or 2, a one-line error, the view's timeline
+    valid JSON, ``--live``'s index built or refused; no exception escapes."""
+    good = served_run() if kind == "zstd" else _uncompressed()
     path = tmp_path / f"flipped-{seed}.mcap"
-    path.write_bytes(flip_bits(served_run().read_bytes(), 30, seed))
+    path.write_bytes(flip_bits(good.read_bytes(), flips, seed))
     for extra in (["--json"], ["--resimulate", "--json"]):
         code, _out, err = _replay(capsys, path, *extra)
         assert code in (0, 2), err

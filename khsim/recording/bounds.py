@@ -98,7 +98,8 @@ def iter_bounded_records(f: IO[bytes], path: Path) -> Iterator[Any]:
     reader = StreamReader(f, skip_magic=False, emit_chunks=True, record_size_limit=MAX_RECORD_BYTES)
     for record in reader.records:
         if isinstance(record, Chunk):
-            offset = f.tell() - len(record.data)
+            # the record's start: before its data, the fields and the compression's name
+            offset = f.tell() - len(record.data) - _CHUNK_HEAD.size - len(record.compression) - 8
             check_chunk(
                 path, offset, record.uncompressed_size, record.compression, record.data[:32]
             )
