@@ -2,8 +2,8 @@
 metadata.
 
 ``scenario.json`` (the resolved scenario playback rebuilds the table from) goes through
-the same checks as a scenario file (:func:`khsim.scenario.parse_scenario`: keys, types,
-limits, geometry), so a recording holds no table that ``khsim check`` would refuse;
+the same checks as a scenario file (:func:`khsim.scenario.parse.parse_mapping` and
+:func:`khsim.scenario.validate.validate`: keys, types, limits, geometry), so a recording holds no table that ``khsim check`` would refuse;
 ``scenario.toml`` (the file as loaded) must be what a scenario file may be: UTF-8, at
 most :data:`~khsim.scenario.limits.MAX_FILE_BYTES`. The ``khsim.run`` values playback
 uses (seed, baud, sensing) must be what khsim writes. Each failure is one
@@ -19,15 +19,15 @@ from pathlib import Path
 from typing import Any
 
 from khsim.errors import KhsimError, ScenarioError
-from khsim.scenario import Scenario, parse_scenario
+from khsim.scenario import Scenario
 from khsim.scenario.limits import MAX_FILE_BYTES, MAX_SCALE, MIN_SCALE
+from khsim.scenario.parse import apply_scale, parse_mapping
+from khsim.scenario.validate import validate
 
 # scenario.json is indented JSON: about 1.6 times the TOML of the same scenario
 MAX_SCENARIO_JSON_BYTES = 2 * MAX_FILE_BYTES
 MAX_SEED = 2**32 - 1
 MAX_BAUD = 4_000_000
-JSON_KEYS = ("name", "width", "height", "obstacles", "robots", "lights", "scale", "source")
-JSON_KEYS += ("description",)
 
 
 class AttachmentError(KhsimError):
@@ -71,28 +71,43 @@ def _text(path: Path, name: str, data: bytes, cap: int) -> str:
 
 def _scenario(d: Any, where: str, toml_text: str | None) -> Scenario:
     """``scenario.json`` (millimetres, ``scale`` already applied) as the TOML-shaped
-    mapping :func:`parse_scenario` checks; ``scale`` and ``source`` are the original's."""
+    mapping a scenario file's checks take; ``scale`` and ``source`` are the original's.
+    The keys allowed are the :class:`Scenario` fields (``text`` travels in
+    ``scenario.toml``); nothing the JSON names is read from disk."""
     if not isinstance(d, dict):
         raise ScenarioError(where, "file", f"expected a JSON object, got {type(d).__name__}")
+    allowed = [f.name for f in dataclasses.fields(Scenario) if f.name != "text"]
     for key in d:
-        if key not in JSON_KEYS:
+        if key not in allowed:
             raise ScenarioError(
-                where, str(key)[:80], f"unknown key (allowed: {', '.join(JSON_KEYS)})"
+                where, str(key)[:80], f"unknown key (allowed: {', '.join(allowed)})"
             )
     for key in ("width", "height"):
         if key not in d:
             raise ScenarioError(where, key, "missing")
     raw: dict[str, Any] = {"arena": {"width": d["width"], "height": d["height"]}}
-    for key in ("name", "description"):
-        if key in d:
+    for key in ("name", "description", "profile"):
+        if d.get(key) is not None:  # null: what a TOML file leaves out
             raw[key] = d[key]
     for key, table in (("obstacles", "obstacle"), ("robots", "robot"), ("lights", "light")):
         if key in d:
             raw[table] = _drop_nulls(d[key])
-    scenario = parse_scenario(raw, where, default_name="scenario", text=toml_text)
-    return dataclasses.replace(
-        scenario, scale=_scale(d.get("scale", 1.0), where), source=_source(d, where)
+    unscaled = parse_mapping(raw, where, "scenario")
+    validate(unscaled, where, mm_per_unit=unscaled.scale)
+    changes: dict[str, Any] = {"scale": _scale(d.get("scale", 1.0), where)}
+    changes["source"] = _source(d, where)
+    if "profiles" in d:  # (name, TOML text) of the robot profiles the run used
+        changes["profiles"] = _profiles(d["profiles"], where)
+    return dataclasses.replace(apply_scale(unscaled), text=toml_text, **changes)
+
+
+def _profiles(value: Any, where: str) -> tuple[tuple[str, str], ...]:
+    ok = isinstance(value, list) and all(
+        isinstance(p, list) and len(p) == 2 and all(isinstance(x, str) for x in p) for p in value
     )
+    if not ok:
+        raise ScenarioError(where, "profiles", "expected a list of [file name, TOML text]")
+    return tuple((name, text) for name, text in value)
 
 
 def _drop_nulls(items: Any) -> Any:

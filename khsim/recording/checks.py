@@ -74,14 +74,18 @@ class Skipped:
 # ---------------------------------------------------------------- field checks
 
 
+# JSON gives exact types (dict, list, str, int, float, bool, None): ``type(v) is int``
+# leaves out booleans, and ``-limit <= v <= limit`` is false for NaN and infinities.
+
+
 def _mapping(v: Any, name: str) -> dict:
-    if not isinstance(v, dict):
+    if type(v) is not dict:
         raise Bad(f"{name} is not an object")
     return v
 
 
 def _list(v: Any, name: str, length: int | None = None) -> list:
-    if not isinstance(v, list):
+    if type(v) is not list:
         raise Bad(f"{name} is not a list")
     if length is not None and len(v) != length:
         raise Bad(f"{name} has the wrong length")
@@ -89,7 +93,7 @@ def _list(v: Any, name: str, length: int | None = None) -> list:
 
 
 def _integer(v: Any, name: str, lo: int, hi: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, int):
+    if type(v) is not int:
         raise Bad(f"{name} is not an integer")
     if not lo <= v <= hi:
         raise Bad(f"{name} is out of range")
@@ -97,13 +101,21 @@ def _integer(v: Any, name: str, lo: int, hi: int) -> int:
 
 
 def _number(v: Any, name: str, limit: float = MAX_MAGNITUDE) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float):
+    t = type(v)
+    if (t is float or t is int) and -limit <= v <= limit:
+        return v
+    if t is not float and t is not int:
         raise Bad(f"{name} is not a number")
-    if isinstance(v, float) and not math.isfinite(v):  # json.loads reads NaN, Infinity
+    if t is float and not math.isfinite(v):  # json.loads reads NaN, Infinity
         raise Bad(f"{name} is not finite")
-    if not -limit <= v <= limit:
-        raise Bad(f"{name} is out of range")
-    return float(v)
+    raise Bad(f"{name} is out of range")
+
+
+def _numbers(v: Any, name: str, length: int, limit: float = MAX_MAGNITUDE) -> None:
+    _list(v, name, length)
+    if not all((type(x) is float or type(x) is int) and -limit <= x <= limit for x in v):
+        for x in v:  # the slow way, for the reason
+            _number(x, f"{name}[]", limit)
 
 
 def _string(v: Any, name: str) -> str:
@@ -118,20 +130,18 @@ def _robot(v: Any, robots: int, name: str = "robot") -> int:
 
 def _ids(data: dict, robots: int) -> int:
     ids = _list(data.get("robots"), "robots")
-    for i in ids:
-        _robot(i, robots, "robots[]")
+    if not all(type(i) is int and 0 <= i < robots for i in ids):
+        for i in ids:
+            _robot(i, robots, "robots[]")
     return len(ids)
-
-
-def _numbers(v: Any, name: str, length: int) -> None:
-    for x in _list(v, name, length):
-        _number(x, f"{name}[]")
 
 
 def _point(v: Any, name: str, keys: str) -> None:
     _mapping(v, name)
     for k in keys:
-        _number(v.get(k), f"{name}.{k}")
+        x = v.get(k)
+        if not ((type(x) is float or type(x) is int) and -MAX_MAGNITUDE <= x <= MAX_MAGNITUDE):
+            _number(x, f"{name}.{k}")  # raises, with the reason
 
 
 # ---------------------------------------------------------------- one check per topic
@@ -166,8 +176,10 @@ def _readings(data: dict, _t: float, robots: int) -> None:
 def _encoders(data: dict, _t: float, robots: int) -> None:
     n = _ids(data, robots)
     for key in ("left", "right"):
-        for v in _list(data.get(key), key, n):
-            _integer(v, f"{key}[]", -MAX_COUNT, MAX_COUNT)
+        values = _list(data.get(key), key, n)
+        if not all(type(v) is int and -MAX_COUNT <= v <= MAX_COUNT for v in values):
+            for v in values:
+                _integer(v, f"{key}[]", -MAX_COUNT, MAX_COUNT)
 
 
 def _speeds(data: dict, _t: float, robots: int) -> None:
