@@ -30,10 +30,11 @@ from khsim.view.state import event_from_log
 JSON = dict[str, Any]
 MAX_SERIAL = 50_000  # serial lines sent to the page (the first ones; the count is said)
 MAX_TEXT = 256  # characters of a serial line or an event sent to the page
-# What one timeline may hold (arrays, events, steps): a browser tab holds it all. Six
-# robots for an hour at the default rates take about 150 MB; a recording beyond the
-# bound plays up to where it was reached, and the page says so.
-MAX_TIMELINE_BYTES = 384 * 2**20
+# What one timeline may hold while it is read (arrays, events, steps): six robots at
+# the default rates take about 10 kB per second of recording (36 MB an hour); the arrays
+# grow by half, so the memory used stays within 1.5 times the bound. A recording beyond
+# it plays up to where the bound was reached, and the page says so.
+MAX_TIMELINE_BYTES = 256 * 2**20
 STEP_BYTES = 48  # one /planner/steps row in the header's JSON, about
 TOPICS = (
     "/tf",
@@ -104,32 +105,45 @@ class TimelineFull(KhsimError):
 
 
 class _Series:
-    """Rows of one stream: a time and an (n, k) block each, the last row carried on."""
+    """Rows of one stream: a time and an (n, k) block each, the last row carried on; kept
+    in arrays that grow by half (a row costs its bytes, not a Python object's)."""
 
     def __init__(
         self, tl: Timeline, n: int, k: int, dtype: str, first: np.ndarray | None = None
     ) -> None:
         self.tl = tl
-        self.times: list[float] = []
-        self.rows: list[np.ndarray] = []
+        self.count = 0
+        self.times = np.zeros(16, dtype="<f8")
+        self.data = np.zeros((16, n, k), dtype=dtype)
         self.last = np.zeros((n, k), dtype=dtype) if first is None else first.astype(dtype)
 
     def add(self, t: float, ids: np.ndarray, values: np.ndarray) -> None:
         row = self.last.copy()
         ok = (ids >= 0) & (ids < len(row))
         row[ids[ok]] = values[ok]
-        if self.times and t == self.times[-1]:
-            self.rows[-1] = row
+        if self.count and t == self.times[self.count - 1]:
+            self.data[self.count - 1] = row
         else:
             self.tl.spend(row.nbytes + 8)
-            self.times.append(t)
-            self.rows.append(row)
+            if self.count == len(self.times):
+                self._grow()
+            self.times[self.count] = t
+            self.data[self.count] = row
+            self.count += 1
         self.last = row
 
+    def _grow(self) -> None:
+        size = len(self.times) * 3 // 2
+        times = np.zeros(size, dtype=self.times.dtype)
+        data = np.zeros((size, *self.data.shape[1:]), dtype=self.data.dtype)
+        times[: self.count], data[: self.count] = self.times, self.data
+        self.times, self.data = times, data
+
     def arrays(self, name: str, dtype: str) -> dict[str, np.ndarray]:
-        n, k = self.last.shape
-        data = np.array(self.rows, dtype=dtype).reshape(len(self.rows), n, k)
-        return {f"{name}_t": np.array(self.times, dtype="<f8"), name: data}
+        return {
+            f"{name}_t": self.times[: self.count].copy(),
+            name: self.data[: self.count].astype(dtype),  # a copy: the spare room is freed
+        }
 
 
 def load_timeline(path: str | Path) -> Timeline:
