@@ -540,3 +540,48 @@ def test_playback_of_broken_and_truncated_files_says_what_is_wrong(
     finally:
         server.close()
     assert tab.errors == []
+
+
+def test_playback_of_crafted_files_says_what_was_skipped_or_refused(
+    tab: Tab, tmp_path: Path
+) -> None:
+    """A NaN pose is left out and counted in the top bar; a scenario a file could not hold
+    opens the page that names the field."""
+    import json
+
+    from damaged_recordings import rewrite
+
+    path = tmp_path / "wander.mcap"
+    _recorded_run(path)
+    nan_once = []
+
+    def nan_pose(topic: str, data: bytes) -> bytes:
+        if topic != "/tf" or nan_once:
+            return data
+        nan_once.append(1)
+        return data.replace(b'"x":', b'"x":NaN,"was":', 1)
+
+    skipped = rewrite(path, tmp_path / "nan.mcap", edit=nan_pose)
+    server = _playback(skipped)
+    try:
+        tab.page.goto(server.url)
+        tab.wait("s.mode === 'playback' && s.duration > 2.9")
+        assert "1 damaged message skipped (/tf: " in tab.page.locator("#note").inner_text()
+    finally:
+        server.close()
+    from khsim.recording.reader import open_recording
+
+    d = json.loads(open_recording(path).attachments["scenario.json"])
+    d["robots"] = [{"start": [150.0, 150.0, 0.0]}] * 20_000
+    refused = rewrite(
+        path, tmp_path / "crowd.mcap", attachments={"scenario.json": json.dumps(d).encode()}
+    )
+    server = _playback(refused)
+    try:
+        tab.page.goto(server.url)
+        message = tab.page.locator("#message")
+        message.wait_for(state="visible")
+        assert "scenario.json: robot[1].start: overlaps robot[0]" in message.inner_text()
+    finally:
+        server.close()
+    assert tab.errors == []
