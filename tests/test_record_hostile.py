@@ -312,6 +312,21 @@ def test_a_chunk_that_would_inflate_beyond_the_bound_is_refused(
     assert MAX_CHUNK_BYTES < BOMB_BYTES
 
 
+@pytest.mark.parametrize("compression", list(CompressionType))
+@pytest.mark.parametrize("truncated", [False, True])
+def test_good_files_of_every_compression_read_whole(
+    tmp_path: Path, compression: CompressionType, truncated: bool
+) -> None:
+    """The bounds refuse no honest file: zstd, lz4 and stored chunks, footed or cut."""
+    path = rewrite(served_run(), tmp_path / "copy.mcap", compression=compression)
+    if truncated:
+        path = cut(path, tmp_path / "cut.mcap")
+    good = open_recording(served_run()).summary()
+    summary = open_recording(path).summary()
+    assert summary["messages"] == good["messages"] and summary["skipped"] == {}
+    assert summary["metrics"] == good["metrics"] and summary["complete"] is not truncated
+
+
 def _view_error_or_partial(path: Path, words: str) -> None:
     tl = load_timeline(path)
     assert tl.error is not None and words in tl.error
