@@ -18,6 +18,7 @@ import contextlib
 import functools
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -112,6 +113,12 @@ def test_bad_json_in_the_scenario_attachment(tmp_path: Path, capsys: pytest.Capt
     deep = b"[" * 100_000 + b"]" * 100_000
     path = _bad_attachment(tmp_path, SCENARIO_JSON, deep)
     _one_error_line(_replay(capsys, path, "--json")[2], "scenario.json", "nested too deep")
+    digits = re.sub(rb'"width": [0-9.]+', b'"width": ' + b"9" * 5000, _attachment(SCENARIO_JSON))
+    path = _bad_attachment(tmp_path, SCENARIO_JSON, digits)
+    _one_error_line(_replay(capsys, path, "--json")[2], "scenario.json", "not JSON")
+    huge = json.loads(_attachment(SCENARIO_JSON))
+    path = _bad_attachment(tmp_path, SCENARIO_JSON, json.dumps({**huge, "width": 10**400}).encode())
+    _one_error_line(_replay(capsys, path, "--json")[2], "scenario.json")
 
 
 @pytest.mark.parametrize(

@@ -46,6 +46,8 @@ def scenario_from_attachments(
         d = json.loads(text)
     except json.JSONDecodeError as err:
         raise AttachmentError(f"{where}: not JSON ({err.msg} at line {err.lineno})") from None
+    except ValueError as err:  # an integer of more digits than Python converts
+        raise AttachmentError(f"{where}: not JSON ({str(err)[:80]})") from None
     except RecursionError:
         raise AttachmentError(f"{where}: not JSON (nested too deep)") from None
     try:
