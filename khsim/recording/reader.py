@@ -88,9 +88,13 @@ def _check(path: Path) -> None:
         check_regular(mode)  # a device reads forever, a FIFO waits for a writer
     except NotRegularFile as err:
         raise RecordingReadError(f"{path}: {err}, not a recording") from None
-    with open(path, "rb") as f:
-        if f.read(len(MAGIC)) != MAGIC:
-            raise RecordingReadError(f"{path}: not an MCAP file (bad magic)")
+    try:
+        with open(path, "rb") as f:
+            magic = f.read(len(MAGIC))
+    except OSError as err:  # no permission, a vanished mount
+        raise RecordingReadError(f"{path}: cannot read it: {err.strerror or err}") from None
+    if magic != MAGIC:
+        raise RecordingReadError(f"{path}: not an MCAP file (bad magic)")
 
 
 def iter_records_tolerant(path: str | Path) -> Iterator[Any]:
