@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import json
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from khsim.errors import ScenarioError
+from khsim.recording.attached import scenario_from_attachments
 from khsim.recording.mcap_sink import scenario_to_json
-from khsim.recording.reader import scenario_from_json
 from khsim.scenario import load_scenario, scenario_to_toml
 from planner.hil.known_map import KnownMap
 
@@ -96,7 +97,9 @@ def test_objects_and_turrets_round_trip_through_toml_and_json() -> None:
     assert s.objects[1].size == (20.0, 30.0) and s.objects[1].mass == 50.0
     again = load_scenario(tomllib.loads(scenario_to_toml(s)))
     assert again.objects == s.objects and again.robots == s.robots
-    rebuilt = scenario_from_json(scenario_to_json(s))
+    rebuilt = scenario_from_attachments(
+        Path("t.mcap"), scenario_to_json(s).encode(), None, "scenario.json", "scenario.toml"
+    )
     assert rebuilt.objects == s.objects and rebuilt.robots == s.robots
 
 

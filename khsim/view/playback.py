@@ -29,6 +29,13 @@ from khsim.view.state import event_from_log, fold_objects, object_starts
 
 JSON = dict[str, Any]
 MAX_SERIAL = 50_000  # serial lines sent to the page (the first ones; the count is said)
+MAX_TEXT = 256  # characters of a serial line or an event sent to the page
+# What one timeline may hold while it is read (arrays, events, steps): six robots at
+# the default rates take about 10 kB per second of recording (36 MB an hour); the arrays
+# grow by half, so the memory used stays within 1.5 times the bound. A recording beyond
+# it plays up to where the bound was reached, and the page says so.
+MAX_TIMELINE_BYTES = 256 * 2**20
+STEP_BYTES = 48  # one /planner/steps row in the header's JSON, about
 TOPICS = (
     "/tf",
     "/robots/proximity",
@@ -55,6 +62,19 @@ class Timeline:
     steps: list[list[float]] = field(default_factory=list)  # [t, robot, x, y, step]
     serial: list[list[Any]] = field(default_factory=list)  # [t, robot, dir, text]
     serial_total: int = 0
+    skipped: dict[str, int] = field(default_factory=dict)  # damaged messages left out
+    skipped_text: str = ""
+    budget: int = field(default_factory=lambda: MAX_TIMELINE_BYTES)  # left for arrays, ...
+
+    def spend(self, nbytes: int) -> None:
+        """Take ``nbytes`` from the budget; raises :class:`TimelineFull` when it is spent."""
+        self.budget -= nbytes
+        if self.budget < 0:
+            raise TimelineFull(
+                f"{self.path}: the timeline reached its bound of {MAX_TIMELINE_BYTES // 2**20} MiB "
+                f"({len(self.scenario.robots) if self.scenario else 0} robots); "
+                f"showing the first {self.duration:.2f} s"
+            )
 
     @property
     def duration(self) -> float:
@@ -75,32 +95,55 @@ class Timeline:
             "steps": self.steps,
             "serial": self.serial,
             "serial_total": self.serial_total,
+            "skipped": self.skipped,
+            "skipped_text": self.skipped_text,
         }
 
 
-class _Series:
-    """Rows of one stream: a time and an (n, k) block each, the last row carried on."""
+class TimelineFull(KhsimError):
+    """The recording holds more than :data:`MAX_TIMELINE_BYTES` of timeline."""
 
-    def __init__(self, n: int, k: int, dtype: str, first: np.ndarray | None = None) -> None:
-        self.times: list[float] = []
-        self.rows: list[np.ndarray] = []
+
+class _Series:
+    """Rows of one stream: a time and an (n, k) block each, the last row carried on; kept
+    in arrays that grow by half (a row costs its bytes, not a Python object's)."""
+
+    def __init__(
+        self, tl: Timeline, n: int, k: int, dtype: str, first: np.ndarray | None = None
+    ) -> None:
+        self.tl = tl
+        self.count = 0
+        self.times = np.zeros(16, dtype="<f8")
+        self.data = np.zeros((16, n, k), dtype=dtype)
         self.last = np.zeros((n, k), dtype=dtype) if first is None else first.astype(dtype)
 
     def add(self, t: float, ids: np.ndarray, values: np.ndarray) -> None:
         row = self.last.copy()
         ok = (ids >= 0) & (ids < len(row))
         row[ids[ok]] = values[ok]
-        if self.times and t == self.times[-1]:
-            self.rows[-1] = row
+        if self.count and t == self.times[self.count - 1]:
+            self.data[self.count - 1] = row
         else:
-            self.times.append(t)
-            self.rows.append(row)
+            self.tl.spend(row.nbytes + 8)
+            if self.count == len(self.times):
+                self._grow()
+            self.times[self.count] = t
+            self.data[self.count] = row
+            self.count += 1
         self.last = row
 
+    def _grow(self) -> None:
+        size = len(self.times) * 3 // 2
+        times = np.zeros(size, dtype=self.times.dtype)
+        data = np.zeros((size, *self.data.shape[1:]), dtype=self.data.dtype)
+        times[: self.count], data[: self.count] = self.times, self.data
+        self.times, self.data = times, data
+
     def arrays(self, name: str, dtype: str) -> dict[str, np.ndarray]:
-        n, k = self.last.shape
-        data = np.array(self.rows, dtype=dtype).reshape(len(self.rows), n, k)
-        return {f"{name}_t": np.array(self.times, dtype="<f8"), name: data}
+        return {
+            f"{name}_t": self.times[: self.count].copy(),
+            name: self.data[: self.count].astype(dtype),  # a copy: the spare room is freed
+        }
 
 
 def load_timeline(path: str | Path) -> Timeline:
@@ -131,21 +174,23 @@ def _read_messages(rec: Any, tl: Timeline) -> None:
     n = len(scenario.robots)
     starts = np.array(scenario.start_poses()).reshape(n, 3)
     series = {
-        "poses": _Series(n, 3, "<f4", starts),
-        "proximity": _Series(n, 8, "<u2"),
-        "ambient": _Series(n, 8, "<u2"),
-        "encoders": _Series(n, 2, "<i4"),
-        "speeds": _Series(n, 2, "<f4"),
+        "poses": _Series(tl, n, 3, "<f4", starts),
+        "proximity": _Series(tl, n, 8, "<u2"),
+        "ambient": _Series(tl, n, 8, "<u2"),
+        "encoders": _Series(tl, n, 2, "<i4"),
+        "speeds": _Series(tl, n, 2, "<f4"),
     }
     if scenario.objects:
         series["objects"] = _Series(len(scenario.objects), 4, "<f4", object_starts(scenario))
-    try:
+    try:  # every message is checked by the reader: damaged ones are skipped and counted
         for m in rec.messages(TOPICS):
             _fold(m.topic, m.data, m.t, series, tl)
+    except TimelineFull as err:
+        tl.error = str(err)
     except KhsimError as err:
         tl.error = f"{err} (showing the {tl.duration:.2f} s read before it)"
-    except (KeyError, TypeError, ValueError) as err:
-        tl.error = f"{rec.path}: a message khsim cannot read ({err!r}); showing what came before"
+    tl.skipped = rec.skipped.as_dict()
+    tl.skipped_text = rec.skipped.text()
     for name, s in series.items():
         tl.arrays.update(s.arrays(name, s.last.dtype.str))
 
@@ -181,14 +226,22 @@ def _fold(topic: str, data: JSON, t: float, series: dict[str, _Series], tl: Time
     elif topic == "/serial":
         tl.serial_total += 1
         if len(tl.serial) < MAX_SERIAL:
-            tl.serial.append([round(t, 4), int(data["robot"]), data["direction"], data["text"]])
+            text = _short(data["text"])
+            tl.serial.append([round(t, 4), data["robot"], data["direction"], text])
     elif topic == "/log":
         event = event_from_log(data, t)
         if event is not None:
+            event["kind"], event["text"] = _short(event["kind"]), _short(event["text"])
+            tl.spend(STEP_BYTES + len(event["kind"]) + len(event["text"]))
             tl.events.append(event)
     elif topic == "/planner/steps":
         wp = data["waypoint"]
-        tl.steps.append([round(t, 4), int(data["robot"]), wp["x"], wp["y"], int(data["step"])])
+        tl.spend(STEP_BYTES)
+        tl.steps.append([round(t, 4), data["robot"], wp["x"], wp["y"], data["step"]])
+
+
+def _short(text: str) -> str:
+    return text if len(text) <= MAX_TEXT else text[: MAX_TEXT - 1] + "…"
 
 
 def pack_timeline(tl: Timeline) -> bytes:
@@ -201,13 +254,13 @@ def pack_timeline(tl: Timeline) -> bytes:
     # offsets depend on the header's length, which depends on the offsets: fix the width
     for spec in specs:
         spec["offset"] = 0
-    text = json.dumps(header).encode()
+    text = json.dumps(header, allow_nan=False).encode()  # the reader lets no NaN through
     start = _align(4 + len(text) + 16 * len(specs) + 64)
     offset = start
     for spec, arr in zip(specs, tl.arrays.values(), strict=True):
         spec["offset"] = offset
         offset = _align(offset + arr.nbytes)
-    text = json.dumps(header).encode()
+    text = json.dumps(header, allow_nan=False).encode()
     assert 4 + len(text) <= start, "timeline header outgrew its room"
     out = bytearray(offset)
     struct.pack_into("<I", out, 0, len(text))
