@@ -56,6 +56,8 @@ def test_run_planner_fast_records_serial_steps_and_metrics(
     assert counts["/tf"] > 100  # the simulator's poses at the probe's rate
     metrics = [r.data for r in open_recording(out).messages(["/metrics"])]
     assert metrics[0]["summary"]["success"] is True
+    # the summary counts the planner steps the run took, as the run and its metrics do
+    assert open_recording(out).summary()["planner_steps"] == metrics[0]["summary"]["steps"]
     assert metrics[0]["summary"]["true_robot_contacts"] == 0
     events = [
         (m.data["name"], m.data["message"], m.t)

@@ -151,6 +151,13 @@ def _tf(data: dict, _t: float, robots: int) -> None:
     for tf in _list(data.get("transforms"), "transforms"):
         _mapping(tf, "transform")
         child = _string(tf.get("child_frame_id"), "child_frame_id")
+        if child.startswith("object"):  # a movable object: the view and replay read these
+            digits = child[6:]
+            if not (digits.isascii() and digits.isdigit() and len(digits) <= 9):
+                raise Bad("child_frame_id is not object<N>")
+            _point(tf.get("translation"), "translation", "xyz")
+            _point(tf.get("rotation"), "rotation", "xyzw")
+            continue
         if not child.startswith("robot"):
             continue  # other frames are drawn by no playback
         digits = child[5:]

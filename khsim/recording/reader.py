@@ -343,7 +343,7 @@ class Recording:
         messages skipped as damaged (``skipped``: ``{"topic: reason": count}``)."""
         counts: dict[str, int] = {}
         t_end = 0.0
-        planner_steps = 0
+        planner_steps: set[int] = set()  # the step numbers seen (one message per robot each)
         metrics: JSON | None = None
         robots_seen: set[int] = set()
         scenario = self.scenario
@@ -359,7 +359,7 @@ class Recording:
             if m is None:
                 continue
             if topic == "/planner/steps":
-                planner_steps = max(planner_steps, m.data["step"] + 1)
+                planner_steps.add(m.data["step"])
             elif topic == "/metrics":
                 metrics = {"summary": m.data["summary"], "per_robot": m.data["per_robot"]}
             elif topic == "/serial":
@@ -378,7 +378,7 @@ class Recording:
             "baud": int(info["baud"]) if info.get("baud") else None,
             "duration_s": round(t_end, 6),
             "sim_steps": int(round(t_end / CONTROL_DT)),
-            "planner_steps": planner_steps,
+            "planner_steps": len(planner_steps),
             "messages": dict(sorted(counts.items())),
             "metrics": metrics,
             "skipped": skipped.as_dict(),

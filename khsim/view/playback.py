@@ -181,7 +181,7 @@ def _read_messages(rec: Any, tl: Timeline) -> None:
         "speeds": _Series(tl, n, 2, "<f4"),
     }
     if scenario.objects:
-        series["objects"] = _Series(len(scenario.objects), 4, "<f4", object_starts(scenario))
+        series["objects"] = _Series(tl, len(scenario.objects), 4, "<f4", object_starts(scenario))
     try:  # every message is checked by the reader: damaged ones are skipped and counted
         for m in rec.messages(TOPICS):
             _fold(m.topic, m.data, m.t, series, tl)
