@@ -34,6 +34,13 @@ class Variant(StrEnum):
     GEODESIC = "geodesic"  # cost-to-go on the visibility graph (exact shortest distance)
 
 
+class Coordination(StrEnum):
+    """How robots of one step resolve each other (``PlannerConfig.coordination``)."""
+
+    RULES = "rules"  # one batch, pairwise repair, the deadlock rules (yield, sub-goals)
+    RESERVE = "reserve"  # fixed priorities, planned in order, reservations along paths
+
+
 class Experiment(StrEnum):
     """The paper harness's experiments (``khsim paper --experiments``; planner.paper)."""
 

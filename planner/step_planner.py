@@ -25,10 +25,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from khsim.body import BODY_RADIUS_MM
+from planner.coordination import Reservations
 from planner.deadlock import DeadlockResolution, Event, Mode, RobotState
 from planner.fitness import FitnessParams, StepFitness, StepProblem
 from planner.geometry import FAR, norm2, polygon_edges, swept_distance
-from planner.names import Algorithm, Variant
+from planner.names import Algorithm, Coordination, Variant
 from planner.optimizers import Params, minimise_batch, params_for
 from planner.visibility import CostToGo, LocalCostToGo, VisibilityGraph
 
@@ -51,6 +52,8 @@ class PlannerConfig:
     stuck_window: int = 4
     stuck_progress: float = 0.5  # steps of progress expected per window
     resolve_deadlocks: bool = True
+    coordination: Coordination = Coordination.RULES  # how robots resolve each other
+    reserve_horizon: int = 3  # reserve: steps of shortest path each robot reserves
     jit: bool = True  # compiled fitness and update (planner.kernels); False: numpy reference
 
     @property
@@ -87,7 +90,7 @@ class PlanningWorld:
         return self._ctg[key]
 
 
-class StepPlanner(DeadlockResolution):
+class StepPlanner(DeadlockResolution, Reservations):
     """Plans all robots of a scenario step by step. See the module docstring.
 
     ``plan_step(positions)`` answers "next waypoint for each robot" from the given current
@@ -106,6 +109,11 @@ class StepPlanner(DeadlockResolution):
         if self.cfg.variant not in tuple(Variant):
             names = tuple(v.value for v in Variant)
             raise ValueError(f"variant must be one of {names}, not {self.cfg.variant!r}")
+        if self.cfg.coordination not in tuple(Coordination):
+            names = tuple(c.value for c in Coordination)
+            raise ValueError(f"coordination must be one of {names}, not {self.cfg.coordination!r}")
+        if self.cfg.reserve_horizon < 1:
+            raise ValueError(f"reserve_horizon must be >= 1, not {self.cfg.reserve_horizon}")
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         self.opt = self.cfg.optimizer or params_for(self.cfg.algorithm)
         self.world = world or PlanningWorld(scenario, self.cfg.radius, self.cfg.plan_quad_segs)
@@ -124,6 +132,7 @@ class StepPlanner(DeadlockResolution):
         # i.e. arrived); penalised (>= FitnessParams.penalty) where the best was infeasible.
         self.last_best_fitness = np.full(self.n, np.nan)
         self._subgoal_memo: dict[tuple[bytes, bytes], NDArray] = {}
+        self._init_reservations()
 
     # ----------------------------------------------------------------- public API
     def arrived(self, positions: ArrayLike | None = None) -> NDArray[np.bool_]:
@@ -135,6 +144,7 @@ class StepPlanner(DeadlockResolution):
         mode ends; a teammate yielding to it goes on yielding)."""
         self.goals[i] = np.asarray(goal, dtype=float).reshape(2)
         self.robots[i] = RobotState(goal=self.goals[i], last_move=self.robots[i].last_move)
+        self.done[i], self.clear[i] = False, None
 
     def plan_step(self, positions: ArrayLike | None = None) -> NDArray[np.float64]:
         """Next position ``(R, 2)`` for every robot (its current one if it waits/arrived)."""
@@ -148,6 +158,8 @@ class StepPlanner(DeadlockResolution):
         pos = self.pos
         self.last_best_fitness = np.full(self.n, np.nan)
         self._update_modes()
+        if self.cfg.coordination == Coordination.RESERVE:
+            return self._plan_reserved()
         active = self._active()
         moves = pos.copy()
         if active.any():
@@ -157,6 +169,24 @@ class StepPlanner(DeadlockResolution):
             moves[idx] = self._optimise(idx, planned)
             moves = self._repair(moves, active)
         self._after_step(moves, active)
+        self.step_index += 1
+        return moves
+
+    def _plan_reserved(self) -> NDArray[np.float64]:
+        """One step of the ``reserve`` coordination (:mod:`planner.coordination`)."""
+        pos = self.pos
+        rank = self._ranks()
+        res = self._reservations(self.arrived())
+        self._update_clear(res, rank)
+        res = self._reservations(self.arrived())
+        active = self._active()
+        moves = pos.copy()
+        for idx in self._layers(np.flatnonzero(active), rank):
+            planned = moves.copy()  # chosen moves of the layers before; the rest wait
+            moves[idx] = self._optimise(idx, planned, self._static_rows(idx, res, rank))
+        moves = self._repair(moves, active)  # a safety net: nothing should conflict
+        self._after_step(moves, active)
+        self.done |= self.arrived(moves) & np.array([c is None for c in self.clear])
         self.step_index += 1
         return moves
 
@@ -185,10 +215,13 @@ class StepPlanner(DeadlockResolution):
     def _active(self) -> NDArray[np.bool_]:
         arrived = self.arrived()
         yielding = np.array([rb.mode == Mode.YIELD for rb in self.robots])
-        return ~arrived | yielding
+        clearing = np.array([c is not None for c in self.clear])
+        return ~arrived | yielding | clearing
 
     def _target(self, i: int) -> NDArray:
         rb = self.robots[i]
+        if self.clear[i] is not None:
+            return self.clear[i]
         return rb.target if rb.mode == Mode.YIELD and rb.target is not None else rb.goal
 
     def _ctg(self, i: int) -> CostToGo:
@@ -237,14 +270,18 @@ class StepPlanner(DeadlockResolution):
         return self._distance(i)[0]
 
     def _priority(self) -> NDArray:
-        prio = np.array([self._remaining(i) for i in range(self.n)])
+        if self.cfg.coordination == Coordination.RESERVE:
+            prio = self.reserve_priority()
+        else:
+            prio = np.array([self._remaining(i) for i in range(self.n)])
         for i, rb in enumerate(self.robots):
             if rb.mode == Mode.YIELD and rb.yield_to >= 0:
                 prio[i] = prio[rb.yield_to] - 1e-6 * (1 + abs(prio[rb.yield_to]))
         return prio
 
-    def _problem(self, idx: NDArray, others: NDArray) -> StepProblem:
-        """The step problem of robots ``idx``; ``others`` (R, 2, 2) are everyone's moves."""
+    def _problem(self, idx: NDArray, others: NDArray, extra: NDArray | None = None) -> StepProblem:
+        """The step problem of robots ``idx``; ``others`` (R, 2, 2) are everyone's moves,
+        ``extra`` (B, K, 2, 2) more moving discs per robot (reservations)."""
         cfg, pos = self.cfg, self.pos
         centres = pos[idx]
         b = len(idx)
@@ -253,6 +290,8 @@ class StepPlanner(DeadlockResolution):
         edges = StepProblem.local_edges(self.world.edges, centres, reach)
         team = np.repeat(others[None], b, axis=0)
         team[np.arange(b), idx] = FAR  # not one's own teammate
+        if extra is not None and extra.shape[1]:
+            team = np.concatenate([team, extra], axis=1)
         goals, aims, geo_rows = [], [], []
         for i in idx:
             rb = self.robots[i]
@@ -261,7 +300,11 @@ class StepPlanner(DeadlockResolution):
                 goals.append(wp)
                 aims.append(wp)
                 geo_rows.append(False)
-            elif cfg.variant == Variant.GEODESIC or rb.mode == Mode.YIELD:
+            elif (
+                cfg.variant == Variant.GEODESIC
+                or rb.mode == Mode.YIELD
+                or self.clear[i] is not None
+            ):
                 goals.append(self._target(i))
                 aims.append(self._target(i))
                 geo_rows.append(True)
@@ -289,12 +332,12 @@ class StepPlanner(DeadlockResolution):
             use_geodesic=use_geo,
         )
 
-    def _optimise(self, idx: NDArray, planned: NDArray) -> NDArray:
+    def _optimise(self, idx: NDArray, planned: NDArray, extra: NDArray | None = None) -> NDArray:
         """Best moves of robots ``idx`` given everyone's moves ``planned`` this step
         (contact with any of them is infeasible; a move still infeasible becomes a wait)."""
         pos = self.pos
         others = np.stack([pos, planned], axis=1)  # (R, 2, 2)
-        pb = self._problem(idx, others)
+        pb = self._problem(idx, others, extra)
         fit = StepFitness(pb, self.cfg.fitness, jit=self.cfg.jit)
         v = pb.step[:, None]
         lo, hi = pb.centres - v, pb.centres + v

@@ -257,8 +257,8 @@ class VisibilityGraph:
         """Exact shortest free distance to ``goal`` from every node (see :class:`CostToGo`)."""
         g = np.asarray(goal, dtype=float).reshape(1, 2)
         pts, w = self._augmented(g)
-        dist, _ = self._dijkstra(w, len(pts) - 1)
-        return CostToGo(self, g[0], pts, dist)
+        dist, pred = self._dijkstra(w, len(pts) - 1)
+        return CostToGo(self, g[0], pts, dist, pred)
 
 
 @dataclass
@@ -274,6 +274,7 @@ class CostToGo:
     goal: NDArray[np.float64]
     points: NDArray[np.float64]
     dist: NDArray[np.float64]
+    pred: NDArray[np.int32] | None = None  # each node's next node towards the goal (< 0: none)
 
     def query(self, x: ArrayLike) -> NDArray[np.float64]:
         """D at each point ``(P, 2)``; inf outside free space or where the goal is cut off."""

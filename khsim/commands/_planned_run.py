@@ -42,7 +42,14 @@ def main(args: argparse.Namespace) -> int:
     from planner.hil import ExecutiveConfig, build_planner
 
     scenario = load_scenario(args.scenario)
-    planner = build_planner(scenario, args.planner, args.variant, args.seed, step_mm=args.step_mm)
+    planner = build_planner(
+        scenario,
+        args.planner,
+        args.variant,
+        args.seed,
+        step_mm=args.step_mm,
+        coordination=args.coordination,
+    )
     from khsim.commands._record_options import steered
 
     planner = steered(args, planner, scenario)  # --live/--view: pause between steps, goals

@@ -7,7 +7,7 @@ from enum import StrEnum
 from typing import Any
 
 from khsim import argtypes
-from planner.names import DRIVE_ALGORITHMS, Algorithm, Variant
+from planner.names import DRIVE_ALGORITHMS, Algorithm, Coordination, Variant
 
 
 def names(members: Iterable[StrEnum]) -> list[str]:
@@ -34,6 +34,13 @@ def add_planner_arguments(parser: Any, flag: str = "--algorithm") -> None:
         default=Variant.GEODESIC.value,
         help="fitness variant: geodesic (cost-to-go on the visibility graph) or paper "
         "(straight-line goal term, as published); default geodesic",
+    )
+    parser.add_argument(
+        "--coordination",
+        choices=names(Coordination),
+        default=Coordination.RULES.value,
+        help="how robots resolve each other: rules (one batch, yields) or reserve "
+        "(fixed priorities, reservations along the shortest paths); default rules",
     )
     parser.add_argument(
         "--max-steps",

@@ -94,7 +94,14 @@ def main(args: argparse.Namespace) -> int:
 
     # an existing --record file is refused before any port is opened or file made
     path = record_path(args.record, scenario.name, args.overwrite)
-    planner = build_planner(scenario, args.algorithm, args.variant, args.seed, step_mm=args.step_mm)
+    planner = build_planner(
+        scenario,
+        args.algorithm,
+        args.variant,
+        args.seed,
+        step_mm=args.step_mm,
+        coordination=args.coordination,
+    )
     from khsim.commands._record_options import steered
 
     planner = steered(args, planner, scenario)  # --live/--view: pause between steps, goals

@@ -23,6 +23,7 @@ import functools
 import math
 import tomllib
 from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
@@ -41,9 +42,10 @@ class Parameter:
     name: str
     target: str  # "optimizer", "planner", "fitness", "executive", "run"
     field: str  # the dataclass field it sets (or the run option)
-    kind: str  # "int", "float", "bool", "ints:N", "floats:N"
+    kind: str  # "int", "float", "bool", "ints:N", "floats:N", "choice"
     modes: tuple[str, ...] = MODES
     minimum: float | None = None
+    choices: tuple[str, ...] = ()  # a "choice" key's names
 
 
 def algorithms() -> tuple[str, ...]:
@@ -84,8 +86,10 @@ def parameters() -> dict[str, Parameter]:
             if f.name in _NOT_GRID[target]:
                 continue
             name = _ALIASES.get(f.name, f.name)
-            kind = _OPTIONAL_KINDS.get(f.name) or _kind_of(_default(f))
-            out[name] = Parameter(name, target, f.name, kind, modes, _MINIMUM.get(name))
+            default = _default(f)
+            kind = _OPTIONAL_KINDS.get(f.name) or _kind_of(default)
+            choices = tuple(m.value for m in type(default)) if kind == "choice" else ()
+            out[name] = Parameter(name, target, f.name, kind, modes, _MINIMUM.get(name), choices)
     out["robots"] = Parameter("robots", "run", "robots", "int", MODES, 1)
     out["margin_mm"] = Parameter("margin_mm", "run", "margin_mm", "float", ("hil",), 0.0)
     out["baud"] = Parameter("baud", "run", "baud", "int", ("hil",), 1)
@@ -99,6 +103,8 @@ def _default(f: dataclasses.Field) -> Any:
 
 
 def _kind_of(value: Any) -> str:
+    if isinstance(value, StrEnum):
+        return "choice"
     if isinstance(value, bool):
         return "bool"
     if isinstance(value, int):

@@ -274,6 +274,10 @@ class _Checker:
         kind, _, size = p.kind.partition(":")
         if kind == "bool":
             return self.boolean(v, field)
+        if kind == "choice":
+            if v not in p.choices:
+                raise self.fail(field, f"expected one of {', '.join(p.choices)}, got {v!r}")
+            return v
         if kind in ("int", "float"):
             x = self.number(v, field, kind == "int")
             if p.minimum is not None and x < p.minimum:

@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 
 from khsim.body import BODY_RADIUS_MM
 from planner.hil.executive import ExecutiveError, StepPlannerLike
-from planner.names import Algorithm, Variant
+from planner.names import Algorithm, Coordination, Variant
 
 
 def scenario_starts(scenario: Any) -> list[tuple[float, float, float]]:
@@ -98,6 +98,7 @@ def build_planner(
     step_mm: float | None = None,
     margin_mm: float = PLANNING_MARGIN_MM,
     goal_tolerance_mm: float = GOAL_TOLERANCE_MM,
+    coordination: str = Coordination.RULES,
 ) -> StepPlannerLike:
     """The step planner for driving ``scenario``'s robots on the table (mm).
 
@@ -114,7 +115,11 @@ def build_planner(
         return StraightLinePlanner(goals, step_mm or 80.0, goal_tolerance_mm)
     from planner.step_planner import PlannerConfig, StepPlanner
 
-    options: dict[str, Any] = {"radius": BODY_RADIUS_MM + margin_mm, "goal_tol": goal_tolerance_mm}
+    options: dict[str, Any] = {
+        "radius": BODY_RADIUS_MM + margin_mm,
+        "goal_tol": goal_tolerance_mm,
+        "coordination": coordination,
+    }
     if step_mm is not None:
         if not step_mm > 0:
             raise ExecutiveError(f"step length must be positive, not {step_mm}")
