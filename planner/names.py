@@ -20,6 +20,7 @@ class Algorithm(StrEnum):
     PSO = "pso"  # Shi & Eberhart's classic PSO (a reference)
     GSA = "gsa"  # Rashedi et al.'s GSA (a reference)
     STRAIGHT = "straight"  # no optimiser: head for the goal (planner.hil.factory)
+    ORCA = "orca"  # no optimiser: RVO2's ORCA, a baseline (planner.orca; sweeps only)
 
 
 OPTIMISERS = (Algorithm.IPSO_IGSA, Algorithm.IPSO, Algorithm.IGSA, Algorithm.PSO, Algorithm.GSA)

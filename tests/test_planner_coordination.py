@@ -96,3 +96,22 @@ def test_sweeps_take_coordination_as_a_grid_key() -> None:
     assert dict(spec.grid)["coordination"] == ("rules", "reserve")
     with pytest.raises(SweepError, match=r"grid.coordination\[0\]: expected one of rules"):
         parse_sweep({"scenarios": ["paper-table1"], "grid": {"coordination": ["x"]}}, "t.toml")
+
+
+def test_orca_baseline_reaches_goals_without_contact_on_the_paper_map() -> None:
+    from khsim.sweep import adapter
+
+    payload = {
+        "mode": "plan",
+        "scenario": {"name": "paper-table1"},
+        "algorithm": "orca",
+        "variant": "geodesic",
+        "params": {},
+        "seed": 0,
+    }
+    row = adapter.run(payload)
+    assert row["success"] and row["collisions"] == 0
+    # ORCA's speed limit is the planners' step: it cannot beat the 23-step lower bound
+    assert 23 <= row["steps"] <= 40
+    assert 1.0 - 1e-3 <= row["path_ratio"] <= 1.2
+    assert "orca" in adapter.algorithms()

@@ -49,10 +49,10 @@ class Parameter:
 
 
 def algorithms() -> tuple[str, ...]:
-    """Optimisers a sweep may name."""
-    from planner.names import OPTIMISERS
+    """Optimisers a sweep may name, and the ``orca`` baseline."""
+    from planner.names import OPTIMISERS, Algorithm
 
-    return tuple(str(a) for a in OPTIMISERS)
+    return (*(str(a) for a in OPTIMISERS), str(Algorithm.ORCA))
 
 
 _ALIASES = {"n_particles": "particles"}
@@ -229,6 +229,8 @@ def _plan(payload: dict[str, Any], key: tuple, sc: Any) -> dict[str, Any]:
     from planner.paper.metrics import run_metrics
     from planner.step_planner import StepPlanner
 
+    if payload["algorithm"] == "orca":
+        return _orca(payload, key, sc)
     cfg = planner_config(payload, BODY_RADIUS_MM, step=STEP_MM, max_steps=PLAN_MAX_STEPS)
     world = _world(key, sc, cfg.radius, cfg.plan_quad_segs)
     planner = StepPlanner(sc, cfg, rng=np.random.default_rng(payload["seed"]), world=world)
@@ -244,6 +246,44 @@ def _plan(payload: dict[str, Any], key: tuple, sc: Any) -> dict[str, Any]:
         steps=int(m.steps),
         path_mm=m.path_length,
         turns=m.turns,
+        auttd_mm=m.auttd,
+        plan_seconds=seconds,
+    )
+
+
+def _orca(payload: dict[str, Any], key: tuple, sc: Any) -> dict[str, Any]:
+    """An ORCA run (planner.orca), measured as the step planner's runs; grid values
+    other than ``step``, ``radius`` and ``goal_tol`` do not apply to it."""
+    import time
+
+    from khsim.body import BODY_RADIUS_MM
+    from planner.orca import OrcaConfig, as_plan_result, run_orca
+    from planner.paper.experiments import STEP_MM
+    from planner.paper.metrics import run_metrics, turns
+
+    if payload["mode"] != "plan":
+        raise ValueError("orca runs in plan mode only")
+    opts = _split(payload["params"])["planner"]
+    cfg = OrcaConfig(
+        radius=float(opts.get("radius", BODY_RADIUS_MM)),
+        step=float(opts.get("step", STEP_MM)),
+        goal_tol=opts.get("goal_tol"),
+        max_time=float(opts.get("max_steps", PLAN_MAX_STEPS)),
+    )
+    world = _world(key, sc, cfg.radius, 3)
+    t0 = time.perf_counter()
+    run_ = run_orca(sc, payload["variant"], payload["seed"], cfg, world=world)
+    seconds = time.perf_counter() - t0
+    m = run_metrics(as_plan_result(run_, cfg), sc)
+    per_step = run_.trajectory[:: max(1, round(1.0 / cfg.dt))]  # turns between 1 s samples
+    return _measures(
+        key,
+        sc,
+        success=bool(run_.success),
+        collisions=int(m.collisions),
+        steps=int(run_.steps),
+        path_mm=m.path_length,
+        turns=turns(per_step),
         auttd_mm=m.auttd,
         plan_seconds=seconds,
     )
