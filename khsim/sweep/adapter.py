@@ -409,6 +409,13 @@ def _recorder(payload: dict[str, Any], baud: int) -> Any:
     return record
 
 
+def published_table8() -> dict[tuple[int, int], tuple]:
+    """The paper's Table 8, ``{(obstacles, robots): (turns, steps, ATTPD, AUTTD)}``."""
+    from planner.paper.published import PAPER_T8
+
+    return dict(PAPER_T8)
+
+
 def warm() -> None:
     """Import what a run needs (a worker's start-up, so its first run is not slower)."""
     import planner.paper.metrics  # noqa: F401

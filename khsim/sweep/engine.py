@@ -165,7 +165,8 @@ def write_outputs(
     cells = summarise(runs, entries)
     write_summary(out / "summary.json", spec.name, cells, totals)
     failures = [e["row"] for e in final if e["row"].get("error")]
-    text = render_markdown(spec.name, cells, totals, failures, command)
+    figures = _figures([e["row"] for e in final], out)
+    text = render_markdown(spec.name, cells, totals, failures, command, figures)
     (out / "report.md").write_text(text, encoding="utf-8")
     return SweepResult(
         total=totals["runs"],
@@ -177,3 +178,11 @@ def write_outputs(
         parquet=parquet,
         out_dir=out,
     )
+
+
+def _figures(rows: list[dict[str, Any]], out: Path) -> list[Path]:
+    """The report's figures (khsim.sweep.figures); none for a sweep off the clutter grid."""
+    from khsim.sweep import adapter
+    from khsim.sweep.figures import make_figures
+
+    return make_figures(rows, out, adapter.published_table8())

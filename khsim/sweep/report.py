@@ -79,6 +79,10 @@ def _cell(members: list[tuple[Run, dict[str, Any] | None]]) -> dict[str, Any]:
         "std_steps": _std(steps),
         "mean_path_ratio": _mean(ratios),
         "std_path_ratio": _std(ratios),
+        "max_path_ratio": round(float(max(ratios)), 6) if ratios else None,
+        "n": len(rows),
+        "ci95_steps": _ci95(steps),
+        "ci95_path_ratio": _ci95(ratios),
         "attpd": _attpd(first, ok),
         "mean_turns": _mean([r["turns"] for r in rows]),
         "mean_auttd": _mean([r["auttd"] for r in rows]),
@@ -106,6 +110,12 @@ def _std(x: Sequence[float]) -> float | None:
     return round(float(np.std(x)), 6) if len(x) else None
 
 
+def _ci95(x: Sequence[float]) -> float | None:
+    from khsim.sweep.figures import ci95
+
+    return round(ci95(list(x)), 6) if len(x) else None
+
+
 def _none(p: float) -> float | None:
     return None if not math.isfinite(p) else p
 
@@ -117,7 +127,12 @@ def write_summary(path: Path, name: str, cells: list[dict[str, Any]], totals: di
 
 
 def render_markdown(
-    name: str, cells: list[dict[str, Any]], totals: dict, failures: list[dict], command: str
+    name: str,
+    cells: list[dict[str, Any]],
+    totals: dict,
+    failures: list[dict],
+    command: str,
+    figures: Sequence[Path] = (),
 ) -> str:
     keys = list(dict.fromkeys(k for c in cells for k in c["params"]))
     lines = [f"# khsim sweep: {name}", ""]
@@ -130,20 +145,31 @@ def render_markdown(
         "paper` (per-run mean where every seed draws its own map).",
         "",
     ]
-    head = ["scenario", "algorithm", "variant", *keys, "runs", "errors", "success", "collisions"]
-    head += ["steps", "p(steps)", "path / shortest", "p(ratio)", "ATTPD", "AUTTD", "turns"]
+    head = ["scenario", "algorithm", "variant", *keys, "runs", "errors", "success", "n"]
+    head += ["collisions", "steps", "steps 95 % CI", "p(steps)", "path / shortest"]
+    head += ["ratio 95 % CI", "max ratio", "p(ratio)", "ATTPD", "AUTTD", "turns"]
     head += ["plan s"]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for c in cells:
         cells_ = [c["scenario"], c["algorithm"], c["variant"]]
         cells_ += [_text(c["params"].get(k, "–")) for k in keys]
         cells_ += [f"{c['finished']}/{c['runs']}", str(c["errors"])]
-        cells_ += [_pct(c["success_rate"]), str(c["collisions"])]
-        cells_ += [_ms(c["mean_steps"], c["std_steps"]), _p(c["p_steps"])]
-        cells_ += [_ms(c["mean_path_ratio"], c["std_path_ratio"], 3), _p(c["p_path_ratio"])]
+        cells_ += [_pct(c["success_rate"]), str(c["n"]), str(c["collisions"])]
+        cells_ += [_ms(c["mean_steps"], c["std_steps"]), _ci(c["mean_steps"], c["ci95_steps"])]
+        cells_ += [_p(c["p_steps"]), _ms(c["mean_path_ratio"], c["std_path_ratio"], 3)]
+        cells_ += [_ci(c["mean_path_ratio"], c["ci95_path_ratio"], 3), _f(c["max_path_ratio"], 3)]
+        cells_ += [_p(c["p_path_ratio"])]
         cells_ += [_f(c["attpd"]), _f(c["mean_auttd"]), _f(c["mean_turns"])]
         cells_ += [_f(c["mean_plan_seconds"])]
         lines.append("| " + " | ".join(cells_) + " |")
+    if figures:
+        lines += ["", "## Figures", ""]
+        lines += [
+            "Means with their 95 % interval (Student t) per cell and per robot count; "
+            "the paper's published IPSO–IGSA steps as ×. PNG here, PDF and SVG beside.",
+            "",
+        ]
+        lines += [f"![{p.stem}]({p.name})" for p in figures]
     if failures:
         lines += ["", f"## Runs with an error ({len(failures)})", ""]
         for row in failures[:50]:
@@ -170,6 +196,10 @@ def _f(x: float | None, digits: int = 2) -> str:
 
 def _ms(m: float | None, s: float | None, digits: int = 2) -> str:
     return "–" if m is None else f"{m:.{digits}f} ± {s:.{digits}f}"
+
+
+def _ci(m: float | None, h: float | None, digits: int = 2) -> str:
+    return "–" if m is None or h is None else f"{m - h:.{digits}f}–{m + h:.{digits}f}"
 
 
 def _p(p: float | None) -> str:
