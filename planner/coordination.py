@@ -61,6 +61,8 @@ class Reservations:
         self._rank: NDArray | None = None
         self.done = np.zeros(self.n, dtype=bool)  # reached its goal at least once
         self.clear: list[NDArray | None] = [None] * self.n  # clear spot, or None
+        # (point, parked robot) a travelling robot passes by instead of moving it
+        self.passing: list[tuple[NDArray, int] | None] = [None] * self.n
 
     # ----------------------------------------------------------------- ranks
     def _ranks(self) -> NDArray:
@@ -81,16 +83,16 @@ class Reservations:
         return (2 * self.n - self._ranks()).astype(float)
 
     # ----------------------------------------------------------------- reservations
-    def _path_ahead(self, i: int) -> NDArray:
+    def _path_ahead(self, i: int, factor: int = 1) -> NDArray:
         """Points of robot i's shortest path to its goal, every half step from one step
-        ahead to ``reserve_horizon`` steps ahead (fewer near the goal, none if arrived)."""
+        ahead to ``factor`` × ``reserve_horizon`` steps ahead (fewer near the goal)."""
         ctg: CostToGo = self.world.cost_to_go(self.goals[i])
         p = self.pos[i]
         _, parent = ctg.query_with_parent(p[None])
         verts = [p]
         k = int(parent[0])
         goal_idx = len(ctg.points) - 1
-        reach = self.cfg.reserve_horizon * self.cfg.step
+        reach = factor * self.cfg.reserve_horizon * self.cfg.step
         length = 0.0
         while k >= 0 and length < reach:
             q = ctg.points[k]
@@ -122,11 +124,15 @@ class Reservations:
         return np.concatenate(pts) if pts else np.zeros((0, 2))
 
     def _update_clear(self, res: list[NDArray], rank: NDArray) -> None:
-        """Robots standing in a higher-ranked reservation get (or keep) a clear spot."""
+        """Robots standing in a higher-ranked reservation get (or keep) a clear spot;
+        a parked robot is passed by instead, where there is room."""
         contact = self._contact()
+        self._release_passing(res)
         for i in range(self.n):
             pts = self._reserved_against(i, res, rank)
             inside = len(pts) and norm2(pts - self.pos[i]).min() <= contact
+            if inside and self.done[i] and self._passed_by(i, res, rank):
+                inside = False
             if not inside:
                 if self.clear[i] is not None:
                     self.clear[i] = None
@@ -136,9 +142,75 @@ class Reservations:
             spot = self.clear[i]
             if spot is not None and norm2(pts - spot).min() > contact:
                 continue  # still a good spot
-            self.clear[i] = self._clear_spot(i, pts)
+            # The spot is off the owners' paths for three horizons: a reservation slides
+            # ahead of its robot, and a spot just off its front would not stay clear.
+            owners = [
+                j
+                for j in range(self.n)
+                if rank[j] < rank[i] and len(res[j]) and norm2(res[j] - self.pos[i]).min() <= contact
+            ]
+            far = [self._path_ahead(j, 3) for j in owners]
+            self.clear[i] = self._clear_spot(i, np.concatenate([pts, *far]))
             self.robots[i].history.clear()
             self.robots[i].d_cache = None
+
+    def _release_passing(self, res: list[NDArray]) -> None:
+        contact = self._contact()
+        for j, p in enumerate(self.passing):
+            if p is None:
+                continue
+            point, i = p
+            near = norm2(self.pos[j] - point) <= 0.5 * self.cfg.step
+            gone = not len(res[j]) or norm2(res[j] - self.pos[i]).min() > contact
+            if near or gone or not self.done[i]:
+                self.passing[j] = None
+                self.robots[j].history.clear()
+                self.robots[j].d_cache = None
+
+    def _passed_by(self, i: int, res: list[NDArray], rank: NDArray) -> bool:
+        """Every higher-ranked robot whose reservation holds parked robot i passes it
+        by (a pass point beside it, set here where missing); False if one cannot."""
+        contact = self._contact()
+        owners = [
+            j
+            for j in range(self.n)
+            if rank[j] < rank[i] and len(res[j]) and norm2(res[j] - self.pos[i]).min() <= contact
+        ]
+        for j in owners:
+            if self.passing[j] is not None and self.passing[j][1] == i:
+                continue
+            if self.passing[j] is not None:
+                return False
+            point = self._pass_point(j, i, res[j])
+            if point is None:
+                return False
+            self.passing[j] = (point, i)
+            self.robots[j].history.clear()
+            self.robots[j].d_cache = None
+        return True
+
+    def _pass_point(self, j: int, i: int, reserved: NDArray) -> NDArray | None:
+        """A point beside parked robot i, off j's way by a body width and a bit."""
+        r, p, b = self.cfg.radius, self.pos[j], self.pos[i]
+        u = reserved[-1] - p
+        u = u / max(float(norm2(u)), 1e-9)
+        side = np.array([-u[1], u[0]])
+        off = self._contact() + 0.3 * r
+        cand = np.array([b + s * off * side + f * r * u for s in (-1, 1) for f in (-1, 0, 1)])
+        ok = self.world.graph.in_free(cand)
+        others = np.delete(np.arange(self.n), j)
+        ok &= norm2(cand[:, None, :] - self.pos[others][None]).min(axis=1) > self._contact()
+        if not ok.any():
+            return None
+        cand = cand[ok]
+        ok = self.world.graph.visible(p[None], cand)[0]
+        if not ok.any():
+            return None
+        cand = cand[ok]
+        to_goal = self.world.cost_to_go(self.goals[j]).query(cand)
+        cost = norm2(cand - p) + np.where(np.isfinite(to_goal), to_goal, np.inf)
+        k = int(np.argmin(cost))
+        return cand[k].copy() if np.isfinite(cost[k]) else None
 
     def _clear_spot(self, i: int, reserved: NDArray) -> NDArray | None:
         """The free spot off ``reserved`` that costs robot i least on its way to its goal."""
@@ -189,15 +261,17 @@ class Reservations:
 
     def _static_rows(self, idx: NDArray, res: list[NDArray], rank: NDArray) -> NDArray:
         """Reservation rows for the step problem of robots ``idx``: ``(B, K, 2, 2)``
-        static discs (start = end), those a robot already touches left out (far)."""
+        static discs (start = end), those a robot already touches or cannot reach this
+        step left out (far)."""
         from planner.geometry import FAR
 
         contact = self._contact()
         rows = []
         for i in idx:
             pts = self._reserved_against(i, res, rank)
-            if len(pts):
-                pts = pts[norm2(pts - self.pos[i]) > contact]
+            if len(pts):  # those it can reach this step and does not touch yet
+                d = norm2(pts - self.pos[i])
+                pts = pts[(d > contact) & (d <= self.cfg.step + contact + 1.0)]
             rows.append(pts)
         width = max((len(p) for p in rows), default=0)
         out = np.full((len(idx), width, 2, 2), FAR)

@@ -144,7 +144,7 @@ class StepPlanner(DeadlockResolution, Reservations):
         mode ends; a teammate yielding to it goes on yielding)."""
         self.goals[i] = np.asarray(goal, dtype=float).reshape(2)
         self.robots[i] = RobotState(goal=self.goals[i], last_move=self.robots[i].last_move)
-        self.done[i], self.clear[i] = False, None
+        self.done[i], self.clear[i], self.passing[i] = False, None, None
 
     def plan_step(self, positions: ArrayLike | None = None) -> NDArray[np.float64]:
         """Next position ``(R, 2)`` for every robot (its current one if it waits/arrived)."""
@@ -181,14 +181,38 @@ class StepPlanner(DeadlockResolution, Reservations):
         res = self._reservations(self.arrived())
         active = self._active()
         moves = pos.copy()
-        for idx in self._layers(np.flatnonzero(active), rank):
-            planned = moves.copy()  # chosen moves of the layers before; the rest wait
+        idx = np.flatnonzero(active)
+        if len(idx):
+            # One batch: higher-ranked teammates predicted to repeat their last move,
+            # lower-ranked ones waiting; then, in rank order, whoever conflicts with a
+            # higher-ranked robot's final move is planned again against the final moves.
+            predicted = pos + np.array([rb.last_move for rb in self.robots])
+            higher = rank[None, :] < rank[idx][:, None]
+            planned = np.where(higher[:, :, None], predicted[None], pos[None])
             moves[idx] = self._optimise(idx, planned, self._static_rows(idx, res, rank))
+            for layer in self._layers(idx, rank):
+                again = layer[[self._conflicts_higher(i, moves, rank) for i in layer]]
+                if len(again):
+                    planned = moves.copy()
+                    planned[again] = pos[again]
+                    lower = rank[None, :] > rank[again][:, None]
+                    planned = np.where(lower[:, :, None], pos[None], planned[None])
+                    extra = self._static_rows(again, res, rank)
+                    moves[again] = self._optimise(again, planned, extra)
         moves = self._repair(moves, active)  # a safety net: nothing should conflict
         self._after_step(moves, active)
         self.done |= self.arrived(moves) & np.array([c is None for c in self.clear])
         self.step_index += 1
         return moves
+
+    def _conflicts_higher(self, i: int, moves: NDArray, rank: NDArray) -> bool:
+        """Does robot i's move touch a higher-ranked robot's move (swept discs)?"""
+        j = np.flatnonzero(rank < rank[i])
+        if not len(j):
+            return False
+        p = self.pos
+        gap = swept_distance(p[i][None], moves[i][None], p[j], moves[j])
+        return bool(np.any(gap <= 2.0 * self.cfg.radius * (1.0 + self.cfg.fitness.contact_margin)))
 
     def run(self, max_steps: int | None = None) -> PlanResult:
         """Plan until every robot is within ε of its goal or ``max_steps``."""
@@ -222,6 +246,8 @@ class StepPlanner(DeadlockResolution, Reservations):
         rb = self.robots[i]
         if self.clear[i] is not None:
             return self.clear[i]
+        if self.passing[i] is not None:
+            return self.passing[i][0]
         return rb.target if rb.mode == Mode.YIELD and rb.target is not None else rb.goal
 
     def _ctg(self, i: int) -> CostToGo:
@@ -288,7 +314,7 @@ class StepPlanner(DeadlockResolution, Reservations):
         step = np.full(b, cfg.step)
         reach = step + cfg.radius * (1.0 + cfg.fitness.contact_margin) + cfg.fitness.eta0 * step
         edges = StepProblem.local_edges(self.world.edges, centres, reach)
-        team = np.repeat(others[None], b, axis=0)
+        team = others.copy() if others.ndim == 4 else np.repeat(others[None], b, axis=0)
         team[np.arange(b), idx] = FAR  # not one's own teammate
         if extra is not None and extra.shape[1]:
             team = np.concatenate([team, extra], axis=1)
@@ -336,7 +362,10 @@ class StepPlanner(DeadlockResolution, Reservations):
         """Best moves of robots ``idx`` given everyone's moves ``planned`` this step
         (contact with any of them is infeasible; a move still infeasible becomes a wait)."""
         pos = self.pos
-        others = np.stack([pos, planned], axis=1)  # (R, 2, 2)
+        if planned.ndim == 3:  # per robot: (B, R, 2) everyone's moves as robot b sees them
+            others = np.stack([np.broadcast_to(pos, planned.shape), planned], axis=2)
+        else:
+            others = np.stack([pos, planned], axis=1)  # (R, 2, 2)
         pb = self._problem(idx, others, extra)
         fit = StepFitness(pb, self.cfg.fitness, jit=self.cfg.jit)
         v = pb.step[:, None]
