@@ -147,7 +147,9 @@ class Reservations:
             owners = [
                 j
                 for j in range(self.n)
-                if rank[j] < rank[i] and len(res[j]) and norm2(res[j] - self.pos[i]).min() <= contact
+                if rank[j] < rank[i]
+                and len(res[j])
+                and norm2(res[j] - self.pos[i]).min() <= contact
             ]
             far = [self._path_ahead(j, 3) for j in owners]
             self.clear[i] = self._clear_spot(i, np.concatenate([pts, *far]))

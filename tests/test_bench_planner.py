@@ -9,7 +9,7 @@ import sys
 
 def test_bench_planner_reports_every_case() -> None:
     out = subprocess.run(
-        [sys.executable, "-m", "khsim.cli", "bench", "planner", "--json"],
+        [sys.executable, "-m", "khsim.cli", "bench", "planner", "--json", "--crowd-steps", "2"],
         capture_output=True,
         text=True,
         timeout=300,
@@ -26,8 +26,14 @@ def test_bench_planner_reports_every_case() -> None:
         "run-paper",
         "step-paper-numpy",
         "baseline-step",
+        "step-geodesic-reserve",
+        "crowd-step-rules",
+        "crowd-step-reserve",
+        "crowd-baseline-step",
     }
     assert all(r["seconds"] >= 0 for r in rows.values())
-    for case in ("step-geodesic-numpy", "step-paper-numpy", "baseline-step"):
+    cases = ("step-geodesic-numpy", "step-paper-numpy", "baseline-step", "crowd-baseline-step")
+    cases += ("step-geodesic-reserve", "crowd-step-reserve")
+    for case in cases:
         assert rows[case]["ratio"] > 0  # a ratio against the compiled step, measured here
     assert rows["world"]["ratio"] is None

@@ -13,6 +13,14 @@ Cases (``paper-table1``, 6 robots, N = 50 particles, T = 30 iterations, IPSO–I
 * ``baseline-step``: the same hybrid update written as plain Python loops over robots,
   particles and dimensions, calling the numpy fitness one candidate at a time; measured on
   the first planning step of the same run. ``ratio`` = baseline / compiled step.
+* ``step-geodesic-reserve``: ``step-geodesic`` with the ``reserve`` coordination;
+  ``ratio`` = reserve / rules step.
+* ``crowd-step-<coordination>`` (``rules``, ``reserve``): a crowded map,
+  ``clutter-30x25-s0`` (25 robots, 30 obstacles), mean step over its first
+  ``--crowd-steps`` steps; ``crowd-baseline-step``: the plain-Python loop on the first
+  ``--crowd-baseline-robots`` robots of its first step, scaled to all 25 (each robot's
+  swarm is independent, so the loop's time is linear in robots); ``ratio`` = baseline /
+  ``crowd-step-rules``.
 
 Timings come from one process on a shared machine; the ratios are what to compare.
 """
@@ -38,6 +46,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=argtypes.int_in(1, 1000),
         default=1,
         help="steps of the slow loop, %(type)s",
+    )
+    parser.add_argument(
+        "--crowd-steps",
+        type=argtypes.int_in(1, 400),
+        default=10,
+        help="steps timed on the 25-robot map, %(type)s",
+    )
+    parser.add_argument(
+        "--crowd-baseline-robots",
+        type=argtypes.int_in(1, 25),
+        default=2,
+        help="robots of the 25-robot step the slow loop runs, %(type)s",
     )
 
 
@@ -78,6 +98,9 @@ def main(args: argparse.Namespace) -> int:
         base += _baseline_step(pl)
     base /= args.baseline_steps
     rows.append(("baseline-step", base, base / step_time[Variant.GEODESIC]))
+    reserve = _reserve_step(sc, world, args.seed)
+    rows.append(("step-geodesic-reserve", reserve, reserve / step_time[Variant.GEODESIC]))
+    rows += _crowd_rows(args)
     for case, seconds, ratio in rows:
         if args.json:
             print(json.dumps({"case": case, "seconds": seconds, "ratio": ratio}))
@@ -87,8 +110,49 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
-def _baseline_step(planner) -> float:
-    """One planning step with the optimiser as nested Python loops (same equations)."""
+def _reserve_step(sc, world, seed: int) -> float:
+    from khsim.body import BODY_RADIUS_MM
+    from planner.paper.experiments import STEP_MM
+    from planner.step_planner import PlannerConfig, StepPlanner
+
+    cfg = PlannerConfig(radius=BODY_RADIUS_MM, step=STEP_MM, coordination="reserve")
+    pl = StepPlanner(sc, cfg, rng=seed, world=world)
+    t0 = time.perf_counter()
+    res = pl.run()
+    return (time.perf_counter() - t0) / max(res.steps, 1)
+
+
+def _crowd_rows(args: argparse.Namespace) -> list[tuple[str, float, float | None]]:
+    """The 25-robot / 30-obstacle cases (see the module doc)."""
+    from khsim.body import BODY_RADIUS_MM
+    from khsim.scenario import load_scenario
+    from planner.paper.experiments import STEP_MM
+    from planner.step_planner import PlannerConfig, PlanningWorld, StepPlanner
+
+    sc = load_scenario("clutter-30x25-s0")
+    world = PlanningWorld(sc, BODY_RADIUS_MM)
+    out: list[tuple[str, float, float | None]] = []
+    step = {}
+    for coord in ("rules", "reserve"):
+        cfg = PlannerConfig(radius=BODY_RADIUS_MM, step=STEP_MM, coordination=coord)
+        pl = StepPlanner(sc, cfg, rng=args.seed, world=world)
+        t0 = time.perf_counter()
+        for _ in range(args.crowd_steps):
+            pl.pos = pl.plan_step()
+        step[coord] = (time.perf_counter() - t0) / args.crowd_steps
+        ratio = None if coord == "rules" else step[coord] / step["rules"]
+        out.append((f"crowd-step-{coord}", step[coord], ratio))
+    cfg = PlannerConfig(radius=BODY_RADIUS_MM, step=STEP_MM)
+    pl = StepPlanner(sc, cfg, rng=args.seed, world=world)
+    k = args.crowd_baseline_robots
+    base = _baseline_step(pl, robots=k) * pl.n / k
+    out.append(("crowd-baseline-step", base, base / step["rules"]))
+    return out
+
+
+def _baseline_step(planner, robots: int | None = None) -> float:
+    """One planning step with the optimiser as nested Python loops (same equations);
+    ``robots``: only the first that many robots' swarms."""
     from planner.fitness import StepFitness
 
     idx = np.flatnonzero(planner._active())
@@ -101,7 +165,7 @@ def _baseline_step(planner) -> float:
     p = planner.opt
     rng = planner.rng
     moves = []
-    for b in range(len(idx)):
+    for b in range(len(idx) if robots is None else min(robots, len(idx))):
         lo = [pb.centres[b, d] - pb.step[b] for d in range(2)]
         hi = [pb.centres[b, d] + pb.step[b] for d in range(2)]
 
