@@ -105,9 +105,17 @@ def main(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps({"case": case, "seconds": seconds, "ratio": ratio}))
         else:
-            extra = f"  ratio {ratio:.1f}x (vs the compiled step)" if ratio else ""
+            extra = f"  ratio {ratio:.1f}x (vs {_AGAINST.get(case, 'the compiled step')})"
+            extra = extra if ratio else ""
             print(f"{case:20s} {seconds * 1e3:10.2f} ms{extra}")
     return 0
+
+
+_AGAINST = {
+    "step-geodesic-reserve": "step-geodesic, the rules",
+    "crowd-step-reserve": "crowd-step-rules",
+    "crowd-baseline-step": "crowd-step-rules",
+}
 
 
 def _reserve_step(sc, world, seed: int) -> float:
