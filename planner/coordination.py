@@ -45,6 +45,8 @@ if TYPE_CHECKING:
 
 CLEAR_RINGS = np.arange(1, 13) * 0.5  # clear-spot candidates, in body radii from the robot
 CLEAR_ANGLES = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
+HAND_OVER_WINDOW = 30  # steps without team progress before the rules take over
+PASS_PATIENCE = 8  # steps a robot may take to pass a parked one before that one clears
 
 
 class Reservations:
@@ -56,13 +58,17 @@ class Reservations:
     pos: NDArray
     goals: NDArray
     robots: list[RobotState]
+    step_index: int
 
     def _init_reservations(self) -> None:
         self._rank: NDArray | None = None
         self.done = np.zeros(self.n, dtype=bool)  # reached its goal at least once
         self.clear: list[NDArray | None] = [None] * self.n  # clear spot, or None
         # (point, parked robot) a travelling robot passes by instead of moving it
-        self.passing: list[tuple[NDArray, int] | None] = [None] * self.n
+        self.passing: list[tuple[NDArray, int, int] | None] = [None] * self.n  # + since
+        self._no_pass: set[tuple[int, int]] = set()  # passing that timed out: i clears
+        self.handed_over = False  # reserve stalled: the rules plan the rest of the run
+        self._left: list[float] = []  # total remaining distance after each step
 
     # ----------------------------------------------------------------- ranks
     def _ranks(self) -> NDArray:
@@ -161,10 +167,13 @@ class Reservations:
         for j, p in enumerate(self.passing):
             if p is None:
                 continue
-            point, i = p
+            point, i, since = p
             near = norm2(self.pos[j] - point) <= 0.5 * self.cfg.step
             gone = not len(res[j]) or norm2(res[j] - self.pos[i]).min() > contact
-            if near or gone or not self.done[i]:
+            late = self.step_index - since > PASS_PATIENCE
+            if late:
+                self._no_pass.add((j, i))
+            if near or gone or late or not self.done[i]:
                 self.passing[j] = None
                 self.robots[j].history.clear()
                 self.robots[j].d_cache = None
@@ -181,12 +190,12 @@ class Reservations:
         for j in owners:
             if self.passing[j] is not None and self.passing[j][1] == i:
                 continue
-            if self.passing[j] is not None:
+            if self.passing[j] is not None or (j, i) in self._no_pass:
                 return False
             point = self._pass_point(j, i, res[j])
             if point is None:
                 return False
-            self.passing[j] = (point, i)
+            self.passing[j] = (point, i, self.step_index)
             self.robots[j].history.clear()
             self.robots[j].d_cache = None
         return True
@@ -247,6 +256,20 @@ class Reservations:
         cost = norm2(cand - p) + np.where(np.isfinite(to_goal), to_goal, np.inf)
         k = int(np.argmin(cost))
         return cand[k].copy() if np.isfinite(cost[k]) else None
+
+    def _watch_stall(self) -> None:
+        """Hand over to the rules when the team as a whole stops getting closer: the
+        total remaining distance fell by less than a step over ``HAND_OVER_WINDOW``."""
+        left = float(sum(self._distance(i)[0] for i in range(self.n) if self.clear[i] is None))
+        self._left.append(left)
+        w = HAND_OVER_WINDOW
+        if len(self._left) > w and self._left[-1 - w] - left < self.cfg.step:
+            self.handed_over = True
+            self.clear = [None] * self.n
+            self.passing = [None] * self.n
+            for rb in self.robots:
+                rb.history.clear()
+                rb.d_cache = None
 
     # ----------------------------------------------------------------- layers
     def _layers(self, idx: NDArray, rank: NDArray) -> list[NDArray]:

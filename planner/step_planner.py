@@ -158,7 +158,7 @@ class StepPlanner(DeadlockResolution, Reservations):
         pos = self.pos
         self.last_best_fitness = np.full(self.n, np.nan)
         self._update_modes()
-        if self.cfg.coordination == Coordination.RESERVE:
+        if self.cfg.coordination == Coordination.RESERVE and not self.handed_over:
             return self._plan_reserved()
         active = self._active()
         moves = pos.copy()
@@ -203,6 +203,11 @@ class StepPlanner(DeadlockResolution, Reservations):
         self._after_step(moves, active)
         self.done |= self.arrived(moves) & np.array([c is None for c in self.clear])
         self.step_index += 1
+        old, self.pos = self.pos, moves
+        try:
+            self._watch_stall()
+        finally:
+            self.pos = old
         return moves
 
     def _conflicts_higher(self, i: int, moves: NDArray, rank: NDArray) -> bool:
@@ -296,7 +301,7 @@ class StepPlanner(DeadlockResolution, Reservations):
         return self._distance(i)[0]
 
     def _priority(self) -> NDArray:
-        if self.cfg.coordination == Coordination.RESERVE:
+        if self.cfg.coordination == Coordination.RESERVE and not self.handed_over:
             prio = self.reserve_priority()
         else:
             prio = np.array([self._remaining(i) for i in range(self.n)])
