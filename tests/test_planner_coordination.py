@@ -115,3 +115,11 @@ def test_orca_baseline_reaches_goals_without_contact_on_the_paper_map() -> None:
     assert 23 <= row["steps"] <= 40
     assert 1.0 - 1e-3 <= row["path_ratio"] <= 1.2
     assert "orca" in adapter.algorithms()
+
+
+def test_hil_planners_take_the_coordination() -> None:
+    from planner.hil import build_planner
+
+    sc = load_scenario("paper-table1")
+    assert build_planner(sc, coordination="reserve").planner.cfg.coordination == "reserve"
+    assert build_planner(sc).planner.cfg.coordination == "rules"
