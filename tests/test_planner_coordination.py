@@ -123,3 +123,19 @@ def test_hil_planners_take_the_coordination() -> None:
     sc = load_scenario("paper-table1")
     assert build_planner(sc, coordination="reserve").planner.cfg.coordination == "reserve"
     assert build_planner(sc).planner.cfg.coordination == "rules"
+
+
+def test_a_stalled_team_hands_over_to_the_rules() -> None:
+    from planner.coordination import HAND_OVER_WINDOW
+
+    planner = StepPlanner(load_scenario("paper-table1"), PlannerConfig(coordination="reserve"))
+    planner.clear[0] = planner.pos[0] + 10.0
+    for _ in range(HAND_OVER_WINDOW):
+        planner._watch_stall()  # nobody moves
+        assert not planner.handed_over
+    planner._watch_stall()
+    assert planner.handed_over and planner.clear == [None] * planner.n
+    before = planner.step_index
+    planner.plan_step()  # planned by the rules now: ranks play no part
+    assert planner.step_index == before + 1
+    assert np.array_equal(planner._priority(), [planner._remaining(i) for i in range(planner.n)])
