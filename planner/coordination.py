@@ -7,7 +7,8 @@ robot has stalled (yield, sub-goals; :mod:`planner.deadlock`). ``reserve`` resol
 robots *before* they meet:
 
 * **Fixed priorities.** Robots are ranked once, by their exact shortest distance at the
-  start, longest first (the robot that sets the run's length is never delayed). A robot
+  start, longest first (the robot that sets the run's length is never delayed; or
+  shortest first, ``reserve_order``). A robot
   that has reached its goal ranks below every robot still travelling, for the rest of
   the run.
 * **Planned in order.** Each robot's move is optimised (by whichever algorithm) against
@@ -76,7 +77,8 @@ class Reservations:
         if self._rank is None:
             d = np.array([self.world.cost_to_go(g).query(p[None])[0] for p, g in self._pairs()])
             d = np.where(np.isfinite(d), d, norm2(self.pos - self.goals))
-            order = np.lexsort((np.arange(self.n), -d))
+            key = -d if self.cfg.reserve_order == "longest" else d
+            order = np.lexsort((np.arange(self.n), key))
             self._rank = np.empty(self.n, dtype=int)
             self._rank[order] = np.arange(self.n)
         return self._rank + self.n * self.done

@@ -42,6 +42,13 @@ class Coordination(StrEnum):
     RESERVE = "reserve"  # fixed priorities, planned in order, reservations along paths
 
 
+class RankOrder(StrEnum):
+    """Which robots ``reserve`` ranks first (``PlannerConfig.reserve_order``)."""
+
+    LONGEST = "longest"  # the longest shortest path first: the run's length is never delayed
+    SHORTEST = "shortest"  # the shortest first: short paths, which weigh most in ratios, run free
+
+
 class Experiment(StrEnum):
     """The paper harness's experiments (``khsim paper --experiments``; planner.paper)."""
 

@@ -29,7 +29,7 @@ from planner.coordination import Reservations
 from planner.deadlock import DeadlockResolution, Event, Mode, RobotState
 from planner.fitness import FitnessParams, StepFitness, StepProblem
 from planner.geometry import FAR, norm2, polygon_edges, swept_distance
-from planner.names import Algorithm, Coordination, Variant
+from planner.names import Algorithm, Coordination, RankOrder, Variant
 from planner.optimizers import Params, minimise_batch, params_for
 from planner.visibility import CostToGo, LocalCostToGo, VisibilityGraph
 
@@ -54,6 +54,7 @@ class PlannerConfig:
     resolve_deadlocks: bool = True
     coordination: Coordination = Coordination.RULES  # how robots resolve each other
     reserve_horizon: int = 3  # reserve: steps of shortest path each robot reserves
+    reserve_order: RankOrder = RankOrder.LONGEST  # reserve: who ranks first
     jit: bool = True  # compiled fitness and update (planner.kernels); False: numpy reference
 
     @property
@@ -112,6 +113,11 @@ class StepPlanner(DeadlockResolution, Reservations):
         if self.cfg.coordination not in tuple(Coordination):
             names = tuple(c.value for c in Coordination)
             raise ValueError(f"coordination must be one of {names}, not {self.cfg.coordination!r}")
+        if self.cfg.reserve_order not in tuple(RankOrder):
+            names = tuple(o.value for o in RankOrder)
+            raise ValueError(
+                f"reserve_order must be one of {names}, not {self.cfg.reserve_order!r}"
+            )
         if self.cfg.reserve_horizon < 1:
             raise ValueError(f"reserve_horizon must be >= 1, not {self.cfg.reserve_horizon}")
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
