@@ -37,3 +37,15 @@ def test_bench_planner_reports_every_case() -> None:
     for case in cases:
         assert rows[case]["ratio"] > 0  # a ratio against the compiled step, measured here
     assert rows["world"]["ratio"] is None
+
+
+def test_text_output_names_what_each_ratio_compares_with() -> None:
+    from khsim.benchmarks.planner import format_rows
+
+    lines = format_rows(
+        [("world", 0.2, None), ("baseline-step", 2.0, 300.0), ("crowd-step-reserve", 3.0, 2.0)],
+        as_json=False,
+    )
+    assert lines[0].startswith("world") and "ratio" not in lines[0]
+    assert lines[1].endswith("ratio 300.0x (vs the compiled step)")
+    assert lines[2].endswith("ratio 2.0x (vs crowd-step-rules)")

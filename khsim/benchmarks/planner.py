@@ -101,14 +101,22 @@ def main(args: argparse.Namespace) -> int:
     reserve = _reserve_step(sc, world, args.seed)
     rows.append(("step-geodesic-reserve", reserve, reserve / step_time[Variant.GEODESIC]))
     rows += _crowd_rows(args)
-    for case, seconds, ratio in rows:
-        if args.json:
-            print(json.dumps({"case": case, "seconds": seconds, "ratio": ratio}))
-        else:
-            extra = f"  ratio {ratio:.1f}x (vs {_AGAINST.get(case, 'the compiled step')})"
-            extra = extra if ratio else ""
-            print(f"{case:20s} {seconds * 1e3:10.2f} ms{extra}")
+    for line in format_rows(rows, args.json):
+        print(line)
     return 0
+
+
+def format_rows(rows: list[tuple[str, float, float | None]], as_json: bool) -> list[str]:
+    """The output lines: JSON objects, or ``case  ms  ratio (vs what)``."""
+    out = []
+    for case, seconds, ratio in rows:
+        if as_json:
+            out.append(json.dumps({"case": case, "seconds": seconds, "ratio": ratio}))
+            continue
+        against = _AGAINST.get(case, "the compiled step")
+        extra = f"  ratio {ratio:.1f}x (vs {against})" if ratio else ""
+        out.append(f"{case:20s} {seconds * 1e3:10.2f} ms{extra}")
+    return out
 
 
 _AGAINST = {
