@@ -20,6 +20,7 @@ class Algorithm(StrEnum):
     PSO = "pso"  # Shi & Eberhart's classic PSO (a reference)
     GSA = "gsa"  # Rashedi et al.'s GSA (a reference)
     STRAIGHT = "straight"  # no optimiser: head for the goal (planner.hil.factory)
+    ORCA = "orca"  # no optimiser: RVO2's ORCA, a baseline (planner.orca; sweeps only)
 
 
 OPTIMISERS = (Algorithm.IPSO_IGSA, Algorithm.IPSO, Algorithm.IGSA, Algorithm.PSO, Algorithm.GSA)
@@ -32,6 +33,20 @@ class Variant(StrEnum):
 
     PAPER = "paper"  # straight-line distance to the goal, as published
     GEODESIC = "geodesic"  # cost-to-go on the visibility graph (exact shortest distance)
+
+
+class Coordination(StrEnum):
+    """How robots of one step resolve each other (``PlannerConfig.coordination``)."""
+
+    RULES = "rules"  # one batch, pairwise repair, the deadlock rules (yield, sub-goals)
+    RESERVE = "reserve"  # fixed priorities, planned in order, reservations along paths
+
+
+class RankOrder(StrEnum):
+    """Which robots ``reserve`` ranks first (``PlannerConfig.reserve_order``)."""
+
+    LONGEST = "longest"  # the longest shortest path first: the run's length is never delayed
+    SHORTEST = "shortest"  # the shortest first: short paths, which weigh most in ratios, run free
 
 
 class Experiment(StrEnum):

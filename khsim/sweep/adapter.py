@@ -22,6 +22,7 @@ import dataclasses
 import functools
 import math
 from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
@@ -40,15 +41,16 @@ class Parameter:
     name: str
     target: str  # "optimizer", "planner", "fitness", "executive", "run"
     field: str  # the dataclass field it sets (or the run option)
-    kind: str  # "int", "float", "bool", "ints:N", "floats:N"
+    kind: str  # "int", "float", "bool", "ints:N", "floats:N", "choice"
     modes: tuple[str, ...] = MODES  # its range: khsim.sweep.limits.value_range(name)
+    choices: tuple[str, ...] = ()  # a "choice" key's names
 
 
 def algorithms() -> tuple[str, ...]:
-    """Optimisers a sweep may name."""
-    from planner.names import OPTIMISERS
+    """Optimisers a sweep may name, and the ``orca`` baseline."""
+    from planner.names import OPTIMISERS, Algorithm
 
-    return tuple(str(a) for a in OPTIMISERS)
+    return (*(str(a) for a in OPTIMISERS), str(Algorithm.ORCA))
 
 
 _ALIASES = {"n_particles": "particles"}
@@ -81,8 +83,10 @@ def parameters() -> dict[str, Parameter]:
             if f.name in _NOT_GRID[target]:
                 continue
             name = _ALIASES.get(f.name, f.name)
-            kind = _OPTIONAL_KINDS.get(f.name) or _kind_of(_default(f))
-            out[name] = Parameter(name, target, f.name, kind, modes)
+            default = _default(f)
+            kind = _OPTIONAL_KINDS.get(f.name) or _kind_of(default)
+            choices = tuple(m.value for m in type(default)) if kind == "choice" else ()
+            out[name] = Parameter(name, target, f.name, kind, modes, choices)
     out["robots"] = Parameter("robots", "run", "robots", "int", MODES)
     out["margin_mm"] = Parameter("margin_mm", "run", "margin_mm", "float", ("hil",))
     out["baud"] = Parameter("baud", "run", "baud", "int", ("hil",))
@@ -96,6 +100,8 @@ def _default(f: dataclasses.Field) -> Any:
 
 
 def _kind_of(value: Any) -> str:
+    if isinstance(value, StrEnum):
+        return "choice"
     if isinstance(value, bool):
         return "bool"
     if isinstance(value, int):
@@ -226,6 +232,8 @@ def _plan(payload: dict[str, Any], key: tuple, sc: Any) -> dict[str, Any]:
     from planner.paper.metrics import run_metrics
     from planner.step_planner import StepPlanner
 
+    if payload["algorithm"] == "orca":
+        return _orca(payload, key, sc)
     cfg = planner_config(payload, BODY_RADIUS_MM, step=STEP_MM, max_steps=PLAN_MAX_STEPS)
     world = _world(key, sc, cfg.radius, cfg.plan_quad_segs)
     planner = StepPlanner(sc, cfg, rng=np.random.default_rng(payload["seed"]), world=world)
@@ -241,6 +249,44 @@ def _plan(payload: dict[str, Any], key: tuple, sc: Any) -> dict[str, Any]:
         steps=int(m.steps),
         path_mm=m.path_length,
         turns=m.turns,
+        auttd_mm=m.auttd,
+        plan_seconds=seconds,
+    )
+
+
+def _orca(payload: dict[str, Any], key: tuple, sc: Any) -> dict[str, Any]:
+    """An ORCA run (planner.orca), measured as the step planner's runs; grid values
+    other than ``step``, ``radius`` and ``goal_tol`` do not apply to it."""
+    import time
+
+    from khsim.body import BODY_RADIUS_MM
+    from planner.orca import OrcaConfig, as_plan_result, run_orca
+    from planner.paper.experiments import STEP_MM
+    from planner.paper.metrics import run_metrics, turns
+
+    if payload["mode"] != "plan":
+        raise ValueError("orca runs in plan mode only")
+    opts = _split(payload["params"])["planner"]
+    cfg = OrcaConfig(
+        radius=float(opts.get("radius", BODY_RADIUS_MM)),
+        step=float(opts.get("step", STEP_MM)),
+        goal_tol=opts.get("goal_tol"),
+        max_time=float(opts.get("max_steps", PLAN_MAX_STEPS)),
+    )
+    world = _world(key, sc, cfg.radius, 3)
+    t0 = time.perf_counter()
+    run_ = run_orca(sc, payload["variant"], payload["seed"], cfg, world=world)
+    seconds = time.perf_counter() - t0
+    m = run_metrics(as_plan_result(run_, cfg), sc)
+    per_step = run_.trajectory[:: max(1, round(1.0 / cfg.dt))]  # turns between 1 s samples
+    return _measures(
+        key,
+        sc,
+        success=bool(run_.success),
+        collisions=int(m.collisions),
+        steps=int(run_.steps),
+        path_mm=m.path_length,
+        turns=turns(per_step),
         auttd_mm=m.auttd,
         plan_seconds=seconds,
     )
@@ -366,6 +412,13 @@ def _recorder(payload: dict[str, Any], baud: int) -> Any:
             if Path(path).is_symlink():  # replaced with overwrite=True: never through a link
                 raise ValueError(f"{path} is a symbolic link: a sweep writes no file through it")
     return record
+
+
+def published_table8() -> dict[tuple[int, int], tuple]:
+    """The paper's Table 8, ``{(obstacles, robots): (turns, steps, ATTPD, AUTTD)}``."""
+    from planner.paper.published import PAPER_T8
+
+    return dict(PAPER_T8)
 
 
 def warm() -> None:

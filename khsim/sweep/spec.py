@@ -307,6 +307,10 @@ class _Checker:
         kind, _, size = p.kind.partition(":")
         if kind == "bool":
             return self.boolean(v, field)
+        if kind == "choice":
+            if v not in p.choices:
+                raise self.fail(field, f"expected one of {', '.join(p.choices)}, got {v!r}")
+            return v
         bounds = limits.value_range(p.name)
         if kind in ("int", "float"):
             return self.number(v, field, kind == "int", bounds)
