@@ -15,7 +15,7 @@ from khsim.view.browser import chromium, unavailable
 
 REASON = unavailable()
 pytestmark = pytest.mark.skipif(REASON is not None, reason=f"browser tests: {REASON}")
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_playback_draws_the_objects_where_they_were(tmp_path: Path) -> None:

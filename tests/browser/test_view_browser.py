@@ -42,7 +42,7 @@ SCENE = {
     ],
     "light": [{"position": [920, 300]}],
 }
-DOCS_IMAGE = Path(__file__).resolve().parents[1] / "docs" / "img" / "view.png"
+DOCS_IMAGE = Path(__file__).resolve().parents[2] / "docs" / "img" / "view.png"
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,7 @@ from khsim.recording.reader import open_recording, read_messages
 from khsim.recording.schemas import TOPICS
 
 KHSIM = [sys.executable, "-m", "khsim"]
-DOCS = Path(__file__).parent.parent / "docs" / "live.md"
+DOCS = Path(__file__).resolve().parents[2] / "docs" / "live.md"
 
 
 def _khsim(*args: str, **kw) -> subprocess.CompletedProcess:

@@ -18,7 +18,7 @@ from khsim.recording.reader import Recording
 from khsim.replay import resimulate
 from khsim.scenario import load_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _khsim(*args: str, cwd: Path) -> subprocess.CompletedProcess:

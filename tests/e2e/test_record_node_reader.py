@@ -19,7 +19,7 @@ from recording_helpers import served_run
 
 from khsim.recording.reader import open_recording, read_messages
 
-SCRIPT = Path(__file__).parent / "data" / "mcap_read.cjs"
+SCRIPT = Path(__file__).resolve().parents[1] / "data" / "mcap_read.cjs"
 PACKAGES = ["@mcap/core@2.2.2", "fzstd@0.1.1"]
 
 
