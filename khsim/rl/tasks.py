@@ -1,0 +1,109 @@
+"""The learning tasks: what a robot observes, what it is rewarded for, when it is done.
+
+Every function works on all robots of an arena at once (arrays with one row per robot).
+
+Observation (float32), in the firmware's own units:
+
+=========  =====================================================================
+0..7       proximity readings ``N`` (0..1023, 10-bit, steps of 4), sensors 0..7
+8..15      ambient readings ``O`` (0..1023; about 500 in the dark, lower = brighter)
+16, 17     left, right wheel speed (mm/s) over the last control period
+18         goal bearing (rad, -pi..pi, counter-clockwise from the heading), odometry
+19         goal distance (mm), odometry
+=========  =====================================================================
+
+``avoid`` observes 0..17, ``goal`` 0..19. Actions: two wheel speeds as fractions of
+``max_speed_mm_s`` in [-1, 1], rounded to the firmware's speed unit (8 mm/s), as a ``D``
+command would carry them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from khsim.body import IR_COUNT, SPEED_UNIT_MM_S
+from khsim.robot import MAX_WHEEL_MM_S
+
+READING_MAX = 1023.0
+TASKS = ("avoid", "goal")
+GOAL_RADIUS_MM = 50.0  # the goal is reached when the true centre is this close
+GOAL_BONUS = 10.0
+COLLISION_PENALTY = 10.0
+PROGRESS_MM = 100.0  # the goal task's reward: +1 per this much closer to the goal
+MAX_DISTANCE_MM = 100_000.0  # the observation space's bound on the goal distance
+
+
+def obs_size(task: str) -> int:
+    return 2 * IR_COUNT + 2 + (2 if task == "goal" else 0)
+
+
+def obs_bounds(task: str) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """Low and high of a task's observation space."""
+    low = [0.0] * (2 * IR_COUNT) + [-MAX_WHEEL_MM_S] * 2
+    high = [READING_MAX] * (2 * IR_COUNT) + [MAX_WHEEL_MM_S] * 2
+    if task == "goal":
+        low += [-math.pi, 0.0]
+        high += [math.pi, MAX_DISTANCE_MM]
+    return np.array(low, np.float32), np.array(high, np.float32)
+
+
+def wheel_commands(actions: NDArray, max_speed_mm_s: float) -> NDArray[np.float64]:
+    """Actions in [-1, 1] to wheel speeds (mm/s), in whole speed units (8 mm/s)."""
+    a = np.clip(np.asarray(actions, dtype=float), -1.0, 1.0) * max_speed_mm_s
+    return np.rint(a / SPEED_UNIT_MM_S) * SPEED_UNIT_MM_S
+
+
+def fm_fitness(wheels_mm_s: NDArray, proximity: NDArray, max_speed_mm_s: float) -> NDArray:
+    """Floreano and Mondada's obstacle-avoidance fitness per robot, in [0, 1]:
+    ``V (1 - sqrt(dv)) (1 - i)`` with ``V`` the forward speed (mean of the wheels, 0 when
+    backing) over ``max_speed``, ``dv`` the wheels' difference over twice ``max_speed``
+    (0 = straight), ``i`` the largest proximity reading over 1023 (0 = nothing near)."""
+    left, right = wheels_mm_s[:, 0], wheels_mm_s[:, 1]
+    v = np.clip((left + right) / (2.0 * max_speed_mm_s), 0.0, 1.0)
+    dv = np.clip(np.abs(left - right) / (2.0 * max_speed_mm_s), 0.0, 1.0)
+    i = np.clip(proximity.max(axis=1) / READING_MAX, 0.0, 1.0)
+    return v * (1.0 - np.sqrt(dv)) * (1.0 - i)
+
+
+def goal_terms(
+    estimate: NDArray, goals: NDArray
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Goal bearing (rad, wrapped) and distance (mm) from odometry poses ``(n, 3)``."""
+    dx = goals[:, 0] - estimate[:, 0]
+    dy = goals[:, 1] - estimate[:, 1]
+    bearing = np.arctan2(dy, dx) - estimate[:, 2]
+    bearing = (bearing + math.pi) % (2.0 * math.pi) - math.pi
+    return bearing, np.minimum(np.hypot(dx, dy), MAX_DISTANCE_MM)
+
+
+def observation(
+    task: str,
+    prox: NDArray,
+    amb: NDArray,
+    wheels: NDArray,
+    estimate: NDArray | None = None,
+    goals: NDArray | None = None,
+) -> NDArray[np.float32]:
+    """The task's observation rows ``(n, obs_size)``."""
+    parts = [prox, amb, wheels]
+    if task == "goal":
+        bearing, distance = goal_terms(estimate, goals)
+        parts += [bearing[:, None], distance[:, None]]
+    return np.concatenate(parts, axis=1).astype(np.float32)
+
+
+def reward(
+    task: str,
+    wheels: NDArray,
+    prox: NDArray,
+    max_speed_mm_s: float,
+    before_mm: NDArray | None = None,
+    after_mm: NDArray | None = None,
+) -> NDArray[np.float64]:
+    """One control period's reward per robot (collisions and arrivals added by the caller)."""
+    if task == "avoid":
+        return fm_fitness(wheels, prox, max_speed_mm_s)
+    return (before_mm - after_mm) / PROGRESS_MM
