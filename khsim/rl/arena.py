@@ -183,8 +183,7 @@ class Arena:
     def _sense_ambient(self) -> NDArray[np.int64]:
         local = self.poses()
         noise = self._ambient.noise.next()[0]
-        start, end = self._ambient.rays(local)
-        geometry = self._ambient.geometry(local)
+        start, end, geometry = self._ambient.rays_and_geometry(local)
         lit = np.flatnonzero(geometry[1].reshape(-1) > 0.0)
         shift = np.repeat(self._shift, self._ambient.rays_per_robot, axis=0)[lit]
         shift[:, 2] = 0.0

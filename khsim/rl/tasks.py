@@ -62,9 +62,9 @@ def fm_fitness(wheels_mm_s: NDArray, proximity: NDArray, max_speed_mm_s: float) 
     backing) over ``max_speed``, ``dv`` the wheels' difference over twice ``max_speed``
     (0 = straight), ``i`` the largest proximity reading over 1023 (0 = nothing near)."""
     left, right = wheels_mm_s[:, 0], wheels_mm_s[:, 1]
-    v = np.clip((left + right) / (2.0 * max_speed_mm_s), 0.0, 1.0)
-    dv = np.clip(np.abs(left - right) / (2.0 * max_speed_mm_s), 0.0, 1.0)
-    i = np.clip(proximity.max(axis=1) / READING_MAX, 0.0, 1.0)
+    v = np.minimum(np.maximum((left + right) / (2.0 * max_speed_mm_s), 0.0), 1.0)
+    dv = np.minimum(np.abs(left - right) / (2.0 * max_speed_mm_s), 1.0)
+    i = np.minimum(np.maximum(proximity.max(axis=1) / READING_MAX, 0.0), 1.0)
     return v * (1.0 - np.sqrt(dv)) * (1.0 - i)
 
 

@@ -310,8 +310,7 @@ class SensorSuite:
         if not self.ambient.rays_per_robot:
             none = np.zeros((0, 3))
             return np.zeros(0, dtype=np.intp), none, none, None
-        start, end = self.ambient.rays(poses)
-        geometry = self.ambient.geometry(poses)
+        start, end, geometry = self.ambient.rays_and_geometry(poses)
         if not self.cull:
             return np.arange(len(start)), start, end, geometry
         lit = np.flatnonzero(geometry[1].reshape(-1) > 0.0)

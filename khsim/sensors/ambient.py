@@ -61,13 +61,26 @@ class AmbientSensors:
         s = np.sin(poses[:, 2])[:, None]
         px, py = self._points[:, 0], self._points[:, 1]
         lx, ly = self._look[:, 0], self._look[:, 1]
-        pos = np.stack((poses[:, :1] + c * px - s * py, poses[:, 1:2] + s * px + c * py), -1)
-        look = np.stack((c * lx - s * ly, s * lx + c * ly), -1)
+        pos = np.empty((len(poses), IR_COUNT, 2))
+        pos[..., 0] = poses[:, :1] + c * px - s * py
+        pos[..., 1] = poses[:, 1:2] + s * px + c * py
+        look = np.empty((len(poses), IR_COUNT, 2))
+        look[..., 0] = c * lx - s * ly
+        look[..., 1] = s * lx + c * ly
         return pos, look
 
     def rays(self, poses: NDArray) -> tuple[NDArray, NDArray]:
         """Rays ``(n * 8 * lights, 3)`` from each sensor to each light."""
-        pos, _ = self._sensor_world(poses)
+        return self._rays(poses, self._sensor_world(poses)[0])
+
+    def rays_and_geometry(self, poses: NDArray) -> tuple[NDArray, NDArray, tuple]:
+        """``rays(poses)`` and ``geometry(poses)`` together (the sensors' world positions
+        computed once; the same arithmetic, so the same bits)."""
+        pos, look = self._sensor_world(poses)
+        start, end = self._rays(poses, pos)
+        return start, end, self._geometry(poses, pos, look)
+
+    def _rays(self, poses: NDArray, pos: NDArray) -> tuple[NDArray, NDArray]:
         n, m = len(poses), len(self._lights)
         end = np.broadcast_to(self._lights, (n, IR_COUNT, m, 3))
         start = np.empty((n, IR_COUNT, m, 3))
@@ -81,8 +94,10 @@ class AmbientSensors:
         """Distance and cosine of the angle off each sensor's axis, ``(n, 8, lights)``.
         A sensor facing away from a light (cos <= 0) gets nothing from it, blocked or not,
         so its ray need not be cast."""
+        return self._geometry(poses, *self._sensor_world(poses))
+
+    def _geometry(self, poses: NDArray, pos: NDArray, look: NDArray) -> tuple[NDArray, NDArray]:
         n, m = len(poses), len(self._lights)
-        pos, look = self._sensor_world(poses)
         d = np.empty((n, IR_COUNT, m, 3))
         d[..., :2] = self._lights[None, None, :, :2] - pos[:, :, None, :]
         d[..., 2] = self._lights[:, 2] - self._z

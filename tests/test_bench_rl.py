@@ -1,0 +1,29 @@
+"""``khsim bench rl --json`` runs end to end: one row per case, with its same-run ratio."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+
+def test_bench_rl_reports_every_case_with_its_bare_baseline() -> None:
+    cmd = [sys.executable, "-m", "khsim.cli", "bench", "rl", "--json", "--repeat", "1"]
+    cmd += ["--agent-steps", "300", "--cases", "single", "vector-16", "parallel-paper-table1"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    rows = {rec["case"]: rec for rec in map(json.loads, out.stdout.splitlines())}
+    assert set(rows) == {"single", "vector-16", "parallel-paper-table1"}
+    assert [rows[c]["robots"] for c in rows] == [1, 16, 6]
+    for r in rows.values():
+        assert r["agent_steps_per_s"] > 0 and r["bare_agent_steps_per_s"] > 0
+        ratio = r["bare_agent_steps_per_s"] / r["agent_steps_per_s"]
+        assert abs(r["cost_ratio"] - ratio) < 0.01 * ratio + 0.002
+    # 24 IR rays per robot, and 8 to the one lamp of paper-table1
+    assert rows["vector-16"]["rays_per_period"] == 16 * 32
+
+
+def test_bench_rl_refuses_an_unknown_case() -> None:
+    cmd = [sys.executable, "-m", "khsim.cli", "bench", "rl", "--cases", "vector-7"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "invalid choice" in out.stderr
