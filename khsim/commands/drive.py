@@ -68,6 +68,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--overwrite", action="store_true", help="replace an existing --record file"
     )
+    parser.add_argument(
+        "--policy",
+        metavar="FILE",
+        default=None,
+        help="drive with a trained controller (a .npz MLP, docs/rl.md) instead of the planner",
+    )
+    parser.add_argument(
+        "--seconds",
+        type=argtypes.float_in(0, 86_400, positive=True, unit="s"),
+        default=60.0,
+        help="how long --policy drives, %(type)s (default 60)",
+    )
     from khsim.commands._record_options import add_live_arguments
 
     add_live_arguments(parser)
@@ -90,6 +102,10 @@ def main(args: argparse.Namespace) -> int:
     check_baud(args.baud)
     if args.clock == "virtual" and args.baud == 0:
         raise KhsimError("--clock virtual needs the line's baud rate (the server's --baud)")
+    if args.policy is not None:
+        from khsim.commands._policy_drive import main as policy_main
+
+        return policy_main(args, scenario, open_robots)
     from khsim.commands._record_options import record_path
 
     # an existing --record file is refused before any port is opened or file made
