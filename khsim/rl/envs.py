@@ -149,9 +149,7 @@ class KheperaEnv(gym.Env):
     def _info(self) -> dict[str, Any]:
         ep = self.episodes
         x, y, h = ep.arena.poses()[0].tolist()
-        return {
-            "pose": (x, y, h),
-            "odometry": tuple(ep.estimate[0].tolist()),
-            "fitness": float(ep.fitness[0]),
-            "steps": int(ep.steps[0]),
-        }
+        info = {"pose": (x, y, h), "fitness": float(ep.fitness[0]), "steps": int(ep.steps[0])}
+        if self.task == "goal":
+            info["odometry"] = tuple(ep.estimate[0].tolist())
+        return info

@@ -232,7 +232,8 @@ class Episodes:
         speeds[~live] = 0.0
         self.arena.step(speeds)
         wheels = self.arena.wheel_speeds()
-        self._odometry()
+        if self.task == "goal":  # (the avoidance task observes no pose)
+            self._odometry()
         obs = self._observe(wheels)
         before = self.distance.copy()
         self.distance = self._true_distance()

@@ -33,13 +33,37 @@ def env_fitness(
     policy: MLPPolicy, table: Scenario, starts: list, seconds: float, seed: int
 ) -> tuple[list[float], list[bool]]:
     """Mean reward per period from each start, and whether that episode ended in contact."""
-    steps = max(1, round(seconds / policy.control_period_s))
-    ep = Episodes(
+    return controller_fitness(
+        policy.act,
         policy.task,
+        table,
+        starts,
+        seconds,
+        seed,
+        max_speed_mm_s=policy.max_speed_mm_s,
+        control_period=policy.control_period_s,
+    )
+
+
+def controller_fitness(
+    act,
+    task: str,
+    table: Scenario,
+    starts: list,
+    seconds: float,
+    seed: int,
+    *,
+    max_speed_mm_s: float = 200.0,
+    control_period: float = 0.1,
+) -> tuple[list[float], list[bool]]:
+    """``env_fitness`` of any controller ``act(obs (n, D)) -> actions (n, 2)``."""
+    steps = max(1, round(seconds / control_period))
+    ep = Episodes(
+        task,
         [table] * len(starts),
         seed,
-        control_period=policy.control_period_s,
-        max_speed_mm_s=policy.max_speed_mm_s,
+        control_period=control_period,
+        max_speed_mm_s=max_speed_mm_s,
         max_steps=steps,
         randomise=Randomisation(),
     )
@@ -48,7 +72,7 @@ def env_fitness(
         obs = ep.reset(np.arange(ep.n), np.random.default_rng(seed))
         crashed = np.zeros(ep.n, dtype=bool)
         for _ in range(steps):
-            obs, _, term, _ = ep.step(policy.act(obs))
+            obs, _, term, _ = ep.step(act(obs))
             crashed |= term & ep.arena.contacts()
         return (ep.fitness / steps).tolist(), crashed.tolist()
     finally:

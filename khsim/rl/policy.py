@@ -7,7 +7,8 @@ runs a trained controller needs numpy only. The file (``np.savez``, no pickles):
 ``format``        ``"khsim-mlp-1"``
 ``task``          ``"avoid"`` or ``"goal"`` (which observation it reads)
 ``W0, b0, ...``   layer weights ``(inputs, outputs)`` and biases, float64
-``activation``    ``"tanh"`` (hidden layers; the output layer is tanh too: [-1, 1])
+``activation``    ``"tanh"`` (the hidden layers)
+``output``        ``"tanh"`` or ``"clip"``: how the last layer's values become [-1, 1]
 ``obs_offset``    the input is ``(obs - obs_offset) * obs_scale`` ...
 ``obs_scale``     ... (the observation of :mod:`khsim.rl.tasks`, in its units)
 ``max_speed_mm_s``  what an output of 1.0 means
@@ -32,6 +33,7 @@ FORMAT = "khsim-mlp-1"
 MAX_LAYERS = 8
 MAX_WIDTH = 1024
 MAX_FILE_BYTES = 64 * 1024 * 1024
+OUTPUTS = ("tanh", "clip")
 
 
 class PolicyError(KhsimError):
@@ -59,8 +61,11 @@ class MLPPolicy:
     obs_scale: NDArray
     max_speed_mm_s: float = 200.0
     control_period_s: float = 0.1
+    output: str = "tanh"
 
     def __post_init__(self) -> None:
+        if self.output not in OUTPUTS:
+            raise PolicyError(f"output must be one of {', '.join(OUTPUTS)}, not {self.output!r}")
         if self.task not in tasks.TASKS:
             raise PolicyError(f"unknown task {self.task!r}")
         size = tasks.obs_size(self.task)
@@ -85,8 +90,10 @@ class MLPPolicy:
     # ----------------------------------------------------------------- running
     def act(self, obs: NDArray) -> NDArray[np.float64]:
         x = (np.asarray(obs, dtype=float) - self.obs_offset) * self.obs_scale
-        for w, b in zip(self.weights, self.biases, strict=True):
-            x = np.tanh(x @ w + b)
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = x @ w + b
+            x = np.tanh(x) if i < last or self.output == "tanh" else np.clip(x, -1.0, 1.0)
         return x
 
     # ----------------------------------------------------------------- building
@@ -137,6 +144,7 @@ class MLPPolicy:
             format=np.array(FORMAT),
             task=np.array(self.task),
             activation=np.array("tanh"),
+            output=np.array(self.output),
             obs_offset=self.obs_offset,
             obs_scale=self.obs_scale,
             max_speed_mm_s=np.array(float(self.max_speed_mm_s)),
@@ -173,6 +181,7 @@ class MLPPolicy:
                 np.asarray(data["obs_scale"], float),
                 float(data["max_speed_mm_s"]),
                 float(data["control_period_s"]),
+                str(data.get("output", "tanh")),
             )
         except KeyError as err:
             raise PolicyError(f"{path}: missing array {err}") from None

@@ -52,7 +52,7 @@ def obs_bounds(task: str) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
 
 def wheel_commands(actions: NDArray, max_speed_mm_s: float) -> NDArray[np.float64]:
     """Actions in [-1, 1] to wheel speeds (mm/s), in whole speed units (8 mm/s)."""
-    a = np.clip(np.asarray(actions, dtype=float), -1.0, 1.0) * max_speed_mm_s
+    a = np.minimum(np.maximum(np.asarray(actions, dtype=float), -1.0), 1.0) * max_speed_mm_s
     return np.rint(a / SPEED_UNIT_MM_S) * SPEED_UNIT_MM_S
 
 
