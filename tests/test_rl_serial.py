@@ -132,7 +132,24 @@ def test_env_and_serial_fitness_agree_for_a_straight_driver():
     policy = forward(0.5)
     start = table().start_poses()[0]
     env, crashed = gap.env_fitness(policy, table(), [start], 3.0, seed=1)
-    serial = gap.serial_fitness(policy, table(), start, 3.0, seed=1, baud=BAUD)
-    assert not crashed[0]
+    serial, touched = gap.serial_fitness(policy, table(), start, 3.0, seed=1, baud=BAUD)
+    assert not crashed[0] and not touched
     assert env[0] == pytest.approx(serial, abs=0.05)
     assert 0.3 < env[0] < 0.5
+
+
+def test_ppo_export_acts_as_the_trained_network():
+    """Under the [rl] extra only: a few PPO updates, then the numpy export gives the
+    trained actor's deterministic actions (float32 torch against float64 numpy: 1e-5)."""
+    sb3 = pytest.importorskip("stable_baselines3")
+    from khsim.rl import train_ppo
+
+    env = train_ppo.make_vec_env(2, seed=1, seconds=2.0)
+    model = sb3.PPO("MlpPolicy", env, seed=1, n_steps=32, batch_size=32, n_epochs=1)
+    model.learn(64)
+    policy = train_ppo.export(model)
+    obs = env.reset()
+    want, _ = model.predict(obs, deterministic=True)
+    got = policy.act(obs / policy.obs_scale + policy.obs_offset)  # back to env units
+    env.close()
+    assert np.allclose(got, want, atol=1e-5)

@@ -79,10 +79,29 @@ def controller_fitness(
         ep.close()
 
 
+class ContactWatch:
+    """The emulator's ``on_step`` hook: whether its robot ever touched anything (the
+    ground truth that the serial side cannot see)."""
+
+    def __init__(self) -> None:
+        self.touched = False
+
+    def __call__(self, sim) -> None:
+        if not self.touched:
+            from khsim._pybullet import pb
+            from khsim.rl.arena import CONTACT_MM
+            from khsim.world import MM_PER_UNIT
+
+            limit = CONTACT_MM / MM_PER_UNIT
+            points = pb.getContactPoints(physicsClientId=sim.world.client)
+            self.touched = any(p[8] < limit for p in points)
+
+
 def serial_fitness(
     policy: MLPPolicy, table: Scenario, start, seconds: float, seed: int, baud: int = 115200
-) -> float:
-    """Mean reward per period over a pty against the emulator (virtual clock)."""
+) -> tuple[float, bool]:
+    """Mean reward per period over a pty against the emulator (virtual clock), and
+    whether the robot touched anything on the way (from the emulator's world)."""
     from firmware_emu.server import Server
     from khsim.rl.serial import PolicyRun
     from planner.hil.khepera import Khepera
@@ -90,13 +109,16 @@ def serial_fitness(
     x, y, h = start
     goal = table.robots[0].goal if table.robots else None
     one = replace(table, robots=(RobotSpec((x, y, math.degrees(h)), goal),), text=None)
-    server = Server.from_scenario(one, seed=seed, transport="pty", clock="virtual", baud=baud)
+    watch = ContactWatch()
+    server = Server.from_scenario(
+        one, seed=seed, transport="pty", clock="virtual", baud=baud, on_step=watch
+    )
     try:
         server.start()
         robot = Khepera(server.ports[0], baud=baud, timeout=2.0)
         try:
             run = PolicyRun(policy, [robot], [start], [goal], clock="virtual", baud=baud)
-            return run.run(seconds)[0]
+            return run.run(seconds)[0], watch.touched
         finally:
             robot.close()
     finally:
@@ -120,12 +142,14 @@ def compare(
     table = single_table(scenario, 0)
     poses = draw_starts(table, starts, seed)
     env, crashed = env_fitness(policy, table, poses, seconds, seed)
-    serial = [serial_fitness(policy, table, p, seconds, seed, baud) for p in poses]
+    runs = [serial_fitness(policy, table, p, seconds, seed, baud) for p in poses]
+    serial, touched = [r[0] for r in runs], [r[1] for r in runs]
     return {
         "starts": [[round(v, 1) for v in p] for p in poses],
         "env_fitness": [round(v, 4) for v in env],
         "env_contact": crashed,
         "serial_fitness": [round(v, 4) for v in serial],
+        "serial_contact": touched,
         "env_mean": round(float(np.mean(env)), 4),
         "serial_mean": round(float(np.mean(serial)), 4),
         "gap": round(float(np.mean(env) - np.mean(serial)), 4),

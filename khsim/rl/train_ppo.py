@@ -42,6 +42,7 @@ def make_vec_env(envs: int, seed: int, seconds: float):
     class OneWorldVecEnv(VecEnv):
         def __init__(self) -> None:
             obs_space = spaces.Box(-np.inf, np.inf, (len(offset),), np.float32)
+            self.render_mode = None
             super().__init__(envs, obs_space, spaces.Box(-1.0, 1.0, (2,), np.float32))
             self.ep = Episodes(
                 "avoid",
@@ -161,6 +162,9 @@ def main(argv: list[str] | None = None) -> int:
         def _on_step(self) -> bool:
             return time.monotonic() < self.deadline
 
+    import torch
+
+    torch.set_num_threads(2)  # the 2-core machine this example is sized for
     env = make_vec_env(args.envs, args.seed, args.episode_seconds)
     model = PPO("MlpPolicy", env, seed=args.seed, n_steps=256, batch_size=512, verbose=0)
     t0 = time.monotonic()
