@@ -229,3 +229,25 @@ def test_parallel_env_defaults_to_the_papers_six_robots():
     img = env.render()
     assert img.shape == (480, 640, 3)
     env.close()
+
+
+def test_episodes_are_recorded_to_mcap_like_any_run(tmp_path):
+    from khsim.recording.reader import open_recording, read_messages
+
+    path = tmp_path / "episodes.mcap"
+    env = khsim.rl.envs.KheperaEnv("goal", table(), record=str(path))
+    env.reset(seed=1)
+    for _ in range(12):
+        obs, *_ = env.step(np.array([0.5, 0.5], np.float32))
+    env.reset()
+    env.step(np.array([0.5, 0.5], np.float32))
+    env.close()
+    prox = [m for m in read_messages(path, ["/robots/proximity"])]
+    assert len(prox) == 15  # two starts and 13 steps
+    assert prox[12].data["values"][0] == obs[:8].astype(int).tolist()
+    assert prox[12].t == pytest.approx(1.2)
+    logs = [m.data["message"] for m in read_messages(path, ["/log"])]
+    assert sum("episode" in text and "starts" in text for text in logs) == 2
+    assert open_recording(path).scenario.name == "rl-test"
+    with pytest.raises(Exception, match="exists"):
+        khsim.rl.envs.KheperaEnv("goal", table(), record=str(path))

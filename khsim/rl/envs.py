@@ -46,7 +46,8 @@ class KheperaEnv(gym.Env):
     ``control_period`` (s, whole 10 ms ticks), ``max_speed_mm_s`` (what action 1.0 means),
     ``max_steps`` (truncation), the :class:`~khsim.rl.episodes.Randomisation` options
     ``ir_gain``, ``ir_noise``, ``wheel_error``, ``random_start`` (default: on for
-    ``avoid``, off for ``goal``), ``clutter``; ``slip_std`` the simulator's wheel slip.
+    ``avoid``, off for ``goal``), ``clutter``; ``slip_std`` the simulator's wheel slip;
+    ``record``: an MCAP file to record every episode into (:mod:`khsim.rl.record`).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -67,6 +68,7 @@ class KheperaEnv(gym.Env):
         clutter: int = 0,
         slip_std: float = 0.0,
         render_mode: str | None = None,
+        record: str | None = None,
     ) -> None:
         if task not in tasks.TASKS:
             raise EnvError(f"unknown task {task!r}: choose one of {', '.join(tasks.TASKS)}")
@@ -95,6 +97,13 @@ class KheperaEnv(gym.Env):
         self._renderer: Any = None
         self._trail: list[NDArray] = []
         check_options(task, control_period, max_speed_mm_s, max_steps)
+        self._recorder: Any = None
+        if record is not None:
+            if self.randomise.clutter:
+                raise EnvError("record= needs one table for the whole recording: no clutter")
+            from khsim.rl.record import EpisodeRecorder
+
+            self._recorder = EpisodeRecorder(record, self.table, None, control_period)
 
     # ----------------------------------------------------------------- gymnasium API
     def reset(
@@ -105,6 +114,9 @@ class KheperaEnv(gym.Env):
             self._build(int(self.np_random.integers(2**31)))
         obs = self.episodes.reset(np.array([0]), self.np_random)
         self._trail = [self.episodes.arena.poses()[0, :2].copy()]
+        if self._recorder is not None:
+            self._recorder.attach(self.episodes.arena.sim)
+            self._recorder.start()
         return obs[0], self._info()
 
     def step(self, action: NDArray) -> tuple[NDArray[np.float32], float, bool, bool, dict]:
@@ -112,6 +124,11 @@ class KheperaEnv(gym.Env):
             raise EnvError("call reset() before step()")
         obs, rew, term, trunc = self.episodes.step(np.asarray(action, dtype=float).reshape(1, 2))
         self._trail.append(self.episodes.arena.poses()[0, :2].copy())
+        if self._recorder is not None:
+            self._recorder.step()
+            if term[0] or trunc[0]:
+                how = "terminated" if term[0] else "truncated"
+                self._recorder.episode(f"episode {how}, fitness {self.episodes.fitness[0]:.4f}")
         return obs[0], float(rew[0]), bool(term[0]), bool(trunc[0]), self._info()
 
     def render(self) -> NDArray[np.uint8] | None:
@@ -135,13 +152,19 @@ class KheperaEnv(gym.Env):
         return self._renderer.render(frame)[:, :, ::-1].copy()  # BGR -> RGB
 
     def close(self) -> None:
+        self._close_world()
+        if self._recorder is not None:
+            self._recorder.close()
+            self._recorder = None
+
+    def _close_world(self) -> None:
         if self.episodes is not None:
             self.episodes.close()
             self.episodes = None
 
     # ----------------------------------------------------------------- internals
     def _build(self, world_seed: int) -> None:
-        self.close()
+        self._close_world()
         table = add_clutter(self.table, self.randomise.clutter, world_seed)
         self._world_table = table
         self.episodes = Episodes(self.task, [table], world_seed, **self.options)
