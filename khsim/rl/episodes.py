@@ -185,17 +185,20 @@ class Episodes:
         self.prox = np.zeros((n, IR_COUNT), np.int64)
 
     # ----------------------------------------------------------------- resets
-    def reset(self, robots: NDArray, rng: np.random.Generator) -> NDArray[np.float32]:
+    def reset(
+        self, robots: NDArray, rng: np.random.Generator, observe: bool = True
+    ) -> NDArray[np.float32] | None:
         """New episodes for ``robots`` (indices): starts, randomisation draws, odometry;
-        returns every robot's observation (sensed now)."""
+        returns every robot's observation, sensed now (``observe=False``: nothing, the
+        next ``step`` observes)."""
         robots = np.asarray(robots, dtype=np.int64)
         r = self.randomise
-        for t in np.unique(self.arena.table_of[robots]):
-            mine = robots[self.arena.table_of[robots] == t]
-            if r.random_start:
-                others = [k for k in range(self.n) if self.arena.table_of[k] == t and k not in mine]
-                poses = self._random_starts(int(t), len(mine), others, rng)
-                self.starts[mine] = poses
+        if r.random_start:
+            table_of = self.arena.table_of
+            for t in np.unique(table_of[robots]):
+                mine = robots[table_of[robots] == t]
+                stay = np.setdiff1d(np.flatnonzero(table_of == t), mine)
+                self.starts[mine] = self._random_starts(int(t), len(mine), stay.tolist(), rng)
         for k in robots.tolist():
             self.arena.place(k, *self.starts[k].tolist())
         m = len(robots)
@@ -207,7 +210,7 @@ class Episodes:
         self.active[robots] = True
         self._enc[robots] = self.arena.encoders()[robots]
         self.distance[robots] = self._true_distance()[robots]
-        return self._observe(np.zeros((self.n, 2)))
+        return self._observe(np.zeros((self.n, 2))) if observe else None
 
     def _random_starts(self, table: int, count: int, others: list[int], rng) -> NDArray:
         import shapely

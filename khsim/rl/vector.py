@@ -105,7 +105,7 @@ class KheperaVectorEnv(gym.vector.VectorEnv):
         ep = self.episodes
         pending = self._pending.copy()
         if pending.any():
-            ep.reset(np.flatnonzero(pending), self._rng)
+            ep.reset(np.flatnonzero(pending), self._rng, observe=False)
         actions = np.asarray(actions, dtype=float).reshape(self.num_envs, 2)
         obs, rew, term, trunc = ep.step(actions, hold=pending if pending.any() else None)
         self._pending = term | trunc
