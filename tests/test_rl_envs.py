@@ -251,3 +251,26 @@ def test_episodes_are_recorded_to_mcap_like_any_run(tmp_path):
     assert open_recording(path).scenario.name == "rl-test"
     with pytest.raises(Exception, match="exists"):
         khsim.rl.envs.KheperaEnv("goal", table(), record=str(path))
+
+
+def test_sinks_get_the_episodes_messages_without_a_file():
+    from khsim.recording.publisher import Sink
+
+    class Collect(Sink):
+        encoded = False
+
+        def __init__(self):
+            self.topics = []
+
+        def write(self, topic, payload, t):
+            self.topics.append((topic, t))
+
+    sink = Collect()
+    env = khsim.rl.envs.KheperaEnv("avoid", table(), sinks=(sink,))
+    env.reset(seed=1)
+    for _ in range(5):
+        env.step(np.array([0.3, 0.3], np.float32))
+    env.close()
+    tf = [t for topic, t in sink.topics if topic == "/tf"]
+    assert tf == pytest.approx([0.0, 0.1, 0.2, 0.3, 0.4, 0.5])
+    assert "/scene" in {topic for topic, _ in sink.topics}

@@ -47,7 +47,8 @@ class KheperaEnv(gym.Env):
     ``max_steps`` (truncation), the :class:`~khsim.rl.episodes.Randomisation` options
     ``ir_gain``, ``ir_noise``, ``wheel_error``, ``random_start`` (default: on for
     ``avoid``, off for ``goal``), ``clutter``; ``slip_std`` the simulator's wheel slip;
-    ``record``: an MCAP file to record every episode into (:mod:`khsim.rl.record`).
+    ``record``: an MCAP file to record every episode into, ``sinks``: publish-path sinks
+    that get the same messages (:mod:`khsim.rl.record`).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -69,6 +70,7 @@ class KheperaEnv(gym.Env):
         slip_std: float = 0.0,
         render_mode: str | None = None,
         record: str | None = None,
+        sinks: tuple = (),
     ) -> None:
         if task not in tasks.TASKS:
             raise EnvError(f"unknown task {task!r}: choose one of {', '.join(tasks.TASKS)}")
@@ -98,12 +100,12 @@ class KheperaEnv(gym.Env):
         self._trail: list[NDArray] = []
         check_options(task, control_period, max_speed_mm_s, max_steps)
         self._recorder: Any = None
-        if record is not None:
+        if record is not None or sinks:
             if self.randomise.clutter:
-                raise EnvError("record= needs one table for the whole recording: no clutter")
+                raise EnvError("record= and sinks= need one table for the run: no clutter")
             from khsim.rl.record import EpisodeRecorder
 
-            self._recorder = EpisodeRecorder(record, self.table, None, control_period)
+            self._recorder = EpisodeRecorder(record, self.table, None, control_period, sinks)
 
     # ----------------------------------------------------------------- gymnasium API
     def reset(

@@ -1,5 +1,6 @@
 """Recording a single env's episodes to MCAP, as any run is recorded (``khsim replay``,
-``khsim view RUN.mcap`` and Foxglove read it).
+``khsim view RUN.mcap`` and Foxglove read it), and handing the same messages to other
+sinks of the publish path (``sinks=``: any :class:`khsim.recording.publisher.Sink`).
 
 The recording's timeline is the env's: control periods one after another across
 episodes (a seeded reset rebuilds the world, the timeline goes on). After every step the
@@ -10,10 +11,12 @@ episode's start and end is a ``/log`` event (``khsim.event.episode``).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from khsim.recording.probe import SimProbe
+from khsim.recording.publisher import Sink
 from khsim.recording.writer import Recorder
 from khsim.scenario import Scenario
 
@@ -36,8 +39,17 @@ class _Sensed:
 class EpisodeRecorder:
     """``step(sim)`` after every env step; ``episode(...)`` at starts and ends."""
 
-    def __init__(self, path: str | Path, table: Scenario, seed: int | None, period: float) -> None:
-        self.recorder = Recorder(path, table, seed=seed, clock_mode="rl", overwrite=False)
+    def __init__(
+        self,
+        path: str | Path | None,
+        table: Scenario,
+        seed: int | None,
+        period: float,
+        sinks: Sequence[Sink] = (),
+    ) -> None:
+        self.recorder = Recorder(
+            path, table, seed=seed, clock_mode="rl", overwrite=False, sinks=sinks
+        )
         self.period = period
         self.t = 0.0
         self._probe: SimProbe | None = None
