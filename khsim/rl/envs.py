@@ -115,23 +115,26 @@ class KheperaEnv(gym.Env):
         if seed is not None or self.episodes is None or self.randomise.clutter:
             self._build(int(self.np_random.integers(2**31)))
         obs = self.episodes.reset(np.array([0]), self.np_random)
-        self._trail = [self.episodes.arena.poses()[0, :2].copy()]
+        pose = self.episodes.arena.poses()[0]
+        self._trail = [pose[:2]]
         if self._recorder is not None:
             self._recorder.attach(self.episodes.arena.sim)
             self._recorder.start()
-        return obs[0], self._info()
+        return obs[0], self._info(pose)
 
     def step(self, action: NDArray) -> tuple[NDArray[np.float32], float, bool, bool, dict]:
         if self.episodes is None:
             raise EnvError("call reset() before step()")
         obs, rew, term, trunc = self.episodes.step(np.asarray(action, dtype=float).reshape(1, 2))
-        self._trail.append(self.episodes.arena.poses()[0, :2].copy())
+        pose = self.episodes.arena.poses()[0]
+        if self.render_mode is not None:
+            self._trail.append(pose[:2])
         if self._recorder is not None:
             self._recorder.step()
             if term[0] or trunc[0]:
                 how = "terminated" if term[0] else "truncated"
                 self._recorder.episode(f"episode {how}, fitness {self.episodes.fitness[0]:.4f}")
-        return obs[0], float(rew[0]), bool(term[0]), bool(trunc[0]), self._info()
+        return obs[0], float(rew[0]), bool(term[0]), bool(trunc[0]), self._info(pose)
 
     def render(self) -> NDArray[np.uint8] | None:
         if self.render_mode != "rgb_array" or self.episodes is None:
@@ -171,9 +174,9 @@ class KheperaEnv(gym.Env):
         self._world_table = table
         self.episodes = Episodes(self.task, [table], world_seed, **self.options)
 
-    def _info(self) -> dict[str, Any]:
+    def _info(self, pose: NDArray) -> dict[str, Any]:
         ep = self.episodes
-        x, y, h = ep.arena.poses()[0].tolist()
+        x, y, h = pose.tolist()
         info = {"pose": (x, y, h), "fitness": float(ep.fitness[0]), "steps": int(ep.steps[0])}
         if self.task == "goal":
             info["odometry"] = tuple(ep.estimate[0].tolist())

@@ -231,24 +231,34 @@ class Episodes:
         of robots whose episode is over are ignored: they stay stopped). Robots in the
         mask ``hold`` (just reset) stand still: the period is not a step of their episode."""
         live = self.active if hold is None else self.active & ~hold
-        speeds = tasks.wheel_commands(actions, self.max_speed) * self.wheel_gain
-        speeds[~live] = 0.0
+        speeds = tasks.wheel_commands(actions, self.max_speed)
+        if self.randomise.wheel_error:
+            speeds *= self.wheel_gain
+        everyone = live.all()
+        if not everyone:
+            speeds[~live] = 0.0
         self.arena.step(speeds)
         wheels = self.arena.wheel_speeds()
-        if self.task == "goal":  # (the avoidance task observes no pose)
+        goal = self.task == "goal"
+        if goal:  # (the avoidance task observes no pose)
             self._odometry()
         obs = self._observe(wheels)
-        before = self.distance.copy()
-        self.distance = self._true_distance()
-        rew = tasks.reward(self.task, wheels, self.prox, self.max_speed, before, self.distance)
-        hit = self.arena.contacts() & live
+        hit = self.arena.contacts()
+        if not everyone:
+            hit &= live
         terminated = hit.copy()
-        if self.task == "goal":
+        if goal:
+            before = self.distance
+            self.distance = self._true_distance()
+            rew = tasks.reward("goal", wheels, self.prox, self.max_speed, before, self.distance)
             arrived = (self.distance < tasks.GOAL_RADIUS_MM) & live
             rew = rew + tasks.GOAL_BONUS * arrived
             terminated |= arrived
             rew = rew - tasks.COLLISION_PENALTY * hit
-        rew = np.where(live, rew, 0.0)
+        else:
+            rew = tasks.fm_fitness(wheels, self.prox, self.max_speed)
+        if not everyone:
+            rew = np.where(live, rew, 0.0)
         self.steps += live
         truncated = live & ~terminated & (self.steps >= self.max_steps)
         self.fitness += rew

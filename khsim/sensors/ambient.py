@@ -74,11 +74,28 @@ class AmbientSensors:
         return self._rays(poses, self._sensor_world(poses)[0])
 
     def rays_and_geometry(self, poses: NDArray) -> tuple[NDArray, NDArray, tuple]:
-        """``rays(poses)`` and ``geometry(poses)`` together (the sensors' world positions
-        computed once; the same arithmetic, so the same bits)."""
+        """``rays(poses)`` and ``geometry(poses)`` together: the sensors' world positions,
+        the sensor-to-light vectors and their lengths computed once (the vector from a
+        ray's start to its light is the geometry's vector: the same arithmetic, so the
+        same bits)."""
         pos, look = self._sensor_world(poses)
-        start, end = self._rays(poses, pos)
-        return start, end, self._geometry(poses, pos, look)
+        d, dist = self._to_lights(poses, pos)
+        n, m = len(poses), len(self._lights)
+        start = np.empty((n, IR_COUNT, m, 3))
+        start[..., :2] = pos[:, :, None, :]
+        start[..., 2] = self._z
+        start = start + RAY_START_MM * d / dist[..., None]
+        end = np.ascontiguousarray(np.broadcast_to(self._lights, (n, IR_COUNT, m, 3)))
+        cos = np.einsum("nkmj,nkj->nkm", d[..., :2], look) / np.maximum(dist, 1e-9)
+        return start.reshape(-1, 3), end.reshape(-1, 3), (dist, cos)
+
+    def _to_lights(self, poses: NDArray, pos: NDArray) -> tuple[NDArray, NDArray]:
+        """Vectors ``(n, 8, lights, 3)`` from each sensor to each light, and their lengths."""
+        n, m = len(poses), len(self._lights)
+        d = np.empty((n, IR_COUNT, m, 3))
+        d[..., :2] = self._lights[None, None, :, :2] - pos[:, :, None, :]
+        d[..., 2] = self._lights[:, 2] - self._z
+        return d, np.linalg.norm(d, axis=-1)
 
     def _rays(self, poses: NDArray, pos: NDArray) -> tuple[NDArray, NDArray]:
         n, m = len(poses), len(self._lights)
@@ -97,11 +114,7 @@ class AmbientSensors:
         return self._geometry(poses, *self._sensor_world(poses))
 
     def _geometry(self, poses: NDArray, pos: NDArray, look: NDArray) -> tuple[NDArray, NDArray]:
-        n, m = len(poses), len(self._lights)
-        d = np.empty((n, IR_COUNT, m, 3))
-        d[..., :2] = self._lights[None, None, :, :2] - pos[:, :, None, :]
-        d[..., 2] = self._lights[:, 2] - self._z
-        dist = np.linalg.norm(d, axis=-1)
+        d, dist = self._to_lights(poses, pos)
         cos = np.einsum("nkmj,nkj->nkm", d[..., :2], look) / np.maximum(dist, 1e-9)
         return dist, cos
 
