@@ -96,6 +96,20 @@ class Simulation:
         for _ in range(n):
             self._tick()
 
+    def step_ticks(self, ticks: int) -> None:
+        """``ticks`` 10 ms ticks with the wheel commands held: the same world, bit for bit,
+        as ``step(ticks * 10 ms)``; cheaper for a small fleet when nothing else runs on the
+        ticks (no tick callbacks, no 20 ms sensing, no wheel slip), as in the learning
+        envs. Otherwise it is ``step``."""
+        if self._callbacks or self.sensing or self._drive.slip_std > 0.0 or ticks < 1:
+            self.step(ticks * CONTROL_DT)
+            return
+        plan = self._drive.tick(CONTROL_DT)
+        for _ in range(ticks - 1):
+            self._drive.tick(CONTROL_DT)  # the encoders count every tick; the plan holds
+        self.world.advance_repeat(plan, self._poses, ticks)
+        self._ticks += ticks
+
     def _tick(self) -> None:
         ticks = self._ticks
         if self._callbacks:

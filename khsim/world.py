@@ -94,6 +94,20 @@ else:  # pragma: no cover - platform dependent
         return float(np.sin(x))
 
 
+def _libm_atan2() -> bool:
+    """Whether ``math.atan2`` gives numpy's ``arctan2`` bits here (probed once); the
+    repeated small-fleet ticks (``World.advance_repeat``) need it, else they fall back to
+    ``advance``."""
+    rng = np.random.default_rng(0)
+    y, x = rng.normal(size=(2, 4096)) * rng.choice([1e-3, 1.0, 1e3], size=(2, 4096))
+    return bool(
+        np.array_equal(np.arctan2(y, x), [math.atan2(a, b) for a, b in zip(y, x, strict=True)])
+    )
+
+
+FAST_TICKS = _libm_atan2() and _libm_trig()
+
+
 def ray_threads(rays: int) -> int:
     """``numThreads`` for a ``rayTestBatch`` of ``rays`` rays (0 = all cores)."""
     return 0 if rays >= RAY_THREADS_MIN else 1
@@ -323,6 +337,47 @@ class World:
         np.arctan2(num, den, out=poses[:, 2])
         if not level:  # rare: re-read with the array path, which levels the bodies
             self._read_poses_array(poses)
+
+    def advance_repeat(self, plan: DrivePlan, poses: NDArray[np.float64], ticks: int) -> None:
+        """``ticks`` calls of :meth:`advance` with the same ``plan`` (the same bits: each
+        tick's arithmetic is :meth:`_advance_small`'s, the headings carried between ticks
+        on Python floats instead of through ``poses``); fleets above ``SMALL_FLEET``, or
+        where ``math`` and numpy trigonometry differ, just call ``advance``."""
+        if len(self.robot_ids) > SMALL_FLEET or not FAST_TICKS:
+            for _ in range(ticks):
+                self.advance(plan, poses)
+            return
+        reset, get, step, c = (
+            pb.resetBaseVelocity,
+            pb.getBasePositionAndOrientation,
+            pb.stepSimulation,
+            self.client,
+        )
+        cos, sin, atan2, scale = _cos, _sin, math.atan2, 1.0 / MM_PER_UNIT
+        ids, z0, tol = self.robot_ids, self._z0, OFF_PLANE_TOL
+        motion = list(zip(ids, plan.v_list, plan.half_turn_list, plan.spin, strict=True))
+        heads = poses[:, 2].tolist()
+        xy: list[tuple[float, float]] = []
+        for _ in range(ticks):
+            for i, (body, v, half, spin) in enumerate(motion):
+                mid = heads[i] + half
+                reset(body, (v * cos(mid) * scale, v * sin(mid) * scale, 0.0), spin, c)
+            step(physicsClientId=c)
+            xy, level = [], True
+            for i, body in enumerate(ids):
+                (x, y, z), (qx, qy, qz, qw) = get(body, c)
+                xy.append((x * MM_PER_UNIT, y * MM_PER_UNIT))
+                heads[i] = atan2(qz * qw * 2.0, (qw - qz) * (qw + qz))
+                if abs(z - z0) > tol or abs(qx) > tol or abs(qy) > tol:
+                    level = False
+            if not level:  # rare: as _advance_small, re-read with the array path
+                poses[:, :2] = xy
+                poses[:, 2] = heads
+                self._read_poses_array(poses)
+                heads, xy = poses[:, 2].tolist(), poses[:, :2].tolist()
+        if ticks:
+            poses[:, :2] = xy
+            poses[:, 2] = heads
 
     def _level(self, raw: NDArray, poses: NDArray) -> None:
         """Put robots that left the plane back on it (their yaw from the full quaternion)."""

@@ -274,3 +274,26 @@ def test_sinks_get_the_episodes_messages_without_a_file():
     tf = [t for topic, t in sink.topics if topic == "/tf"]
     assert tf == pytest.approx([0.0, 0.1, 0.2, 0.3, 0.4, 0.5])
     assert "/scene" in {topic for topic, _ in sink.topics}
+
+
+@pytest.mark.parametrize("name", ["paper-table1", "empty"])
+def test_held_ticks_are_the_same_world_as_stepping(name):
+    """``Simulation.step_ticks`` (what the envs step with) against ``step``: the same
+    poses and encoders, bit for bit (same machine), through wall and robot contacts."""
+    from khsim import Simulation, load_scenario
+
+    scenario = load_scenario(name)
+    a = Simulation(scenario, seed=3, sensing=False)
+    b = Simulation(scenario, seed=3, sensing=False)
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        speeds = rng.uniform(-400, 600, (len(a.robots), 2))
+        a.set_wheel_speeds_array(speeds)
+        b.set_wheel_speeds_array(speeds)
+        a.step(0.1)
+        b.step_ticks(10)
+        assert np.array_equal(a.poses(), b.poses())
+        assert np.array_equal(a.encoders_array(), b.encoders_array())
+    assert a.ticks == b.ticks == 2000
+    a.close()
+    b.close()

@@ -169,7 +169,7 @@ class Arena:
     def step(self, speeds_mm_s: NDArray) -> None:
         """Command every robot's wheel speeds ``(n, 2)`` and run one control period."""
         self.sim.set_wheel_speeds_array(speeds_mm_s)
-        self.sim.step(self.control_period)
+        self.sim.step_ticks(self.ticks)  # = step(control_period), bit for bit
 
     def sense(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
         """Proximity and ambient readings ``(n, 8)`` now (0..1023, as the firmware reports)."""
