@@ -6,7 +6,7 @@
   (every test under ``tests/e2e/``);
 * ``browser``: in headless Chromium (every test under ``tests/browser/``);
 * ``bench``: the benchmarks' own tests (every test under ``tests/bench/``);
-* ``slow``: all of those, and the other tests listed in ``SLOW`` (each over ~10 s here).
+* ``slow``: all of those, and the other test modules listed in ``SLOW``.
 
 The README's test command (and ``.ci/run``) runs everything, markers or not.
 """
@@ -20,7 +20,18 @@ FOLDER_MARKERS = {
     "browser": ("browser", "slow"),
     "bench": ("bench", "slow"),
 }
-SLOW: set[str] = set()  # test module names outside those folders that take long
+# Test modules outside those folders that take long (each more than ~5 s here): real
+# servers, ptys and CLI subprocesses among unit tests, fits, big polygons, many envs.
+SLOW = {
+    "test_calibrate_ir",
+    "test_record_hostile",
+    "test_live_server",
+    "test_live_origin",
+    "test_ros2_export",
+    "test_rl_envs",
+    "test_scenario_big_polygons",
+    "test_view_check",
+}
 
 
 def pytest_configure(config: pytest.Config) -> None:

@@ -70,7 +70,7 @@ def other_cpu_env() -> dict[str, str]:
     return env
 
 
-def run_script(script: str, *args: str, env: dict[str, str] | None = None) -> str:
+def run_script(script: str, *args: str, env: dict[str, str] | None = None) -> list[str]:
     out = subprocess.run(
         [sys.executable, "-c", script, *args],
         capture_output=True,
@@ -79,14 +79,18 @@ def run_script(script: str, *args: str, env: dict[str, str] | None = None) -> st
         timeout=240,
         env=env,
     )
-    return out.stdout.strip().splitlines()[-1]
+    return out.stdout.strip().splitlines()
 
 
-def test_another_cpus_kernels_give_the_same_world_state():
-    assert run_script(SCRIPT, "7", env=other_cpu_env()) == run(7)
+def test_another_cpus_kernels_give_the_same_world_state_and_plan():
+    """One process with the other CPU's code paths runs the world and then the planner."""
+    world, plan = run_script(SCRIPT + PLAN_SCRIPT, "7", env=other_cpu_env())[-2:]
+    assert world == run(7)
+    import hashlib
 
+    from khsim.scenario import load_scenario
+    from planner.step_planner import PlannerConfig, StepPlanner
 
-def test_another_cpus_kernels_give_the_same_plan():
-    here, there = run_script(PLAN_SCRIPT), run_script(PLAN_SCRIPT, env=other_cpu_env())
-    assert here == there
-    assert int(here.split()[1]) > 0
+    res = StepPlanner(load_scenario("paper-table1"), PlannerConfig(variant="geodesic"), rng=1).run()
+    here = f"{hashlib.sha256(res.trajectories.tobytes()).hexdigest()} {res.steps}"
+    assert plan == here and res.steps > 0
