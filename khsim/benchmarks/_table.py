@@ -58,8 +58,8 @@ def render(rows: list[dict[str, Any]]) -> str:
         "## How to regenerate",
         "",
         "```bash",
-        "khsim bench all --out bench.jsonl     # every benchmark, one after another",
-        "khsim bench table bench.jsonl --out docs/performance.md --overwrite",
+        "khsim bench all --out docs/performance.jsonl --overwrite  # every benchmark in turn",
+        "khsim bench table docs/performance.jsonl --out docs/performance.md --overwrite",
         "```",
         "",
     ]
@@ -100,7 +100,8 @@ def _describe_machine(m: dict[str, Any]) -> str:
 
 def _help(bench: str) -> str:
     try:
-        return importlib.import_module(f"khsim.benchmarks.{bench}").HELP.capitalize() + "."
+        text = importlib.import_module(f"khsim.benchmarks.{bench}").HELP
+        return text[:1].upper() + text[1:] + "."
     except (ImportError, AttributeError):
         return ""
 
