@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from khsim.rl import tasks
-from khsim.rl.episodes import EnvError, Episodes, Randomisation, add_clutter, check_options
+from khsim.rl.episodes import EnvError, Episodes, add_clutter, check_options, episode_options
 from khsim.scenario import Scenario, load_scenario
 
 DEFAULT_SCENARIO = "paper-table1"
@@ -78,20 +78,19 @@ class KheperaEnv(gym.Env):
             raise EnvError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
         self.task = task
         self.table = single_table(scenario, robot)
-        self.randomise = Randomisation(
-            ir_gain,
-            ir_noise,
-            wheel_error,
-            task == "avoid" if random_start is None else bool(random_start),
-            int(clutter),
-        ).check()
-        self.options = dict(
+        self.options = episode_options(
+            task,
+            ir_gain=ir_gain,
+            ir_noise=ir_noise,
+            wheel_error=wheel_error,
+            random_start=random_start,
+            clutter=clutter,
             control_period=control_period,
             max_speed_mm_s=max_speed_mm_s,
             max_steps=max_steps,
-            randomise=self.randomise,
             slip_std=slip_std,
         )
+        self.randomise = self.options["randomise"]
         self.render_mode = render_mode
         self.observation_space, self.action_space = spaces(task, max_speed_mm_s)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / control_period)}

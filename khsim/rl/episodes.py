@@ -111,6 +111,32 @@ def add_clutter(table: Scenario, count: int, seed: int) -> Scenario:
     return replace(table, obstacles=table.obstacles + tuple(keep))
 
 
+def episode_options(
+    task: str,
+    *,
+    ir_gain: float,
+    ir_noise: float,
+    wheel_error: float,
+    random_start: bool | None,
+    clutter: int,
+    control_period: float,
+    max_speed_mm_s: float,
+    max_steps: int,
+    slip_std: float,
+) -> dict:
+    """The :class:`Episodes` options an env passes on, its randomisation checked (random
+    starts by default for the avoidance task only)."""
+    start = task == "avoid" if random_start is None else bool(random_start)
+    randomise = Randomisation(ir_gain, ir_noise, wheel_error, start, int(clutter)).check()
+    return dict(
+        control_period=control_period,
+        max_speed_mm_s=max_speed_mm_s,
+        max_steps=max_steps,
+        randomise=randomise,
+        slip_std=slip_std,
+    )
+
+
 def check_options(task: str, control_period: float, max_speed_mm_s: float, max_steps: int) -> None:
     """Refuse a task or an option value that no environment can have."""
     if task not in tasks.TASKS:

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from khsim.rl import tasks
 from khsim.rl.envs import DEFAULT_SCENARIO, single_table, spaces
-from khsim.rl.episodes import EnvError, Episodes, Randomisation, add_clutter, check_options
+from khsim.rl.episodes import EnvError, Episodes, add_clutter, check_options, episode_options
 from khsim.scenario import Scenario
 
 MAX_ENVS = 4096
@@ -64,20 +64,19 @@ class KheperaVectorEnv(gym.vector.VectorEnv):
         self.num_envs = int(num_envs)
         self.task = task
         self.table = single_table(scenario, robot)
-        self.randomise = Randomisation(
-            ir_gain,
-            ir_noise,
-            wheel_error,
-            task == "avoid" if random_start is None else bool(random_start),
-            int(clutter),
-        ).check()
-        self.options = dict(
+        self.options = episode_options(
+            task,
+            ir_gain=ir_gain,
+            ir_noise=ir_noise,
+            wheel_error=wheel_error,
+            random_start=random_start,
+            clutter=clutter,
             control_period=control_period,
             max_speed_mm_s=max_speed_mm_s,
             max_steps=max_steps,
-            randomise=self.randomise,
             slip_std=slip_std,
         )
+        self.randomise = self.options["randomise"]
         self.render_mode = None
         self.single_observation_space, self.single_action_space = spaces(task, max_speed_mm_s)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
