@@ -282,19 +282,19 @@ def test_calibrate_from_tap_recordings_of_an_emulated_robot(tmp_path: Path) -> N
             ):
                 for d in distances:
                     srv.teleport(0, *_facing_wall(k, d))
-                    time.sleep(0.05)  # a sensing tick at the new place
+                    time.sleep(0.03)  # a sensing tick at the new place
                     for _ in range(4):
                         client.write(b"N\n")
                         assert client.readline().startswith(b"n,")
-                    time.sleep(0.4)  # the pause that ends a station (--gap-s 0.25)
+                    time.sleep(0.3)  # the pause that ends a station (--gap-s 0.15)
             entries.append(f"{k}={path}")
     proc = khsim(
-        "calibrate", "ir", *entries, "--out", "emu.toml", "--start-mm", "10", "--gap-s", "0.25",
+        "calibrate", "ir", *entries, "--out", "emu.toml", "--start-mm", "10", "--gap-s", "0.15",
         cwd=tmp_path,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     assert "your readings: 4 day(s), distances 10..60 mm" in proc.stdout
-    readings = load_readings(entries, 10.0, 10.0, 0.25)
+    readings = load_readings(entries, 10.0, 10.0, 0.15)
     assert readings.values.shape == (4, 8, 6)
     prof = read_profile(tmp_path / "emu.toml")
     # the profile describes this robot: the built-in model times its gains, within the
