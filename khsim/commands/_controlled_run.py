@@ -4,12 +4,9 @@ emulated serial links (:func:`khsim.controlled_run.run_controlled`), recorded.""
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
-from collections.abc import Iterator
-from typing import Any
 
-from khsim.commands._record_options import DEFAULT, recording_for
+from khsim.commands._record_options import DEFAULT, served_recording
 
 DEFAULT_SECONDS = 600.0
 
@@ -38,13 +35,7 @@ def main(args: argparse.Namespace) -> int:
     seconds = DEFAULT_SECONDS if args.seconds is None else args.seconds
     if args.record is None:
         args.record = DEFAULT  # a controlled run is always recorded
-    sessions: list[Any] = []
-
-    @contextlib.contextmanager
-    def record(sim: Any, server: Any) -> Iterator[Any]:
-        with recording_for(args, sim, clock_mode="virtual", server=server, baud=args.baud) as s:
-            sessions.append(s)
-            yield s
+    record, sessions = served_recording(args)
 
     run = run_controlled(
         scenario,

@@ -5,13 +5,10 @@ one process (:func:`khsim.planned_run.run_planned`), with the planner options of
 from __future__ import annotations
 
 import argparse
-import contextlib
-from collections.abc import Iterator
-from typing import Any
 
 from khsim import argtypes
 from khsim.commands._planner_options import add_planner_arguments, names
-from khsim.commands._record_options import recording_for
+from khsim.commands._record_options import served_recording
 from khsim.commands._run_report import StepPrinter, exit_status, print_summary
 from planner.names import DRIVE_ALGORITHMS
 
@@ -57,13 +54,7 @@ def main(args: argparse.Namespace) -> int:
     if args.max_steps is not None:
         config.max_steps = args.max_steps
     as_json = bool(getattr(args, "json", False))
-    sessions: list[Any] = []
-
-    @contextlib.contextmanager
-    def record(sim: Any, server: Any) -> Iterator[Any]:
-        with recording_for(args, sim, clock_mode="virtual", server=server, baud=args.baud) as s:
-            sessions.append(s)
-            yield s
+    record, sessions = served_recording(args)
 
     run = run_planned(
         scenario,

@@ -223,6 +223,20 @@ def check_ros2(args: argparse.Namespace) -> None:
         )
 
 
+def served_recording(args: argparse.Namespace) -> tuple[Any, list[RunSession | None]]:
+    """The ``record(sim, server)`` hook that ``run_planned`` and ``run_controlled`` take
+    (:func:`recording_for` on the virtual clock), and the list its session lands in."""
+    sessions: list[RunSession | None] = []
+
+    @contextlib.contextmanager
+    def record(sim: Any, server: Any) -> Iterator[RunSession | None]:
+        with recording_for(args, sim, clock_mode="virtual", server=server, baud=args.baud) as s:
+            sessions.append(s)
+            yield s
+
+    return record, sessions
+
+
 @contextlib.contextmanager
 def recording_for(
     args: argparse.Namespace,
