@@ -24,7 +24,7 @@ import numpy as np
 
 from khsim.base.errors import KhsimError
 from khsim.base.pacing import DEFAULT_BAUD
-from khsim.sim.scenario.model import NEST_RADIUS_MM
+from khsim.sim.scenario.model import NEST_RADIUS_MM, Scenario
 
 
 def _forage(drivers: list[Any], stop: Callable[[], bool]) -> Any:
@@ -61,7 +61,7 @@ class ControlledRun:
         }
 
 
-def delivered(scenario: Any, objects: np.ndarray) -> int | None:
+def delivered(scenario: Scenario, objects: np.ndarray) -> int | None:
     """Objects standing on the table within ``NEST_RADIUS_MM`` of the first lamp."""
     if not scenario.lights:
         return None
@@ -74,7 +74,7 @@ def delivered(scenario: Any, objects: np.ndarray) -> int | None:
 
 
 def run_controlled(
-    scenario: Any,
+    scenario: Scenario,
     controller: str,
     *,
     seconds: float,

@@ -17,11 +17,18 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from khsim.base import events
 from khsim.base.errors import KhsimError
 from khsim.sim.scenario import Scenario
+
+if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
+
+    from firmware_emu.server import Server
+    from planner.hil.executive import StepPlannerLike
 
 
 class SteeringError(KhsimError):
@@ -37,7 +44,7 @@ class Steering:
     never waits): so a pause holds the robots still between two steps, and Ctrl-C during
     a pause ends the run as it always does."""
 
-    def __init__(self, planner: Any, scenario: Scenario) -> None:
+    def __init__(self, planner: StepPlannerLike, scenario: Scenario) -> None:
         self.planner = planner
         self.scenario = scenario
         self.paused = False
@@ -51,14 +58,14 @@ class Steering:
     def __getattr__(self, name: str) -> Any:  # last_info, algorithm, ...: the planner's
         return getattr(self.__dict__["planner"], name)
 
-    def at_goal(self, positions: Any) -> Any:
+    def at_goal(self, positions: NDArray[np.float64]) -> NDArray[np.bool_]:
         if self._armed:
             self._gate()
         else:
             self._armed = True
         return self.planner.at_goal(positions)
 
-    def next_waypoints(self, positions: Any) -> Any:
+    def next_waypoints(self, positions: NDArray[np.float64]) -> NDArray[np.float64]:
         self._armed = False
         return self.planner.next_waypoints(positions)
 
@@ -112,7 +119,7 @@ class Steering:
 class SteeredServer:
     """A firmware server whose pause, resume and single steps steer a planned run."""
 
-    def __init__(self, server: Any, steering: Steering) -> None:
+    def __init__(self, server: Server, steering: Steering) -> None:
         self._server = server
         self.steering = steering
 

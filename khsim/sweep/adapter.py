@@ -24,12 +24,16 @@ import math
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from khsim.base.pacing import DEFAULT_BAUD
 from planner.names import MAX_STEPS, Variant
+
+if TYPE_CHECKING:
+    from khsim.sim.scenario import Scenario
+    from planner.step_planner import PlannerConfig
 
 MODES = ("plan", "hil")
 VARIANTS = tuple(sorted(v.value for v in Variant))  # in the order sweep errors list them
@@ -128,7 +132,7 @@ _WORLDS: dict[tuple, Any] = {}
 _SHORTEST: dict[tuple, Any] = {}
 
 
-def load_scenario_source(source: dict[str, Any]) -> Any:
+def load_scenario_source(source: dict[str, Any]) -> Scenario:
     """The scenario of a payload: ``{"name": builtin}`` or ``{"label", "text"}`` (TOML)."""
     from khsim.base.errors import ScenarioError
     from khsim.sim.scenario import load_scenario, parse_scenario, toml_guard
@@ -144,7 +148,7 @@ def load_scenario_source(source: dict[str, Any]) -> Any:
     return parse_scenario(raw, label, Path(label).stem, text, Path(label).parent)
 
 
-def _scenario(payload: dict[str, Any]) -> tuple[tuple, Any]:
+def _scenario(payload: dict[str, Any]) -> tuple[tuple, Scenario]:
     source = payload["scenario"]
     robots = payload["params"].get("robots")
     key = (source.get("name"), source.get("label"), source.get("text"), robots)
@@ -160,7 +164,7 @@ def _scenario(payload: dict[str, Any]) -> tuple[tuple, Any]:
     return key, _SCENARIOS[key]
 
 
-def with_robots(scenario: Any, count: int) -> Any:
+def with_robots(scenario: Scenario, count: int) -> Scenario:
     """``scenario`` with its first ``count`` robots; past its own, seeded random start/goal
     pairs in the free space (``khsim paper``'s 1-10 robots sweep, the same draws)."""
     from planner.paper.experiments import _extra_robots
@@ -171,7 +175,7 @@ def with_robots(scenario: Any, count: int) -> Any:
     return dataclasses.replace(scenario, robots=tuple(robots))
 
 
-def _world(key: tuple, sc: Any, radius: float, quad_segs: int) -> Any:
+def _world(key: tuple, sc: Scenario, radius: float, quad_segs: int) -> Any:
     from planner.step_planner import PlanningWorld
 
     wkey = (key, radius, quad_segs)
@@ -180,7 +184,7 @@ def _world(key: tuple, sc: Any, radius: float, quad_segs: int) -> Any:
     return _WORLDS[wkey]
 
 
-def _shortest(key: tuple, sc: Any) -> Any:
+def _shortest(key: tuple, sc: Scenario) -> Any:
     from khsim.base.body import BODY_RADIUS_MM
     from planner.paper.metrics import shortest_paths
 
@@ -205,7 +209,7 @@ def _split(params: dict[str, Any]) -> dict[str, dict[str, Any]]:
     return out
 
 
-def planner_config(payload: dict[str, Any], radius: float, **defaults: Any) -> Any:
+def planner_config(payload: dict[str, Any], radius: float, **defaults: Any) -> PlannerConfig:
     """The :class:`PlannerConfig` of a run: ``defaults`` overridden by the grid."""
     from planner.fitness import FitnessParams
     from planner.optimizers import params_for
@@ -232,7 +236,7 @@ def run(payload: dict[str, Any]) -> dict[str, Any]:
     return _hil(payload, key, sc)
 
 
-def _plan(payload: dict[str, Any], key: tuple, sc: Any) -> dict[str, Any]:
+def _plan(payload: dict[str, Any], key: tuple, sc: Scenario) -> dict[str, Any]:
     import time
 
     from khsim.base.body import BODY_RADIUS_MM
@@ -262,7 +266,7 @@ def _plan(payload: dict[str, Any], key: tuple, sc: Any) -> dict[str, Any]:
     )
 
 
-def _orca(payload: dict[str, Any], key: tuple, sc: Any) -> dict[str, Any]:
+def _orca(payload: dict[str, Any], key: tuple, sc: Scenario) -> dict[str, Any]:
     """An ORCA run (planner.orca), measured as the step planner's runs; grid values
     other than ``step``, ``radius`` and ``goal_tol`` do not apply to it."""
     import time
@@ -300,7 +304,7 @@ def _orca(payload: dict[str, Any], key: tuple, sc: Any) -> dict[str, Any]:
     )
 
 
-def _measures(key: tuple, sc: Any, **m: Any) -> dict[str, Any]:
+def _measures(key: tuple, sc: Scenario, **m: Any) -> dict[str, Any]:
     """The results columns of a run (lengths in paper px) and its per-robot extras."""
     from planner.paper.experiments import PX_MM
 
@@ -348,7 +352,7 @@ class _TimedPlanner:
         return getattr(self.inner, name)
 
 
-def _hil(payload: dict[str, Any], key: tuple, sc: Any) -> dict[str, Any]:
+def _hil(payload: dict[str, Any], key: tuple, sc: Scenario) -> dict[str, Any]:
     from khsim.base.body import BODY_RADIUS_MM
     from khsim.integration.planned_run import run_planned
     from planner.hil.executive import ExecutiveConfig

@@ -4,7 +4,7 @@
 
     from khsim.sinks.recording import Recorder, SimProbe, interrupt_on_sigterm, open_recording
     with interrupt_on_sigterm(), Recorder(path, scenario, seed=1, clock_mode="virtual") as rec:
-        SimProbe(sim.robots, [rec.write]).attach(sim)
+        SimProbe(sim, [rec.write]).attach()
         sim.step(10.0)
     print(open_recording(path).summary())
 

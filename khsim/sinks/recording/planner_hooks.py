@@ -13,11 +13,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from khsim.sinks.recording import foxglove
+
+if TYPE_CHECKING:
+    from khsim.sinks.recording.writer import Recorder
 
 StepHook = Callable[[int, Any, Any, dict[str, Any]], Any]
 
@@ -27,7 +30,7 @@ class PlannerRecorder:
 
     def __init__(
         self,
-        recorder: Any,
+        recorder: Recorder,
         clock: Callable[[], float],
         optimiser: str,
         record_poses: bool = False,

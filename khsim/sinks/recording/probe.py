@@ -12,10 +12,13 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from khsim.base.body import CONTROL_DT
 from khsim.sinks.recording import foxglove
+
+if TYPE_CHECKING:
+    from khsim.sim.simulation import Simulation
 
 JSON = dict[str, Any]
 Sink = Callable[[str, JSON, float], None]
@@ -39,7 +42,7 @@ class SimProbe:
 
     def __init__(
         self,
-        sim: Any,
+        sim: Simulation,
         sinks: list[Sink],
         *,
         pose_hz: float = 50.0,

@@ -15,19 +15,24 @@ import contextlib
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from khsim.base.signals import interrupt_on_sigterm
 from khsim.sinks.recording.probe import SimProbe
 from khsim.sinks.recording.publisher import Sink
 from khsim.sinks.recording.writer import Recorder
 
+if TYPE_CHECKING:
+    from firmware_emu.server import Server
+    from khsim.sim.simulation import Simulation
+    from khsim.sinks.render.movie import MovieMaker
+
 
 @dataclass
 class RunSession:
     recorder: Recorder  # write(), planner_step(), log(), metrics()
     probe: SimProbe
-    movie: Any | None  # khsim.sinks.render.movie.MovieMaker when filming
+    movie: MovieMaker | None  # when filming
     path: Path | None
     video: Path | None
 
@@ -42,13 +47,13 @@ class RunSession:
 
 @contextlib.contextmanager
 def record_run(
-    sim: Any,
+    sim: Simulation,
     path: str | Path | None,
     *,
     seed: int | None = None,
     clock_mode: str = "free",
     baud: int | None = None,
-    server: Any | None = None,
+    server: Server | None = None,
     video: str | Path | None = None,
     video_size: tuple[int, int] = (1280, 720),
     fps: float = 30.0,

@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -42,6 +42,10 @@ from khsim.sim.scenario import Scenario
 from khsim.sim.scenario.placement import PlacementError, checked_pose
 from khsim.sinks.steering import Steering, SteeringError
 from khsim.sinks.view import edit
+
+if TYPE_CHECKING:
+    from firmware_emu.server import Server
+    from khsim.sinks.live.loop_control import LoopControl
 
 JSON = dict[str, Any]
 MAX_DRIVE = MAX_SPEED_UNITS  # speed units, as the BIOS's D clamps them
@@ -297,7 +301,7 @@ class ServerControls(Controls):
 
     def __init__(
         self,
-        server: Any,
+        server: Server,
         scenario: Scenario,
         steering: Steering | None = None,
         speed: float | None = 1.0,
@@ -424,7 +428,7 @@ class LoopControls(Controls):
     call, so a pause, a single step or a pace set from any viewer is the run's one state,
     seen the same by every browser tab and by Foxglove."""
 
-    def __init__(self, loop: Any, scenario: Scenario) -> None:
+    def __init__(self, loop: LoopControl, scenario: Scenario) -> None:
         super().__init__(scenario)
         self.loop = loop
 

@@ -20,6 +20,7 @@ import contextlib
 import json
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -73,7 +74,7 @@ class Protocol:
         controls: Controls,
         state: LiveState | None,
         title: str,
-        on_control: Any = None,
+        on_control: Callable[[str], None] | None = None,
     ) -> None:
         self.mode = mode
         self.scenario = scenario

@@ -16,7 +16,7 @@ import logging
 from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from aiohttp import web
 
@@ -24,6 +24,9 @@ from khsim.base.errors import KhsimError, ScenarioError
 from khsim.sim.scenario import Scenario
 from khsim.sinks.view import edit
 from khsim.sinks.view.checker import DraftChecker
+
+if TYPE_CHECKING:
+    from khsim.sinks.view.playback import Timeline
 
 JSON = dict[str, Any]
 LOG = logging.getLogger("khsim.sinks.view")
@@ -39,7 +42,7 @@ class Routes:
         self,
         checker: DraftChecker,
         save_dir: Path,
-        timeline: Any = None,
+        timeline: Timeline | None = None,
         apply: Apply | None = None,
     ) -> None:
         self.checker = checker

@@ -25,7 +25,7 @@ import socket
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from aiohttp import web
 
@@ -38,6 +38,9 @@ from khsim.sinks.view.control import Controls
 from khsim.sinks.view.protocol import MAX_MESSAGE, Protocol, Tab
 from khsim.sinks.view.routes import Routes
 from khsim.sinks.view.state import FRAME, LiveState
+
+if TYPE_CHECKING:
+    from khsim.sinks.view.playback import Timeline
 
 MODES = ("live", "playback", "edit")
 MAX_RATE_HZ = 120.0  # frames per second to a tab at most
@@ -60,7 +63,7 @@ class ViewServer:
         scenario: Scenario | None = None,
         state: LiveState | None = None,
         controls: Controls | None = None,
-        timeline: Any = None,
+        timeline: Timeline | None = None,
         host: str = "127.0.0.1",
         port: int = 8080,
         save_dir: Path | None = None,
