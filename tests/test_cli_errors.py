@@ -63,12 +63,27 @@ def fails(capsys: pytest.CaptureFixture[str], argv: list[str], expect: str) -> s
         (["bench", "render", "--frames", "0"], "--frames: must be a positive"),
         (["bench", "render", "--pairs", "0"], "--pairs: must be a positive"),
         (["check", "clutter-1000000x5"], "at most 2000 obstacles"),
+        (["run", "foraging", "--until-delivered", "0"], "--until-delivered: must be a positive"),
+        (["run", "foraging", "--until-delivered", "2"], "--until-delivered needs --controller"),
     ],
 )
 def test_bad_values_are_refused(
     capsys: pytest.CaptureFixture[str], argv: list[str], expect: str
 ) -> None:
     fails(capsys, argv, expect)
+
+
+@pytest.mark.parametrize(
+    ("scenario", "count", "expect"),
+    [("foraging", "11", "11 objects to deliver, but foraging has 10"), ("empty", "1", "has 0")],
+)
+def test_until_delivered_beyond_the_tables_objects_is_refused_before_the_run(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, scenario: str, count: str, expect: str
+) -> None:
+    out = tmp_path / "run.mcap"
+    argv = ["run", scenario, "--controller", "forage", "--until-delivered", count]
+    fails(capsys, [*argv, "--fast", "--record", str(out)], expect)
+    assert not out.exists()
 
 
 def test_run_with_no_robots_is_refused(capsys: pytest.CaptureFixture[str]) -> None:

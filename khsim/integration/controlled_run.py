@@ -73,6 +73,28 @@ def delivered(scenario: Scenario, objects: np.ndarray) -> int | None:
     return count
 
 
+def _stop_rule(
+    server: Any, scenario: Scenario, seconds: float, until_delivered: int | None
+) -> Callable[[], bool]:
+    """When a controlled run ends: after ``seconds``, or (checked once a simulated second)
+    with ``until_delivered`` objects in the nest."""
+    if until_delivered is None:
+        return lambda: server.sim_time() >= seconds
+    next_check = [0.0]
+
+    def stop() -> bool:
+        t = server.sim_time()
+        if t >= seconds:
+            return True
+        if t < next_check[0]:
+            return False
+        next_check[0] = math.floor(t) + 1.0
+        objects = server.call(lambda sim: sim.object_poses())
+        return (delivered(scenario, objects) or 0) >= until_delivered
+
+    return stop
+
+
 def run_controlled(
     scenario: Scenario,
     controller: str,
@@ -83,10 +105,12 @@ def run_controlled(
     seed: int = 0,
     timeout: float = 2.0,
     record: Any = None,
+    until_delivered: int | None = None,
 ) -> ControlledRun:
     """Serve ``scenario`` inline on the virtual clock and run ``controller`` for
     ``seconds`` of simulated time over its serial links. ``record(sim, server)`` as in
-    :func:`khsim.integration.planned_run.run_planned`."""
+    :func:`khsim.integration.planned_run.run_planned`. ``until_delivered``: end earlier,
+    at the first whole simulated second with that many objects in the nest."""
     from firmware_emu.inline import InlinePort
     from firmware_emu.server import Server
     from khsim.integration.planned_run import check_transport
@@ -95,6 +119,12 @@ def run_controlled(
     if controller not in CONTROLLERS:
         raise KhsimError(f"unknown controller {controller!r} (built in: {', '.join(CONTROLLERS)})")
     check_transport(transport)
+    if until_delivered is not None and not scenario.lights:
+        raise KhsimError(f"{scenario.name} has no lamp, so no nest to deliver to")
+    if until_delivered is not None and not 0 < until_delivered <= len(scenario.objects):
+        raise KhsimError(
+            f"{until_delivered} objects to deliver, but {scenario.name} has {len(scenario.objects)}"
+        )
     server = Server.from_scenario(
         scenario, seed=seed, transport=transport, baud=baud, clock="virtual", window=0.0
     )
@@ -112,7 +142,8 @@ def run_controlled(
             )
             link = stack.enter_context(InlinePort(raw, server, i))
             drivers.append(stack.enter_context(Khepera(link, baud=baud, timeout=timeout)))
-        result = CONTROLLERS[controller](drivers, lambda: server.sim_time() >= seconds)
+        stop = _stop_rule(server, scenario, seconds, until_delivered)
+        result = CONTROLLERS[controller](drivers, stop)
         poses, objects, t = server.call(lambda sim: (sim.poses(), sim.object_poses(), sim.time))
         run = ControlledRun(
             controller,

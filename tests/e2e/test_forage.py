@@ -95,13 +95,16 @@ def test_a_controller_on_robots_without_the_gripper_is_refused_clearly(tmp_path)
     assert "gripper" in run.stderr
 
 
-@pytest.mark.timeout(1800)  # 600 simulated seconds: some 5 minutes on a loaded 2-core machine
+@pytest.mark.timeout(1800)  # up to 600 simulated seconds: minutes on a loaded 2-core machine
 def test_at_least_three_objects_reach_the_nest_within_600_seconds() -> None:
     """The issue's bar: 3 within 600 s. (With the gripper's fingers a body of the world, 23
     mm past the rim, the robots lose time at walls and objects they push aside: seed 0
-    delivers 7 of 10 by 600 s in-process, measured; 2 by 150 s.)"""
-    run = run_controlled(load_scenario("foraging"), "forage", seconds=600, transport="inproc")
-    assert run.delivered >= 3
+    delivers 7 of 10 by 600 s in-process, measured; 2 by 150 s, the third at 165 s.) The run
+    ends at the first whole second with 3 in the nest, so it also shows that it ends early."""
+    run = run_controlled(
+        load_scenario("foraging"), "forage", seconds=600, transport="inproc", until_delivered=3
+    )
+    assert run.delivered >= 3 and run.sim_time < 600.0
     assert sum(f.delivered for f in run.result) >= run.delivered  # each put down at the nest
 
 

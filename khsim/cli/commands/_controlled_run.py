@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from khsim.base import argtypes
 from khsim.cli.commands._record_options import DEFAULT, served_recording
 
 DEFAULT_SECONDS = 600.0
@@ -23,6 +24,14 @@ def add_controlled_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="drive the robots with this built-in controller over emulated serial links, "
         f"recorded (--seconds default {DEFAULT_SECONDS:g})",
+    )
+    group.add_argument(
+        "--until-delivered",
+        type=argtypes.positive_int,
+        default=None,
+        metavar="N",
+        help="with --controller forage: end the run once N objects are in the nest "
+        "(checked every simulated second; --seconds still bounds it)",
     )
 
 
@@ -45,6 +54,7 @@ def main(args: argparse.Namespace) -> int:
         baud=args.baud,
         seed=args.seed,
         record=record,
+        until_delivered=args.until_delivered,
     )
     summary = run.summary()
     if sessions and sessions[0] is not None and sessions[0].path is not None:

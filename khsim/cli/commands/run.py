@@ -104,6 +104,8 @@ def main(args: argparse.Namespace) -> int:
     check_output_paths(args)  # an existing --record/--video file: refused before the run
     if args.planner is not None and getattr(args, "controller", None) is not None:
         raise KhsimError("--planner and --controller: choose one")
+    if getattr(args, "until_delivered", None) is not None and args.controller is None:
+        raise KhsimError("--until-delivered needs --controller (it ends a controlled run)")
     if args.planner is not None:
         from khsim.cli.commands._planned_run import main as planned_main
 
