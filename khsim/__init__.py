@@ -10,13 +10,8 @@ Public API::
 
 from __future__ import annotations
 
-from importlib import metadata
 from typing import TYPE_CHECKING, Any
 
-try:  # one source: pyproject.toml's version, as installed
-    __version__ = metadata.version("khsim")
-except metadata.PackageNotFoundError:  # a source tree that was never installed
-    __version__ = "0+unknown"
 __all__ = ["Simulation", "load_scenario", "Scenario", "__version__"]
 
 if TYPE_CHECKING:
@@ -24,8 +19,22 @@ if TYPE_CHECKING:
     from khsim.sim.simulation import Simulation
 
 
+def _version() -> str:
+    """One source: pyproject.toml's version, as installed (read on first use: importing
+    ``importlib.metadata`` costs a tenth of a second, every command line's start-up)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("khsim")
+    except metadata.PackageNotFoundError:  # a source tree that was never installed
+        return "0+unknown"
+
+
 def __getattr__(name: str) -> Any:
     # Lazy imports keep `import khsim` cheap (PyBullet loads only when a world is built).
+    if name == "__version__":
+        globals()["__version__"] = version = _version()
+        return version
     if name in ("load_scenario", "Scenario"):
         from khsim.sim import scenario
 

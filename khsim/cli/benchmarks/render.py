@@ -33,13 +33,16 @@ import os
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from khsim.base import argtypes
-from khsim.sim.scenario import Scenario
 from khsim.sinks.render.frame import FrameBuilder
-from khsim.sinks.render.topdown import TopDownRenderer
+
+if TYPE_CHECKING:
+    from khsim.sim.scenario import Scenario
+    from khsim.sinks.render.topdown import TopDownRenderer
 
 HELP = "2D and 3D render fps, render+encode fps, recording overhead and MCAP size, with baselines"
 TINY_FRAMES = 20  # TinyRenderer at 1080p: a few frames per second
@@ -83,6 +86,12 @@ class Report:
             f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}" for k, v in extra.items()
         )
         print(f"{case:44s} {value:10.2f} {unit:8s} {more}", flush=True)
+
+
+def _renderer(scenario: Scenario, width: int, height: int) -> TopDownRenderer:
+    from khsim.sinks.render.topdown import TopDownRenderer  # OpenCV: only when measuring
+
+    return TopDownRenderer(scenario, width, height)
 
 
 def _scenario(n: int) -> Scenario:
@@ -139,7 +148,7 @@ def bench_render(report: Report, count: int) -> None:
         scenario = _scenario(n)
         frames = _frames(scenario, count)
         for w, h in SIZES:
-            r = TopDownRenderer(scenario, w, h)
+            r = _renderer(scenario, w, h)
             if n == 6:
                 out = np.empty_like(r.background)
                 blit = _fps(lambda _f, r=r, out=out: np.copyto(out, r.background), frames)
@@ -160,7 +169,7 @@ def bench_encode(report: Report, count: int, repeats: int = 3) -> None:
 
     scenario = _scenario(6)
     frames = _frames(scenario, count)
-    r = TopDownRenderer(scenario, 1920, 1080)
+    r = _renderer(scenario, 1920, 1080)
     render_only = _fps(r.render, frames)
     cases = [(p, True) for p in PRESETS] + [("ultrafast", False)]
     best: dict[tuple[str, bool], tuple[float, float, int]] = {}
@@ -209,7 +218,7 @@ def _encode_fps(renderer, frames: list, w: int, h: int, repeats: int) -> tuple[f
 def bench_encode_4k(report: Report, count: int, repeats: int = 3) -> None:
     scenario = _scenario(6)
     frames = _frames(scenario, count)
-    fps, cpu = _encode_fps(TopDownRenderer(scenario, 3840, 2160), frames, 3840, 2160, repeats)
+    fps, cpu = _encode_fps(_renderer(scenario, 3840, 2160), frames, 3840, 2160, repeats)
     report.row(
         "render-encode-3840x2160-6robots-ultrafast",
         fps,

@@ -9,7 +9,6 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import ndtr
 
 from khsim.base.body import IR_COUNT
 
@@ -122,6 +121,8 @@ def gain_quadrature(spread: float) -> tuple[NDArray, NDArray]:
     z, wz = np.polynomial.legendre.leggauss(GAIN_NODES)
     z, wz = GAIN_CLIP_SIGMA * z, GAIN_CLIP_SIGMA * wz
     wz = wz * np.exp(-0.5 * z**2) / np.sqrt(2.0 * np.pi)
+    from scipy.special import ndtr  # half a second to import: only when fitting
+
     tail = float(ndtr(-GAIN_CLIP_SIGMA))
     g = 1.0 + spread * np.concatenate((z, [-GAIN_CLIP_SIGMA, GAIN_CLIP_SIGMA]))
     w = np.concatenate((wz, [tail, tail]))
@@ -139,6 +140,8 @@ def expected_reading(model: ArrayLike, spread: float, noise_std: float) -> NDArr
     the levels within ``NOISE_WINDOW`` sigmas of ``gain * model`` are summed; the rest count
     as 0 or 1 (an error below 1e-12 reading units).
     """
+    from scipy.special import ndtr
+
     g, w = gain_quadrature(spread)
     mu = np.asarray(model, dtype=float)[..., None] * g
     top = round(SATURATION / STEP)

@@ -22,7 +22,6 @@ import math
 
 import numpy as np
 import shapely
-from scipy.spatial import cKDTree
 
 from khsim.base import geometry
 from khsim.base.body import BODY_RADIUS_MM
@@ -170,6 +169,8 @@ def _sample_apart(rng, n: int, region, sep: float, source: str, what: str) -> np
     vectorised), by distance to the points already taken (KD-tree) and within itself
     (every conflicting pair drops its later point).
     """
+    from scipy.spatial import cKDTree  # 0.7 s to import: only when points are drawn
+
     x0, y0, x1, y1 = region.bounds
     taken = np.zeros((0, 2))
     for _ in range(60):
