@@ -8,6 +8,7 @@ import json
 
 from khsim.base import argtypes
 from khsim.cli.commands._record_options import DEFAULT, served_recording
+from khsim.sim.scenario.limits import MAX_OBJECTS
 
 DEFAULT_SECONDS = 600.0
 
@@ -27,11 +28,11 @@ def add_controlled_arguments(parser: argparse.ArgumentParser) -> None:
     )
     group.add_argument(
         "--until-delivered",
-        type=argtypes.positive_int,
+        type=argtypes.int_in(1, MAX_OBJECTS),
         default=None,
         metavar="N",
-        help="with --controller forage: end the run once N objects are in the nest "
-        "(checked every simulated second; --seconds still bounds it)",
+        help="with --controller forage: end the run once N objects are in the nest, "
+        "%(type)s (checked every simulated second; --seconds still bounds it)",
     )
 
 
