@@ -19,6 +19,7 @@ _BASE = (
     (0.090, 0.745, 0.812),
 )
 _GOLDEN = 0.618033988749895
+_SATURATION, _VALUE = 0.65, 0.85  # of the golden-ratio hues past the first ten
 
 
 def robot_color_rgb(robot_id: int) -> tuple[float, float, float]:
@@ -26,8 +27,20 @@ def robot_color_rgb(robot_id: int) -> tuple[float, float, float]:
     if robot_id < len(_BASE):
         return _BASE[robot_id]
     hue = (robot_id * _GOLDEN) % 1.0
-    r, g, b = colorsys.hsv_to_rgb(hue, 0.65, 0.85)
+    r, g, b = colorsys.hsv_to_rgb(hue, _SATURATION, _VALUE)
     return (r, g, b)
+
+
+def palette_json() -> dict[str, object]:
+    """The palette's rule as numbers, for the browser page (which draws robots the page's
+    editor adds too): the first colours, then hue ``(id * golden) % 1`` at this
+    saturation and value."""
+    return {
+        "base_rgb": [list(c) for c in _BASE],
+        "golden": _GOLDEN,
+        "saturation": _SATURATION,
+        "value": _VALUE,
+    }
 
 
 def robot_color_rgba(robot_id: int) -> tuple[float, float, float, float]:

@@ -27,6 +27,7 @@ from typing import Any
 from aiohttp import WSMsgType, web
 
 from khsim.base import body
+from khsim.base.palette import palette_json
 from khsim.sim.scenario import Scenario
 from khsim.sinks.steering import SteeringError
 from khsim.sinks.view.control import Controls
@@ -136,6 +137,7 @@ class Protocol:
             "status": self.controls.status() if self.mode == "live" else {},
             "controllers": list(self.controls.controllers()) if self.mode == "live" else [],
             "body": body_json(),
+            "palette": palette_json(),
         }
         if self.state is not None:
             with self.state.lock:

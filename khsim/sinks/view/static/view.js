@@ -27,12 +27,9 @@
     wall: "rgb(56,62,70)", obstacle: "rgb(78,84,92)", edge: "rgb(42,46,52)",
     shadow: "rgb(192,188,180)", text: "rgb(245,245,245)", lamp: "rgb(245,197,66)",
   };
-  const TABLEAU = [
-    [0.122, 0.467, 0.706], [1.0, 0.498, 0.055], [0.173, 0.627, 0.173], [0.839, 0.153, 0.157],
-    [0.58, 0.404, 0.741], [0.549, 0.337, 0.294], [0.89, 0.467, 0.761], [0.498, 0.498, 0.498],
-    [0.737, 0.741, 0.133], [0.09, 0.745, 0.812],
-  ];
-  const GOLDEN = 0.618033988749895;
+  // The robots' colours: khsim/base/palette.py's rule, its numbers from the server's hello.
+  let PALETTE = null; // nothing is drawn before the hello
+  function setPalette(p) { if (p && Array.isArray(p.base_rgb) && p.base_rgb.length) PALETTE = p; }
 
   function hsv(h, s, v) {
     const i = Math.floor(h * 6), f = h * 6 - i, p = v * (1 - s), q = v * (1 - s * f);
@@ -40,7 +37,9 @@
     return [[v, t, p], [q, v, p], [p, v, t], [p, q, v], [t, p, v], [v, p, q]][i % 6];
   }
   function robotRGB(i) {
-    const c = i < TABLEAU.length ? TABLEAU[i] : hsv((i * GOLDEN) % 1.0, 0.65, 0.85);
+    const P = PALETTE;
+    if (!P) return [128, 128, 128];
+    const c = i < P.base_rgb.length ? P.base_rgb[i] : hsv((i * P.golden) % 1.0, P.saturation, P.value);
     return c.map((x) => Math.round(x * 255));
   }
   const blend = (a, b, w) => a.map((x, k) => Math.round(x * (1 - w) + b[k] * w));
@@ -426,7 +425,7 @@
     else if (m.type === "reply") onReply(m);
   }
   function onHello(m) {
-    setBody(m.body);
+    setBody(m.body); setPalette(m.palette);
     V.mode = m.mode; V.caps = m.capabilities || {}; V.note = m.note || "";
     V.controllers = m.controllers || [];
     $("note").textContent = V.note;
