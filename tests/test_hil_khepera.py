@@ -155,6 +155,15 @@ class ScriptedRobot:
                 else:
                     line.append(b)
 
+    def settled(self, quiet_s: float = 0.2, limit_s: float = 10.0) -> bytes:
+        """What the robot received, once nothing new arrived for ``quiet_s``."""
+        end = time.monotonic() + limit_s
+        seen = -1
+        while len(self.received) != seen and time.monotonic() < end:
+            seen = len(self.received)
+            time.sleep(quiet_s)
+        return bytes(self.received)
+
     def close(self) -> None:
         os.close(self._slave)
         os.close(self.master)
@@ -189,7 +198,9 @@ def test_garbled_replies_are_retried_then_raised(scripted: Callable, bad: bytes)
     # (a loaded machine) from turning the garbled reply into a timeout
     with Khepera(robot.port, timeout=5.0, retries=2) as k, pytest.raises(KheperaGarbled):
         k.read_position()
-    assert bytes(robot.received).count(b"H\r") == 2
+    # a starved robot thread may answer the first try late (the driver, timed out, takes
+    # that late reply as the second try's): count once it has read all it was sent
+    assert robot.settled().count(b"H\r") == 2
 
 
 def test_one_garbled_reply_is_recovered_by_a_retry(scripted: Callable) -> None:
