@@ -8,7 +8,9 @@
 * ``bench``: the benchmarks' own tests (every test under ``tests/bench/``);
 * ``slow``: all of those, and the other test modules listed in ``SLOW``.
 
-The README's test command (and ``.ci/run``) runs everything, markers or not.
+The README's test command (and ``.ci/run``) runs everything, markers or not. Either runs on
+one worker process a core, at most four (pytest-xdist, ``addopts`` in ``pyproject.toml``;
+``-n 0``: one process).
 """
 
 from __future__ import annotations
