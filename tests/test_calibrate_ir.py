@@ -253,6 +253,43 @@ def test_a_recording_holds_the_profile_and_replays_with_it(tmp_path: Path) -> No
     assert np.mean(recorded) > 120  # the robots read with the profile's raised floor
 
 
+def test_the_ir_rays_drawn_for_a_robot_follow_its_own_profile(tmp_path: Path) -> None:
+    """/robots/ir_rays inverts each robot's own response: with a floor 100 higher, robot
+    1's weak readings are nothing seen (full reach), where the built-in fit sees a wall."""
+    import orjson
+
+    from khsim.sim.scenario.profile import robot_calibrations
+    from khsim.sim.sensors.ir import REACH_MM
+    from khsim.sinks.recording import foxglove
+    from khsim.sinks.recording.probe import SimProbe
+
+    _profile(tmp_path, "bright", floor=100.0)
+    scenario = load_scenario(_scenario(tmp_path, None, "bright.toml"))
+    sim = Simulation(scenario, seed=3)
+    got: dict[str, list] = {"/robots/proximity": [], "/robots/ir_rays": []}
+    sink = lambda topic, m, t: topic in got and got[topic].append(orjson.loads(orjson.dumps(m)))  # noqa: E731
+    SimProbe(sim, [sink]).attach()
+    sim.step(0.5)
+    sim.close()
+    cals = robot_calibrations(scenario)
+    by_time = {(p["timestamp"]["sec"], p["timestamp"]["nsec"]): p for p in got["/robots/proximity"]}
+    assert len(got["/robots/ir_rays"]) >= 5
+    for message in got["/robots/ir_rays"]:
+        ts = message["entities"][0]["timestamp"]
+        readings = by_time[(ts["sec"], ts["nsec"])]["values"]
+        expect = foxglove.ir_ray_lengths_mm(readings, cals)
+        for e, lengths in zip(message["entities"], expect, strict=True):
+            pts = e["lines"][0]["points"]
+            drawn = [
+                1000 * math.hypot(b["x"] - a["x"], b["y"] - a["y"])
+                for a, b in zip(pts[::2], pts[1::2], strict=True)
+            ]
+            np.testing.assert_allclose(drawn, lengths, atol=0.02)
+    weak = [[int(f) + 60 for f in calibration().floor]]  # above the built-in floor only
+    assert (foxglove.ir_ray_lengths_mm(weak) < REACH_MM).all()
+    assert (foxglove.ir_ray_lengths_mm(weak, cals[1:]) == REACH_MM).all()
+
+
 # ---------------------------------------------------------------- from tap recordings
 
 

@@ -10,11 +10,15 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import Any
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 from khsim.base.body import BODY_HEIGHT_MM, BODY_RADIUS_MM
 from khsim.base.palette import robot_color_rgb
 from khsim.sim.scenario import Scenario
+
+if TYPE_CHECKING:
+    from khsim.sim.calibration import IRCalibration
 
 JSON = dict[str, Any]
 MM = 0.001  # metres per millimetre
@@ -318,37 +322,67 @@ IR_RAY_COLOR = {"r": 0.85, "g": 0.15, "b": 0.10, "a": 0.9}
 IR_LEVELS = 256  # readings 0..1023 come in steps of 4: r >> 2 is the level
 
 
-@functools.cache
-def ir_ray_table_mm() -> Any:
+def ir_ray_table_mm(cal: IRCalibration | None = None) -> Any:
     """Ray length (mm, from the sensor) per sensor and reading level, ``(8, 256)``: the
-    calibrated response (:mod:`khsim.sim.calibration`, nominal gain, a perpendicular white
-    wall) inverted, so a reading ``r`` gives the wall distance at which the sensor reads
-    ``r`` and a ray ends where the robot "sees" the obstacle; readings at or below the
-    floor (nothing seen) give the full reach (``khsim.sim.sensors.ir.REACH_MM``), saturated
-    ones (touching) about 0."""
+    IR response ``cal`` (a robot profile's; None: the built-in fit of
+    :mod:`khsim.sim.calibration`), at nominal gain and for a perpendicular white wall,
+    inverted, so a reading ``r`` gives the wall distance at which the sensor reads ``r``
+    and a ray ends where the robot "sees" the obstacle; readings at or below the floor
+    (nothing seen) give the full reach (``khsim.sim.sensors.ir.REACH_MM``), saturated ones
+    (touching) about 0. Cached per response."""
+    from khsim.sim.sensors.ir import calibration
+
+    return _cached(_TABLES, cal or calibration(), _ray_table)
+
+
+def _cached(store: dict[int, tuple[Any, Any]], cal: IRCalibration, build: Any) -> Any:
+    """``build(cal)``, once per response object (kept, so that its id stays its own)."""
+    hit = store.get(id(cal))
+    if hit is None:
+        hit = store[id(cal)] = (cal, build(cal))
+    return hit[1]
+
+
+def _ray_table(cal: IRCalibration) -> Any:
     import numpy as np
 
-    from khsim.sim.sensors.ir import REACH_MM, calibration
+    from khsim.sim.sensors.ir import REACH_MM
 
     distance = np.linspace(0.0, REACH_MM, 2001)
-    wall = calibration().wall_reading(distance)  # (8, d), falling with distance
+    wall = cal.wall_reading(distance)  # (8, d), falling with distance
     levels = np.arange(IR_LEVELS) * 4.0
-    return np.stack([np.interp(levels, w[::-1], distance[::-1]) for w in wall])
+    table = np.stack([np.interp(levels, w[::-1], distance[::-1]) for w in wall])
+    table.flags.writeable = False
+    return table
 
 
-def ir_ray_lengths_mm(readings: Any) -> Any:
-    """Ray lengths (mm) for readings ``(n, 8)`` (see :func:`ir_ray_table_mm`)."""
+_TABLES: dict[int, tuple[Any, Any]] = {}
+_SEGMENTS: dict[int, tuple[Any, Any]] = {}
+
+
+def ir_ray_lengths_mm(readings: Any, cals: Sequence[IRCalibration | None] | None = None) -> Any:
+    """Ray lengths (mm) for readings ``(n, 8)``, robot ``i``'s from its response ``cals[i]``
+    (None: the built-in fit; see :func:`ir_ray_table_mm`)."""
     import numpy as np
 
     r = np.clip(np.asarray(readings, dtype=np.int64), 0, 1023) >> 2
-    return ir_ray_table_mm()[np.arange(8), r]
+    if cals is None:
+        return ir_ray_table_mm()[np.arange(8), r]
+    tables = np.stack([ir_ray_table_mm(c) for c in cals])  # (n, 8, 256)
+    return tables[np.arange(len(r))[:, None], np.arange(8), r]
 
 
-@functools.cache
-def _ir_ray_segments() -> list[list[Any]]:
+def ir_ray_segments(cal: IRCalibration | None = None) -> list[list[Any]]:
     """Per sensor and reading level, the ray's two robot-frame ``foxglove.Point3`` (the
     sensor on the rim, the end), as one pre-encoded ``orjson.Fragment`` ``{start},{end}``:
-    built once for the 8 x 256 rays, so a message costs no float formatting."""
+    built once per response for its 8 x 256 rays, so a message costs no float formatting.
+    What :func:`ir_rays` takes per robot."""
+    from khsim.sim.sensors.ir import calibration
+
+    return _cached(_SEGMENTS, cal or calibration(), _segments)
+
+
+def _segments(cal: IRCalibration) -> list[list[Any]]:
     import numpy as np
     import orjson
 
@@ -359,7 +393,7 @@ def _ir_ray_segments() -> list[list[Any]]:
     z = round(BODY_HEIGHT_MM / 2 * MM, 5)  # the rays' height (khsim.sim.world.ROBOT_Z_MM)
     start = BODY_RADIUS_MM * np.column_stack((np.cos(polar), np.sin(polar)))  # (8, 2)
     look_dir = np.column_stack((np.cos(look), np.sin(look)))
-    ends = start[:, None] + ir_ray_table_mm()[..., None] * look_dir[:, None]  # (8, 256, 2)
+    ends = start[:, None] + ir_ray_table_mm(cal)[..., None] * look_dir[:, None]  # (8, 256, 2)
     table = []
     for (sx, sy), row in zip(
         (start * MM).round(5).tolist(), (ends * MM).round(5).tolist(), strict=True
@@ -371,20 +405,29 @@ def _ir_ray_segments() -> list[list[Any]]:
     return table
 
 
-def ir_rays(t: float, ids: list[int], readings: list[list[int]]) -> JSON:
+def ir_rays(
+    t: float,
+    ids: list[int],
+    readings: list[list[int]],
+    segments: Sequence[list[list[Any]]] | None = None,
+) -> JSON:
     """``foxglove.SceneUpdate`` drawing every robot's 8 IR rays: one ``LINE_LIST`` per
     robot in its own frame (``frame_locked``, so the rays move with the body), each ray
     from the sensor on the rim outwards, as long as :func:`ir_ray_table_mm` says for its
-    reading (short: something close; full reach: nothing seen). ``readings``: 0..1023.
+    reading (short: something close; full reach: nothing seen). ``readings``: 0..1023;
+    ``segments``: each robot's :func:`ir_ray_segments` (None: the built-in fit's for all).
 
     On the recorder's hot path (every sensor sample), so every ray is pre-encoded: a
     line's ``points`` holds 8 ``orjson.Fragment`` (each a start and an end point), which
     ``orjson.dumps`` (the publisher's encoder) writes out as the 16 points; the published
     bytes are ordinary JSON. Read the points from the encoded bytes, not from the dict."""
-    t0, t1, t2, t3, t4, t5, t6, t7 = _ir_ray_segments()
     ts = stamp(t)
     entities = []
-    for i, (r0, r1, r2, r3, r4, r5, r6, r7) in zip(ids, readings, strict=True):
+    if segments is None:
+        segments = [ir_ray_segments()] * len(ids)
+    for i, (r0, r1, r2, r3, r4, r5, r6, r7), (t0, t1, t2, t3, t4, t5, t6, t7) in zip(
+        ids, readings, segments, strict=True
+    ):
         points = [
             t0[r0 >> 2], t1[r1 >> 2], t2[r2 >> 2], t3[r3 >> 2],
             t4[r4 >> 2], t5[r5 >> 2], t6[r6 >> 2], t7[r7 >> 2],

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from khsim.base.body import CONTROL_DT
+from khsim.sim.scenario.profile import robot_calibrations
 from khsim.sinks.recording import foxglove
 
 if TYPE_CHECKING:
@@ -65,6 +66,7 @@ class SimProbe:
         # second one: the lines are for the eye, the readings are on /robots/proximity)
         self.ir_rays = ir_rays
         self._ray_every = max(_every(ir_ray_hz), self._sensor_every) if ir_rays else 0
+        self._segments: list | None = None
         # whether a topic's message would be used now (``Publisher.wants``): a message
         # nobody takes (a live view with no viewer) is not even built
         self._wants = wants or _always
@@ -74,6 +76,16 @@ class SimProbe:
         scenario = getattr(sim, "scenario", None)
         has_objects = bool(getattr(scenario, "objects", ()))
         self._sim_objects = getattr(sim, "object_poses", None) if has_objects else None
+
+    def _ray_segments(self) -> list:
+        """Each robot's IR rays by reading, from its own IR response (a robot profile's,
+        else the built-in fit): built at the first ray message."""
+        if self._segments is None:
+            scenario = getattr(self.sim, "scenario", None)
+            cals = robot_calibrations(scenario) if scenario is not None else []
+            cals = cals or [None] * len(self.ids)
+            self._segments = [foxglove.ir_ray_segments(c) for c in cals]
+        return self._segments
 
     def attach(self) -> SimProbe:
         """Register on the simulation's control tick (``sim.add_tick_callback``)."""
@@ -162,7 +174,8 @@ class SimProbe:
             proximity = self._proximity()
             self._publish("/robots/proximity", self._readings(t, proximity), t)
             if rays:
-                self._publish("/robots/ir_rays", foxglove.ir_rays(t, self.ids, proximity), t)
+                message = foxglove.ir_rays(t, self.ids, proximity, self._ray_segments())
+                self._publish("/robots/ir_rays", message, t)
         if wants("/robots/encoders"):
             left, right = self._pairs("encoders_array", "encoders", int)
             message = {"timestamp": stamp, "robots": self.ids, "left": left, "right": right}
