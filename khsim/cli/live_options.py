@@ -18,10 +18,16 @@ import json
 import sys
 import time
 from collections.abc import Iterator
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from khsim.sinks.live.guard import origin_text
 from khsim.sinks.live.server import DEFAULT_HOST, DEFAULT_PORT, LiveError
+
+if TYPE_CHECKING:
+    from khsim.cli.commands._record_options import RunServer
+    from khsim.sim.scenario import Scenario
+    from khsim.sim.simulation import Simulation
+    from khsim.sinks.live.loop_control import LoopControl
 
 WAIT_POLL_S = 0.1
 
@@ -128,7 +134,7 @@ def serve_playback(args: argparse.Namespace) -> int:
     return 0
 
 
-def loop_control(args: argparse.Namespace, sim: Any) -> Any:
+def loop_control(args: argparse.Namespace, sim: Simulation) -> LoopControl | None:
     """A :class:`~khsim.sinks.live.loop_control.LoopControl` for a loop stepping ``sim`` itself
     (``khsim run``) when anything watches it (``--live``, ``--view``), else None (the loop
     runs as fast as it goes). It is the run's one set of controls: Foxglove's and every
@@ -143,14 +149,18 @@ def loop_control(args: argparse.Namespace, sim: Any) -> Any:
     return LoopControl(sim, speedup=speedup)
 
 
-def controllable(server: Any) -> bool:
+def controllable(server: RunServer | None) -> bool:
     """Whether ``server`` takes the control calls (a firmware Server or a LoopControl)."""
     return all(hasattr(server, name) for name in ("pause", "resume", "step_ticks", "teleport"))
 
 
 @contextlib.contextmanager
 def open_sinks(
-    args: argparse.Namespace, *, scenario: Any, server: Any = None, sim: Any = None
+    args: argparse.Namespace,
+    *,
+    scenario: Scenario,
+    server: RunServer | None = None,
+    sim: Simulation | None = None,
 ) -> Iterator[list]:
     """``[FoxgloveSink]`` when ``--live`` was given, else ``[]``; the server stops (its
     viewers disconnected) when the block ends."""

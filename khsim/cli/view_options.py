@@ -19,11 +19,17 @@ import contextlib
 import json
 import sys
 from collections.abc import Iterator
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from khsim.base import argtypes
 from khsim.sinks.view import DEFAULT_PORT
 from khsim.sinks.view.control import MAX_SPEED, MIN_SPEED
+
+if TYPE_CHECKING:
+    from khsim.cli.commands._record_options import RunServer
+    from khsim.sim.scenario import Scenario
+    from khsim.sim.simulation import Simulation
+    from khsim.sinks.steering import Steering
 
 # (the server, aiohttp and the controls are imported only when --view is given: every
 # khsim command line builds this option)
@@ -81,10 +87,10 @@ class LiveView:
 
     def __init__(
         self,
-        scenario: Any,
+        scenario: Scenario,
         *,
-        server: Any = None,
-        steering: Any = None,
+        server: RunServer | None = None,
+        steering: Steering | None = None,
         host: str = DEFAULT_HOST,
         port: int = DEFAULT_PORT,
         speed: float | None = 1.0,
@@ -128,7 +134,11 @@ class LiveView:
 
 @contextlib.contextmanager
 def open_sinks(
-    args: argparse.Namespace, *, scenario: Any, server: Any = None, sim: Any = None
+    args: argparse.Namespace,
+    *,
+    scenario: Scenario,
+    server: RunServer | None = None,
+    sim: Simulation | None = None,
 ) -> Iterator[list[Any]]:
     """The view's sink when ``--view`` is given (else none), served while the block runs."""
     port = getattr(args, "view", None)

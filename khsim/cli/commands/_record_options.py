@@ -20,7 +20,7 @@ import contextlib
 import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from khsim.base.argtypes import frame_rate, speed_up
 from khsim.base.errors import KhsimError
@@ -28,6 +28,17 @@ from khsim.cli import live_options, view_options
 from khsim.sinks.recording.publisher import Sink
 from khsim.sinks.recording.session import RunSession, record_run
 from khsim.sinks.recording.writer import RecordingError, default_recording_path
+
+if TYPE_CHECKING:
+    from firmware_emu.server import Server
+    from khsim.sim.scenario import Scenario
+    from khsim.sim.simulation import Simulation
+    from khsim.sinks.live.loop_control import LoopControl
+    from khsim.sinks.steering import SteeredServer
+    from planner.hil.executive import StepPlannerLike
+
+    # what runs a run the live sinks control: the emulator, it steered, or a loop
+    RunServer = Server | SteeredServer | LoopControl
 
 DEFAULT = "default"
 OVERWRITE_HELP = "replace existing --record/--video files"
@@ -44,7 +55,9 @@ def add_live_arguments(parser: argparse.ArgumentParser) -> None:
         provider.add_arguments(parser)
 
 
-def steered(args: argparse.Namespace, planner: Any, scenario: Any) -> Any:
+def steered(
+    args: argparse.Namespace, planner: StepPlannerLike, scenario: Scenario
+) -> StepPlannerLike:
     """With a live view (``--live``, ``--view``): ``planner`` wrapped in a
     :class:`khsim.sinks.steering.Steering` (pause, single steps and new goals between planner
     steps; kept as ``args.steering`` for :func:`live_sinks`). Without: ``planner``."""
@@ -58,7 +71,11 @@ def steered(args: argparse.Namespace, planner: Any, scenario: Any) -> Any:
 
 @contextlib.contextmanager
 def live_sinks(
-    args: argparse.Namespace, *, scenario: Any, server: Any = None, sim: Any = None
+    args: argparse.Namespace,
+    *,
+    scenario: Scenario,
+    server: RunServer | None = None,
+    sim: Simulation | None = None,
 ) -> Iterator[list]:
     """Open the live sinks ``args`` ask for (closed when the block ends). ``sim`` is the
     simulation when no server runs it; a planned run steered by :func:`steered` is
@@ -224,7 +241,7 @@ def served_recording(args: argparse.Namespace) -> tuple[Any, list[RunSession | N
     sessions: list[RunSession | None] = []
 
     @contextlib.contextmanager
-    def record(sim: Any, server: Any) -> Iterator[RunSession | None]:
+    def record(sim: Simulation, server: Server) -> Iterator[RunSession | None]:
         with recording_for(args, sim, clock_mode="virtual", server=server, baud=args.baud) as s:
             sessions.append(s)
             yield s
@@ -235,10 +252,10 @@ def served_recording(args: argparse.Namespace) -> tuple[Any, list[RunSession | N
 @contextlib.contextmanager
 def recording_for(
     args: argparse.Namespace,
-    sim: Any,
+    sim: Simulation,
     *,
     clock_mode: str,
-    server: Any | None = None,
+    server: Server | None = None,
     baud: int | None = None,
     sinks: Sequence[Sink] = (),
 ) -> Iterator[RunSession | None]:
@@ -280,11 +297,11 @@ def recording_for(
 
 def _record(
     args: argparse.Namespace,
-    sim: Any,
+    sim: Simulation,
     path: Path | None,
     size: tuple[int, int],
     clock_mode: str,
-    server: Any,
+    server: Server | None,
     baud: int | None,
     sinks: Sequence[Sink],
 ) -> contextlib.AbstractContextManager[RunSession]:
