@@ -136,3 +136,33 @@ def test_the_page_planners_steps_reach_the_pages_state(served) -> None:
         assert planner["step"] == 3 and planner["optimiser"] == "ipso-igsa"
     finally:
         view.close()
+
+
+def test_a_recorded_runs_page_planner_writes_its_steps_into_the_recording(tmp_path) -> None:
+    """``khsim serve --view --record``: the planner started from the page has its steps in
+    the MCAP (as a planned run's), and the page still gets them, through the recording."""
+    import argparse
+
+    from firmware_emu.server import Server
+    from khsim.cli.commands._record_options import recording_for
+    from khsim.sinks.recording.reader import read_messages
+    from khsim.sinks.view.sink import ViewSink
+
+    robots = [SCENE["robot"][0], {"start": [150, 500, 90], "goal": [300, 620]}]
+    server = Server.from_scenario(
+        {**SCENE, "robot": robots}, transport="inproc", clock="realtime", baud=9600
+    )
+    path = tmp_path / "page.mcap"
+    args = argparse.Namespace(record=str(path), view=0, json=True)
+    server.start()
+    try:
+        with recording_for(args, server.sim, clock_mode="realtime", server=server) as session:
+            (sink,) = [s for s in session.recorder.sinks if isinstance(s, ViewSink)]
+            assert sink.autopilot.start("planner") == "planner started"
+            assert _until(lambda: sink.state.planner_json().get("step", 0) >= 2, timeout=120)
+            sink.autopilot.stop()
+            assert _until(lambda: sink.autopilot.running is None, timeout=60)
+    finally:
+        server.close()
+    steps = [m.data for m in read_messages(path, ["/planner/steps"])]
+    assert {s["robot"] for s in steps} == {0, 1} and max(s["step"] for s in steps) >= 2

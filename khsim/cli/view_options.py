@@ -115,6 +115,7 @@ class LiveView:
         if autopilot is not None:  # the planner started from the page: its waypoints drawn
             autopilot.on_step = self._planner_step
         self.sink = ViewSink(self.state, self.server.notify, self.server.run_ended)
+        self.sink.autopilot = autopilot
 
     def _planner_step(self, step: int, positions: Any, waypoints: Any, info: dict) -> None:
         self.state.planner_steps(step, waypoints, str(info.get("optimiser", "")))

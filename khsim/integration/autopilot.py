@@ -51,6 +51,9 @@ class Autopilot:
         self.running: str | None = None
         # the executive's on_step(step, positions, waypoints, info), for the page's waypoints
         self.on_step: Callable[..., Any] | None = None
+        # when the run is recorded: a new on_step per planner started, writing its steps
+        # into the recording (whose sinks, the page's among them, get them too)
+        self.recording: Callable[[], Callable[..., Any]] | None = None
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._lock = threading.Lock()
@@ -167,7 +170,7 @@ class Autopilot:
                 starts,
                 step_planner,
                 config,
-                on_step=self.on_step,
+                on_step=self.recording() if self.recording is not None else self.on_step,
                 goals=goals,
                 known_map=KnownMap.from_scenario(scenario),
             )

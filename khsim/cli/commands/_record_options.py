@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -282,6 +283,7 @@ def recording_for(
         session = stack.enter_context(
             _record(args, sim, path, size, clock_mode, server, baud, sinks)
         )
+        _record_page_planners(sinks, session, server)
         try:
             yield session
         except KeyboardInterrupt:
@@ -293,6 +295,21 @@ def recording_for(
             raise
     if ros2 is not None and path is not None:
         export_ros2_bag(path, ros2, args.ros2_storage, bool(getattr(args, "overwrite", False)))
+
+
+def _record_page_planners(sinks: Sequence[Sink], session: RunSession, server: Any) -> None:
+    """The planner a browser page starts (``khsim serve --view``'s autopilot) has its steps
+    recorded like a planned run's: each start gets a new :class:`PlannerRecorder`, which
+    also hands them to every sink (the page draws them from there)."""
+    from khsim.sinks.recording.planner_hooks import PlannerRecorder
+    from planner.names import Algorithm
+
+    for sink in sinks:
+        autopilot = getattr(sink, "autopilot", None)
+        if autopilot is not None and server is not None:
+            autopilot.recording = functools.partial(
+                PlannerRecorder, session.recorder, server.sim_time, str(Algorithm.IPSO_IGSA)
+            )
 
 
 def _record(

@@ -29,6 +29,9 @@ class ViewSink(Sink):
         self.state = state
         self.notify = notify
         self.on_close = on_close
+        # the page's autopilot (khsim.integration.autopilot.Autopilot) when it has one: a
+        # recording of the run hooks the planner the page starts (``Autopilot.recording``)
+        self.autopilot: Any = None
 
     def start(self, run: RunInfo) -> None:
         pass
