@@ -291,16 +291,19 @@ def test_ten_tabs_at_once_and_one_closed_mid_run(browser: Any, tmp_path: Path) -
     with live_world(tmp_path) as world:
         pages = [browser.new_page() for _ in range(10)]
         try:
+            # ten Chromium tabs load a 2-core machine: generous waits (counts, not timings)
             for page in pages:
-                page.goto(world.url)
+                page.goto(world.url, timeout=120_000)
             for page in pages:
-                page.wait_for_function("() => window.khsim.snapshot().seq > 0")
-            assert len(world.view.server.tabs) == 10
+                page.wait_for_function("() => window.khsim.snapshot().seq > 0", timeout=120_000)
+            assert _until(lambda: len(world.view.server.tabs) == 10, timeout=60)
             pages.pop(3).close()
-            assert _until(lambda: len(world.view.server.tabs) == 9)
+            assert _until(lambda: len(world.view.server.tabs) == 9, timeout=60)
             seq = world.view.state.seq
             for page in pages:
-                page.wait_for_function(f"() => window.khsim.snapshot().seq > {seq}")
+                page.wait_for_function(
+                    f"() => window.khsim.snapshot().seq > {seq}", timeout=120_000
+                )
         finally:
             for page in pages:
                 page.close()
