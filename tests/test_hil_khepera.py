@@ -205,7 +205,7 @@ def test_garbled_replies_are_retried_then_raised(scripted: Callable, bad: bytes)
 
 def test_one_garbled_reply_is_recovered_by_a_retry(scripted: Callable) -> None:
     answers = iter([b"h,12\r\n", b"h,1,2\r\n"])
-    robot = scripted(lambda line: next(answers))
+    robot = scripted(lambda line: next(answers, None))  # then silence
     with Khepera(robot.port, timeout=0.5) as k:
         assert k.read_position() == (1, 2)
         assert k.failures == 1
