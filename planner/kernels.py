@@ -25,8 +25,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 from numpy.typing import NDArray
+
+from planner.pcg64 import pcg64_next as _pcg64_next  # noqa: F401 - the tests step it
+from planner.pcg64 import raw_into, to_double, to_float32
+from planner.pcg64 import uniform as _uniform  # noqa: F401
+from planner.pcg64 import uniform_f32 as _uniform_f32  # noqa: F401
 
 INF = math.inf
 
@@ -309,109 +314,148 @@ def fitness_into(
     consts: NDArray,
 ) -> None:
     """:func:`step_fitness` into ``fit`` and ``viol`` (B, N)."""
+    d_centre = np.empty(edges.shape[1])  # the centre to each edge: the same for every j
+    for i in range(x.shape[0]):
+        _fitness_row(
+            i, x, fit, viol, d_centre, centres, step, goals, aims, use_geo, heading,
+            prev_moves, edges, n_edges, team, team_idx, n_team, geo_pts, geo_dist, geo_n_pts,
+            geo_ctr, geo_perm, geo_score, geo_ptr, geo_pair_e, geo_side, geo_eps, consts,
+        )  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def _fitness_row(
+    i: int,
+    x: NDArray,
+    fit: NDArray,
+    viol: NDArray,
+    d_centre: NDArray,
+    centres: NDArray,
+    step: NDArray,
+    goals: NDArray,
+    aims: NDArray,
+    use_geo: NDArray,
+    heading: NDArray,
+    prev_moves: NDArray,
+    edges: NDArray,
+    n_edges: NDArray,
+    team: NDArray,
+    team_idx: NDArray,
+    n_team: NDArray,
+    geo_pts: NDArray,
+    geo_dist: NDArray,
+    geo_n_pts: NDArray,
+    geo_ctr: NDArray,
+    geo_perm: NDArray,
+    geo_score: NDArray,
+    geo_ptr: NDArray,
+    geo_pair_e: NDArray,
+    geo_side: NDArray,
+    geo_eps: float,
+    consts: NDArray,
+) -> None:
+    """:func:`fitness_into` for swarm i; ``d_centre`` is scratch (one per edge)."""
     r, width, height = consts[0], consts[1], consts[2]
     eta0, k_static, gamma, sigma, k_team = consts[3], consts[4], consts[5], consts[6], consts[7]
     penalty, margin = consts[8], consts[9]
     w1, w2, w3, w4 = consts[10], consts[11], consts[12], consts[13]
     contact = r * (1.0 + margin)
-    b, n = x.shape[0], x.shape[1]
-    d_centre = np.empty(edges.shape[1])  # the centre to each edge: the same for every j
-    for i in range(b):
-        cx, cy, v = centres[i, 0], centres[i, 1], step[i]
-        acx, acy = cx - aims[i, 0], cy - aims[i, 1]
-        ac_len = math.sqrt(acx * acx + acy * acy)
-        for k in range(n_edges[i]):
-            ax, ay = edges[i, k, 0, 0], edges[i, k, 0, 1]
-            d_centre[k] = _seg_dist(cx, cy, ax, ay, edges[i, k, 1, 0], edges[i, k, 1, 1])
-        for j in range(n):
-            # The move: at most one step towards the candidate.
-            dx, dy = x[i, j, 0] - cx, x[i, j, 1] - cy
-            length = math.sqrt(dx * dx + dy * dy)
-            scale = min(1.0, v / (length if length > 0 else 1.0))
-            nx, ny = cx + dx * scale, cy + dy * scale
-            # F1.
-            if use_geo[i]:
-                geo, _ = _geodesic(
-                    nx,
-                    ny,
-                    geo_ctr[i, 0],
-                    geo_ctr[i, 1],
-                    geo_pts[i],
-                    geo_dist[i],
-                    geo_n_pts[i],
-                    geo_perm[i],
-                    geo_score[i],
-                    geo_ptr[i],
-                    geo_pair_e[i],
-                    geo_side[i],
-                    geo_eps,
-                )
-                dist = min(geo, 1e9)
-            else:
-                gx, gy = nx - goals[i, 0], ny - goals[i, 1]
-                dist = math.sqrt(gx * gx + gy * gy)
-            f1 = 1.0 + dist / v
-            # Walls and obstacle edges: clearance of n, contact of the swept segment c→n.
-            wall = min(min(nx, width - nx), min(ny, height - ny))
-            clear = wall
-            violation = max(contact - wall, 0.0)
-            if n_edges[i] > 0:
-                seg_min = INF
-                for k in range(n_edges[i]):
-                    ax, ay = edges[i, k, 0, 0], edges[i, k, 0, 1]
-                    bx, by = edges[i, k, 1, 0], edges[i, k, 1, 1]
-                    dn = _seg_dist(nx, ny, ax, ay, bx, by)
-                    clear = min(clear, dn)
-                    if _crosses(cx, cy, nx, ny, ax, ay, bx, by, 0.0):
-                        seg = 0.0
-                    else:
-                        seg = min(
-                            min(dn, d_centre[k]),
-                            min(
-                                _seg_dist(ax, ay, cx, cy, nx, ny),
-                                _seg_dist(bx, by, cx, cy, nx, ny),
-                            ),
-                        )
-                    seg_min = min(seg_min, seg)
-                violation = max(violation, contact - seg_min)
-            gap = max((clear - r) / v, 1e-6)
-            f2 = k_static * (1.0 / gap - 1.0 / eta0) ** gamma if gap < eta0 else 0.0
-            # F3: teammates' swept discs.
-            f3 = 0.0
-            for m in range(n_team[i]):
-                k = team_idx[i, m]
-                d0x, d0y = cx - team[i, k, 0, 0], cy - team[i, k, 0, 1]
-                dvx = (nx - cx) - (team[i, k, 1, 0] - team[i, k, 0, 0])
-                dvy = (ny - cy) - (team[i, k, 1, 1] - team[i, k, 0, 1])
-                vv = dvx * dvx + dvy * dvy
-                t = -(d0x * dvx + d0y * dvy) / (vv if vv > 0 else 1.0)
-                t = min(max(t, 0.0), 1.0)
-                sx, sy = d0x + t * dvx, d0y + t * dvy
-                sd = math.sqrt(sx * sx + sy * sy)
-                s = (sd - 2.0 * r) / v
-                if s < sigma:
-                    f3 += k_team * (1.0 / max(s, 1e-6) - 1.0 / sigma) ** 2
-                violation = max(violation, 2.0 * contact - sd)
-            # F4: angle at the aim point, faded within a step of it; or the heading change.
-            if heading[i]:
-                px, py = prev_moves[i, 0], prev_moves[i, 1]
-                mx, my = nx - cx, ny - cy
-                denom = math.sqrt(px * px + py * py) * math.sqrt(mx * mx + my * my)
-                f4 = math.atan2(abs(px * my - py * mx), px * mx + py * my) if denom > 0 else 0.0
-            else:
-                anx, any_ = nx - aims[i, 0], ny - aims[i, 1]
-                an_len = math.sqrt(anx * anx + any_ * any_)
-                denom = ac_len * an_len
-                f4 = 0.0
-                if denom > 0:
-                    cosang = (anx * acx + any_ * acy) / denom
-                    f4 = math.acos(min(max(cosang, -1.0), 1.0))
-                f4 = f4 * min(1.0, an_len / v)
-            total = w1 * f1 + w2 * f2 + w3 * f3 + w4 * f4
-            if violation > 0:
-                total = total + penalty * (1.0 + violation / v)
-            fit[i, j] = total
-            viol[i, j] = max(violation, 0.0)
+    n = x.shape[1]
+    cx, cy, v = centres[i, 0], centres[i, 1], step[i]
+    acx, acy = cx - aims[i, 0], cy - aims[i, 1]
+    ac_len = math.sqrt(acx * acx + acy * acy)
+    for k in range(n_edges[i]):
+        ax, ay = edges[i, k, 0, 0], edges[i, k, 0, 1]
+        d_centre[k] = _seg_dist(cx, cy, ax, ay, edges[i, k, 1, 0], edges[i, k, 1, 1])
+    for j in range(n):
+        # The move: at most one step towards the candidate.
+        dx, dy = x[i, j, 0] - cx, x[i, j, 1] - cy
+        length = math.sqrt(dx * dx + dy * dy)
+        scale = min(1.0, v / (length if length > 0 else 1.0))
+        nx, ny = cx + dx * scale, cy + dy * scale
+        # F1.
+        if use_geo[i]:
+            geo, _ = _geodesic(
+                nx,
+                ny,
+                geo_ctr[i, 0],
+                geo_ctr[i, 1],
+                geo_pts[i],
+                geo_dist[i],
+                geo_n_pts[i],
+                geo_perm[i],
+                geo_score[i],
+                geo_ptr[i],
+                geo_pair_e[i],
+                geo_side[i],
+                geo_eps,
+            )
+            dist = min(geo, 1e9)
+        else:
+            gx, gy = nx - goals[i, 0], ny - goals[i, 1]
+            dist = math.sqrt(gx * gx + gy * gy)
+        f1 = 1.0 + dist / v
+        # Walls and obstacle edges: clearance of n, contact of the swept segment c→n.
+        wall = min(min(nx, width - nx), min(ny, height - ny))
+        clear = wall
+        violation = max(contact - wall, 0.0)
+        if n_edges[i] > 0:
+            seg_min = INF
+            for k in range(n_edges[i]):
+                ax, ay = edges[i, k, 0, 0], edges[i, k, 0, 1]
+                bx, by = edges[i, k, 1, 0], edges[i, k, 1, 1]
+                dn = _seg_dist(nx, ny, ax, ay, bx, by)
+                clear = min(clear, dn)
+                if _crosses(cx, cy, nx, ny, ax, ay, bx, by, 0.0):
+                    seg = 0.0
+                else:
+                    seg = min(
+                        min(dn, d_centre[k]),
+                        min(
+                            _seg_dist(ax, ay, cx, cy, nx, ny),
+                            _seg_dist(bx, by, cx, cy, nx, ny),
+                        ),
+                    )
+                seg_min = min(seg_min, seg)
+            violation = max(violation, contact - seg_min)
+        gap = max((clear - r) / v, 1e-6)
+        f2 = k_static * (1.0 / gap - 1.0 / eta0) ** gamma if gap < eta0 else 0.0
+        # F3: teammates' swept discs.
+        f3 = 0.0
+        for m in range(n_team[i]):
+            k = team_idx[i, m]
+            d0x, d0y = cx - team[i, k, 0, 0], cy - team[i, k, 0, 1]
+            dvx = (nx - cx) - (team[i, k, 1, 0] - team[i, k, 0, 0])
+            dvy = (ny - cy) - (team[i, k, 1, 1] - team[i, k, 0, 1])
+            vv = dvx * dvx + dvy * dvy
+            t = -(d0x * dvx + d0y * dvy) / (vv if vv > 0 else 1.0)
+            t = min(max(t, 0.0), 1.0)
+            sx, sy = d0x + t * dvx, d0y + t * dvy
+            sd = math.sqrt(sx * sx + sy * sy)
+            s = (sd - 2.0 * r) / v
+            if s < sigma:
+                f3 += k_team * (1.0 / max(s, 1e-6) - 1.0 / sigma) ** 2
+            violation = max(violation, 2.0 * contact - sd)
+        # F4: angle at the aim point, faded within a step of it; or the heading change.
+        if heading[i]:
+            px, py = prev_moves[i, 0], prev_moves[i, 1]
+            mx, my = nx - cx, ny - cy
+            denom = math.sqrt(px * px + py * py) * math.sqrt(mx * mx + my * my)
+            f4 = math.atan2(abs(px * my - py * mx), px * mx + py * my) if denom > 0 else 0.0
+        else:
+            anx, any_ = nx - aims[i, 0], ny - aims[i, 1]
+            an_len = math.sqrt(anx * anx + any_ * any_)
+            denom = ac_len * an_len
+            f4 = 0.0
+            if denom > 0:
+                cosang = (anx * acx + any_ * acy) / denom
+                f4 = math.acos(min(max(cosang, -1.0), 1.0))
+            f4 = f4 * min(1.0, an_len / v)
+        total = w1 * f1 + w2 * f2 + w3 * f3 + w4 * f4
+        if violation > 0:
+            total = total + penalty * (1.0 + violation / v)
+        fit[i, j] = total
+        viol[i, j] = max(violation, 0.0)
 
 
 @njit(cache=True, error_model="numpy")
@@ -424,24 +468,38 @@ def update_bests(
     gbest_f: NDArray,
 ) -> None:
     """Personal and global bests after an evaluation, in place (NaN counts as +inf)."""
-    b, n, d = x.shape
-    for i in range(b):
-        arg, best = 0, INF
-        for j in range(n):
-            f = fit[i, j]
-            if f != f:
-                f = INF
-                fit[i, j] = f
-            if f < pbest_f[i, j]:
-                pbest_f[i, j] = f
-                for k in range(d):
-                    pbest_x[i, j, k] = x[i, j, k]
-            if pbest_f[i, j] < best:
-                best, arg = pbest_f[i, j], j
-        if best < gbest_f[i]:
-            gbest_f[i] = best
+    for i in range(x.shape[0]):
+        _update_row(i, x, fit, pbest_x, pbest_f, gbest_x, gbest_f)
+
+
+@njit(cache=True, error_model="numpy")
+def _update_row(
+    i: int,
+    x: NDArray,
+    fit: NDArray,
+    pbest_x: NDArray,
+    pbest_f: NDArray,
+    gbest_x: NDArray,
+    gbest_f: NDArray,
+) -> None:
+    """:func:`update_bests` for swarm i."""
+    _, n, d = x.shape
+    arg, best = 0, INF
+    for j in range(n):
+        f = fit[i, j]
+        if f != f:
+            f = INF
+            fit[i, j] = f
+        if f < pbest_f[i, j]:
+            pbest_f[i, j] = f
             for k in range(d):
-                gbest_x[i, k] = pbest_x[i, arg, k]
+                pbest_x[i, j, k] = x[i, j, k]
+        if pbest_f[i, j] < best:
+            best, arg = pbest_f[i, j], j
+    if best < gbest_f[i]:
+        gbest_f[i] = best
+        for k in range(d):
+            gbest_x[i, k] = pbest_x[i, arg, k]
 
 
 @njit(cache=True, error_model="numpy")
@@ -467,28 +525,66 @@ def hybrid_move(
     to ±vmax, x moves, and a coordinate leaving [lo, hi] is clipped with its v zeroed.
     Non-finite fitness weighs like the worst finite agent (all equal if none is finite)."""
     b, n, d = x.shape
-    k = max(1, min(k, n))
-    f = np.empty(n)
-    mass = np.empty(k)
-    xf = np.empty((n, d))
-    dist = np.empty(n)
-    new_v = np.empty((n, d))  # every particle's velocity before any of them moves
+    kk = max(1, min(k, n))
+    f, mass, dist = np.empty(n), np.empty(n), np.empty(n)
+    xf, new_v = np.empty((n, d)), np.empty((n, d))
+    rand_t = np.empty((kk, n), dtype=rand.dtype)
+    acc = np.empty((n, d))
     for i in range(b):
-        order = _heaviest(fit[i], f, mass, k)
-        new_v[:] = 0.0
-        if coef[4] != 0.0:
-            _pso_part(i, x, v, pbest_x, gbest_x, r, coef, dist, new_v)
         if coef[5] != 0.0:
-            _gsa_part(i, x, v, r, rand, frame, coef, order, mass, xf, new_v)
-        for j in range(n):
-            for q in range(d):
-                vq = min(max(new_v[j, q], -vmax[i, q]), vmax[i, q])
-                xq = x[i, j, q] + vq
-                if xq < lo[i, q] or xq > hi[i, q]:
-                    xq = min(max(xq, lo[i, q]), hi[i, q])
-                    vq = 0.0
-                x[i, j, q] = xq
-                v[i, j, q] = vq
+            for j in range(n):
+                for a in range(kk):
+                    rand_t[a, j] = rand[i, j, a]
+        _move_row(
+            i, x, v, fit, pbest_x, gbest_x, r[:, i], rand_t, frame, lo, hi, vmax, coef, k,
+            f, mass, xf, dist, new_v, acc,
+        )  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def _move_row(
+    i: int,
+    x: NDArray,
+    v: NDArray,
+    fit: NDArray,
+    pbest_x: NDArray,
+    gbest_x: NDArray,
+    r: NDArray,
+    rand_t: NDArray,
+    frame: NDArray,
+    lo: NDArray,
+    hi: NDArray,
+    vmax: NDArray,
+    coef: NDArray,
+    k: int,
+    f: NDArray,
+    mass: NDArray,
+    xf: NDArray,
+    dist: NDArray,
+    new_v: NDArray,
+    acc: NDArray,
+) -> None:
+    """:func:`hybrid_move` for swarm i, given its draws: ``r`` (4, N, D) and the GSA
+    weights ``rand_t`` (≥K, N) (row a weighs the a-th heaviest agent). ``f``, ``mass``,
+    ``dist`` (N,), ``xf``, ``new_v`` and ``acc`` (N, D) are scratch (``new_v``: every
+    particle's velocity before any of them moves)."""
+    _, n, d = x.shape
+    k = max(1, min(k, n))
+    order = _heaviest(fit[i], f, mass, k)
+    new_v[:] = 0.0
+    if coef[4] != 0.0:
+        _pso_part(i, x, v, pbest_x, gbest_x, r, coef, dist, new_v)
+    if coef[5] != 0.0:
+        _gsa_part(i, x, v, r, rand_t, frame, coef, order, mass, xf, new_v, acc)
+    for j in range(n):
+        for q in range(d):
+            vq = min(max(new_v[j, q], -vmax[i, q]), vmax[i, q])
+            xq = x[i, j, q] + vq
+            if xq < lo[i, q] or xq > hi[i, q]:
+                xq = min(max(xq, lo[i, q]), hi[i, q])
+                vq = 0.0
+            x[i, j, q] = xq
+            v[i, j, q] = vq
 
 
 @njit(cache=True, error_model="numpy")
@@ -529,7 +625,8 @@ def _pso_part(
     dist: NDArray,
     new_v: NDArray,
 ) -> None:
-    """Adds C3 φ3 V_PSO (adaptive inertia, Eq. 5–7) of swarm i to ``new_v``."""
+    """Adds C3 φ3 V_PSO (adaptive inertia, Eq. 5–7) of swarm i to ``new_v`` (``r``:
+    its draws, (4, N, D))."""
     _, n, d = x.shape
     w_min, w_max, c1, c2, c3 = coef[0], coef[1], coef[2], coef[3], coef[4]
     dmax = 0.0
@@ -544,10 +641,10 @@ def _pso_part(
         for q in range(d):
             vp = (
                 w * v[i, j, q]
-                + c1 * r[0, i, j, q] * (pbest_x[i, j, q] - x[i, j, q])
-                + c2 * r[1, i, j, q] * (gbest_x[i, q] - x[i, j, q])
+                + c1 * r[0, j, q] * (pbest_x[i, j, q] - x[i, j, q])
+                + c2 * r[1, j, q] * (gbest_x[i, q] - x[i, j, q])
             )
-            new_v[j, q] += c3 * r[2, i, j, q] * vp
+            new_v[j, q] += c3 * r[2, j, q] * vp
 
 
 @njit(cache=True, error_model="numpy")
@@ -556,39 +653,47 @@ def _gsa_part(
     x: NDArray,
     v: NDArray,
     r: NDArray,
-    rand: NDArray,
+    rand_t: NDArray,
     frame: NDArray,
     coef: NDArray,
     order: NDArray,
     mass: NDArray,
     xf: NDArray,
     new_v: NDArray,
+    acc: NDArray,
 ) -> None:
     """Adds C4 (1 − φ3) V_GSA of swarm i to ``new_v``: the pull of the K heaviest agents
-    (Eq. 13–23) in the GSA frame (``xf`` is scratch for the positions there)."""
+    (Eq. 13–23) in the GSA frame (``xf`` and ``acc`` are scratch for the positions
+    there and the pulls)."""
     _, n, d = x.shape
     c4, g, eps = coef[5], coef[6], coef[7]
     for j in range(n):
         for q in range(d):
             xf[j, q] = x[i, j, q] * frame[i, q]
     if d == 2:
-        acc = _gsa_pull_2d(i, xf, rand, order, mass, g, eps)
+        _gsa_pull_2d(xf, rand_t, order, mass, g, eps, acc)
     else:
-        acc = _gsa_pull(i, xf, rand, order, mass, g, eps)
+        _gsa_pull(xf, rand_t, order, mass, g, eps, acc)
     for j in range(n):
         for q in range(d):
             a_q = acc[j, q] / frame[i, q]
-            new_v[j, q] += c4 * (1.0 - r[2, i, j, q]) * (r[3, i, j, q] * v[i, j, q] + a_q)
+            new_v[j, q] += c4 * (1.0 - r[2, j, q]) * (r[3, j, q] * v[i, j, q] + a_q)
 
 
 @njit(cache=True, error_model="numpy")
 def _gsa_pull(
-    i: int, xf: NDArray, rand: NDArray, order: NDArray, mass: NDArray, g: float, eps: float
-) -> NDArray:
-    """a_j = Σ_a rand_ja G M_a (x_a − x_j) / (R_ja + ε) over the K heaviest agents a,
-    in the GSA frame, for every agent j of swarm i: (N, D)."""
+    xf: NDArray,
+    rand_t: NDArray,
+    order: NDArray,
+    mass: NDArray,
+    g: float,
+    eps: float,
+    acc: NDArray,
+) -> None:
+    """a_j = Σ_a rand_aj G M_a (x_a − x_j) / (R_ja + ε) over the K heaviest agents a,
+    in the GSA frame, for every agent j of one swarm, into ``acc`` (N, D)."""
     n, d = xf.shape
-    acc = np.zeros((n, d))
+    acc[:] = 0.0
     for j in range(n):
         for a in range(order.shape[0]):
             o = order[a]
@@ -598,48 +703,44 @@ def _gsa_pull(
             dist = math.sqrt(s)
             if dist < 1e-6:
                 continue
-            wgt = rand[i, j, a] * (g * mass[a]) / (dist + eps)
+            wgt = rand_t[a, j] * (g * mass[a]) / (dist + eps)
             for q in range(d):
                 acc[j, q] += wgt * (xf[o, q] - xf[j, q])
-    return acc
 
 
 @njit(cache=True, error_model="numpy")
 def _gsa_pull_2d(
-    i: int,
     xf: NDArray,
-    rand: NDArray,
+    rand_t: NDArray,
     order: NDArray,
     mass: NDArray,
     g: float,
     eps: float,
-) -> NDArray:
-    """:func:`_gsa_pull` in two dimensions (the same arithmetic in the same order, with
-    the K heaviest agents gathered first)."""
+    acc: NDArray,
+) -> None:
+    """:func:`_gsa_pull` in two dimensions: the same arithmetic, each agent's sum in the
+    same order (a = 0 … K − 1), the agents side by side (the compiler vectorises the
+    loop over them). A skipped term is an added +0.0, which leaves every sum as it is
+    (a sum from +0.0 is never −0.0)."""
     n, k = xf.shape[0], order.shape[0]
-    acc = np.empty((n, 2))
-    ox, oy, gm = np.empty(k), np.empty(k), np.empty(k)
+    jx, jy = xf[:, 0].copy(), xf[:, 1].copy()
+    ax, ay = np.zeros(n), np.zeros(n)
     for a in range(k):
-        ox[a], oy[a] = xf[order[a], 0], xf[order[a], 1]
-        gm[a] = g * mass[a]
-    dist, wgt = np.empty(k), np.empty(k)
+        ox, oy = xf[order[a], 0], xf[order[a], 1]
+        gm = g * mass[a]
+        row = rand_t[a]
+        for j in range(n):
+            ex, ey = ox - jx[j], oy - jy[j]
+            dist = math.sqrt(ex * ex + ey * ey)
+            wgt = row[j] * gm / (dist + eps)
+            keep = not dist < 1e-6
+            ax[j] += wgt * ex if keep else 0.0
+            ay[j] += wgt * ey if keep else 0.0
     for j in range(n):
-        jx, jy = xf[j, 0], xf[j, 1]
-        for a in range(k):  # no dependence between agents: the compiler vectorises it
-            ex, ey = ox[a] - jx, oy[a] - jy
-            dist[a] = math.sqrt(ex * ex + ey * ey)
-            wgt[a] = rand[i, j, a] * gm[a] / (dist[a] + eps)
-        ax, ay = 0.0, 0.0
-        for a in range(k):
-            if dist[a] < 1e-6:
-                continue
-            ax += wgt[a] * (ox[a] - jx)
-            ay += wgt[a] * (oy[a] - jy)
-        acc[j, 0], acc[j, 1] = ax, ay
-    return acc
+        acc[j, 0], acc[j, 1] = ax[j], ay[j]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, parallel=True, error_model="numpy")
 def hybrid_minimise(
     pcg: NDArray,
     carry: NDArray,
@@ -680,97 +781,117 @@ def hybrid_minimise(
     in the order, of :func:`planner.optimizers.minimise_batch`) and :func:`hybrid_move`
     with ``coefs[t]`` and ``ks[t]``. ``x`` (B, N, D) are the start positions.
 
-    The draws are those numpy's PCG64 generator makes: its 128-bit state and increment
-    ``pcg`` = (state low, state high, inc low, inc high) as uint64, stepped here
-    (:func:`_pcg64_next`; see :func:`_uniform`, :func:`_uniform_f32`), and its buffered
-    half-word ``carry`` = (has_uint32, uinteger), both updated in place for the caller
-    to hand back.
+    The draws are those numpy's PCG64 generator makes (:mod:`planner.pcg64`): its
+    128-bit state and increment ``pcg`` = (state low, state high, inc low, inc high) as
+    uint64 and its buffered half-word ``carry`` = (has_uint32, uinteger), both updated
+    in place for the caller to hand back. They do not depend on the fitness, so all of
+    them are made first (:func:`_draw_layout`, :func:`planner.pcg64.raw_into`); then the
+    B swarms, which share nothing else, run side by side (``prange``), each reading its
+    own draws where the sequential run would have drawn them: the same moves bit for
+    bit, whatever the number of threads.
     Returns the global best positions (B, D), values (B,) and history (T, B)."""
     b, n, d = x.shape
     iters = ks.shape[0] + 1
+    off_r, off_f, has, src, total = _draw_layout(carry, ks, coefs, 4 * b * n * d, b * n)
+    raw = np.empty(total, dtype=np.uint64)
+    raw_into(pcg, raw)
+    words = np.empty(iters, dtype=np.uint64)  # the buffered half-word at each GSA draw
+    for t in range(iters):
+        words[t] = np.uint64(carry[1]) if src[t] < 0 else raw[src[t]] >> np.uint64(32)
+    carry[0], carry[1] = has[iters - 1], np.int64(words[iters - 1])
     v = np.zeros_like(x)
     pbest_x, pbest_f = x.copy(), np.full((b, n), INF)
     gbest_x, gbest_f = x[:, 0].copy(), np.full(b, INF)
     history = np.empty((iters, b))
     fit, viol = np.empty((b, n)), np.empty((b, n))
-    no_rand = np.zeros((1, 1, 1), dtype=np.float32)
-    for t in range(iters):
-        fitness_into(
-            x, fit, viol, centres, step, goals, aims, use_geo, heading, prev_moves, edges,
-            n_edges, team, team_idx, n_team, geo_pts, geo_dist, geo_n_pts, geo_ctr, geo_perm,
-            geo_score, geo_ptr, geo_pair_e, geo_side, geo_eps, consts,
-        )  # fmt: skip
-        update_bests(x, fit, pbest_x, pbest_f, gbest_x, gbest_f)
-        history[t] = gbest_f
-        if t == iters - 1:
-            break
-        k = ks[t]
-        r = np.empty((4, b, n, d))
-        _uniform(pcg, r.reshape(-1))
-        rand = no_rand
-        if coefs[t, 5] != 0.0:
-            rand = np.empty((b, n, k), dtype=np.float32)
-            _uniform_f32(pcg, carry, rand.reshape(-1))
-        hybrid_move(x, v, fit, pbest_x, gbest_x, r, rand, frame, lo, hi, vmax, coefs[t], k)
+    kmax = 1
+    for t in range(iters - 1):
+        kmax = max(kmax, ks[t])
+    for i in prange(b):
+        d_centre = np.empty(edges.shape[1])
+        f, mass, dist = np.empty(n), np.empty(n), np.empty(n)
+        xf, new_v, acc = np.empty((n, d)), np.empty((n, d)), np.empty((n, d))
+        r = np.empty((4, n, d))
+        rand_t = np.empty((kmax, n), dtype=np.float32)
+        for t in range(iters):
+            _fitness_row(
+                i, x, fit, viol, d_centre, centres, step, goals, aims, use_geo, heading,
+                prev_moves, edges, n_edges, team, team_idx, n_team, geo_pts, geo_dist,
+                geo_n_pts, geo_ctr, geo_perm, geo_score, geo_ptr, geo_pair_e, geo_side,
+                geo_eps, consts,
+            )  # fmt: skip
+            _update_row(i, x, fit, pbest_x, pbest_f, gbest_x, gbest_f)
+            history[t, i] = gbest_f[i]
+            if t < iters - 1:  # (no break: it would leave the prange loop)
+                _row_draws(i, b, raw, off_r[t], r)
+                if coefs[t, 5] != 0.0:
+                    _row_draws_f32(i, raw, off_f[t], has[t], words[t], ks[t], rand_t)
+                _move_row(
+                    i, x, v, fit, pbest_x, gbest_x, r, rand_t, frame, lo, hi, vmax,
+                    coefs[t], ks[t], f, mass, xf, dist, new_v, acc,
+                )  # fmt: skip
     return gbest_x, gbest_f, history
 
 
-_DOUBLE_UNIT = 1.0 / 9007199254740992.0  # 2**-53
-_FLOAT_UNIT = 1.0 / 16777216.0  # 2**-24
-
-
-_U32 = np.uint64(0xFFFFFFFF)
-_MULT_LO = np.uint64(0x4385DF649FCCF645)  # PCG's 128-bit default multiplier, low word
-_MULT_HI = np.uint64(0x2360ED051FC65DA4)  # and high word
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _mul_hi(a: np.uint64, b: np.uint64) -> np.uint64:
-    """The high 64 bits of the 128-bit product a · b (from 32-bit halves)."""
-    s32 = np.uint64(32)
-    a0, a1, b0, b1 = a & _U32, a >> s32, b & _U32, b >> s32
-    t = a1 * b0 + ((a0 * b0) >> s32)
-    u = a0 * b1 + (t & _U32)
-    return a1 * b1 + (t >> s32) + (u >> s32)
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _pcg64_next(pcg: NDArray) -> np.uint64:
-    """numpy's PCG64 (``pcg64_random_r``): state ← state · M + inc (mod 2¹²⁸), then the
-    XSL-RR output of the new state; ``pcg`` = (state lo, state hi, inc lo, inc hi)."""
-    lo, hi, inc_lo, inc_hi = pcg[0], pcg[1], pcg[2], pcg[3]
-    prod_lo = lo * _MULT_LO
-    new_lo = prod_lo + inc_lo
-    carry = np.uint64(1) if new_lo < inc_lo else np.uint64(0)
-    new_hi = _mul_hi(lo, _MULT_LO) + lo * _MULT_HI + hi * _MULT_LO + inc_hi + carry
-    pcg[0], pcg[1] = new_lo, new_hi
-    word = new_hi ^ new_lo
-    rot = new_hi >> np.uint64(58)
-    return (word >> rot) | (word << ((np.uint64(64) - rot) & np.uint64(63)))
+@njit(cache=True, error_model="numpy")
+def _draw_layout(carry: NDArray, ks: NDArray, coefs: NDArray, doubles: int, agents: int) -> tuple:
+    """Where the draws of each move t sit in the generator's raw outputs: the
+    ``doubles`` φ draws from ``off_r[t]``, then, when C4 ≠ 0, the ``agents`` · K_t
+    float32 draws from ``off_f[t]``, the first taking the buffered half-word when
+    ``has[t]`` (the high word of output ``src[t]``, or of the caller's ``carry`` when
+    -1); ``has`` and ``src`` at index T − 1 are the buffer after the run. Returns
+    ``off_r``, ``off_f``, ``has``, ``src`` and the count of raw outputs."""
+    m = ks.shape[0]
+    off_r = np.zeros(m + 1, dtype=np.int64)
+    off_f = np.zeros(m + 1, dtype=np.int64)
+    has = np.zeros(m + 1, dtype=np.int64)
+    src = np.full(m + 1, -1, dtype=np.int64)
+    pos, h, last = 0, np.int64(carry[0]), -1
+    for t in range(m):
+        off_r[t] = pos
+        pos += doubles
+        off_f[t], has[t], src[t] = pos, h, last
+        if coefs[t, 5] != 0.0 and agents * ks[t] > 0:
+            rest = agents * ks[t] - h  # float32 draws made from fresh outputs
+            used = (rest + 1) // 2
+            if used > 0:
+                last = pos + used - 1
+            pos += used
+            h = rest % 2
+    has[m], src[m] = h, last
+    return off_r, off_f, has, src, pos
 
 
 @njit(cache=True, error_model="numpy")
-def _uniform(pcg: NDArray, out: NDArray) -> None:
-    """numpy's ``random()`` doubles from the generator ``pcg`` into ``out``:
-    (u >> 11) · 2⁻⁵³ of each 64-bit output u."""
-    for q in range(out.shape[0]):
-        out[q] = float(_pcg64_next(pcg) >> np.uint64(11)) * _DOUBLE_UNIT
+def _row_draws(i: int, b: int, raw: NDArray, off: int, r: NDArray) -> None:
+    """Swarm i's φ1, φ2, φ3, β into ``r`` (4, N, D), from the raw outputs of one move's
+    (4, B, N, D) φ block, which starts at ``off``."""
+    _, n, d = r.shape
+    for q in range(4):
+        base = off + (q * b + i) * n * d
+        for j in range(n):
+            for c in range(d):
+                r[q, j, c] = to_double(raw[base + j * d + c])
 
 
 @njit(cache=True, error_model="numpy")
-def _uniform_f32(pcg: NDArray, carry: NDArray, out: NDArray) -> None:
-    """numpy's ``random(dtype=float32)`` from the generator ``pcg``: each 32-bit word w
-    gives (w >> 8) · 2⁻²⁴; a 64-bit output gives its low word, then (buffered in
-    ``carry``, as the generator buffers it) its high word."""
-    for q in range(out.shape[0]):
-        if carry[0]:
-            word = np.uint64(carry[1])
-            carry[0] = 0
-        else:
-            u = _pcg64_next(pcg)
-            word = u & _U32
-            carry[0], carry[1] = 1, np.int64(u >> np.uint64(32))
-        out[q] = np.float32(float(word >> np.uint64(8)) * _FLOAT_UNIT)
+def _row_draws_f32(
+    i: int, raw: NDArray, off: int, has: int, word: np.uint64, k: int, rand_t: NDArray
+) -> None:
+    """Swarm i's GSA weights, ``rand_t[a, j]``, a < k, of one move's (B, N, k) float32
+    block, which starts at raw output ``off`` (its draw 0 takes the buffered ``word``
+    when ``has``)."""
+    n = rand_t.shape[1]
+    lo_mask = np.uint64(0xFFFFFFFF)
+    for j in range(n):
+        for a in range(k):
+            q = (i * n + j) * k + a - has
+            if q < 0:
+                w = word
+            else:
+                u = raw[off + q // 2]
+                w = u & lo_mask if q % 2 == 0 else u >> np.uint64(32)
+            rand_t[a, j] = to_float32(w)
 
 
 @njit(cache=True, inline="always", error_model="numpy")

@@ -1,0 +1,91 @@
+"""The compiled PCG64 (planner.pcg64) against numpy's generator, and the planner's
+swarms run side by side (planner.kernels.hybrid_minimise) against one thread."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from planner import pcg64
+from planner.optimizers import _pcg_words
+
+
+def _words(gen: np.random.Generator) -> np.ndarray:
+    st = gen.bit_generator.state
+    return _pcg_words(st["state"]["state"], st["state"]["inc"])
+
+
+def _state(pcg: np.ndarray) -> int:
+    return int(pcg[0]) | int(pcg[1]) << 64
+
+
+@pytest.mark.parametrize("count", [0, 1, 3, 4, 5, 7, 8, 1001, 40_003])
+def test_raw_outputs_in_lanes_are_numpys_in_order(count: int) -> None:
+    """Four lanes started by jumps give numpy's outputs in order, for counts below,
+    at and above the lane count, and leave the generator where numpy's is."""
+    gen = np.random.default_rng(2**40 + count)
+    gen.random(3)
+    pcg = _words(gen)
+    out = np.empty(count, dtype=np.uint64)
+    pcg64.raw_into(pcg, out)
+    want = gen.bit_generator.random_raw(count) if count else np.empty(0, dtype=np.uint64)
+    assert np.array_equal(out, want)
+    assert _state(pcg) == gen.bit_generator.state["state"]["state"]
+
+
+@pytest.mark.parametrize("delta", [0, 1, 2, 63, 2**20 + 5, 2**62 + 12345])
+def test_advance_is_numpys_advance(delta: int) -> None:
+    gen = np.random.default_rng(99)
+    pcg = _words(gen)
+    lo, hi = pcg64.advance(pcg[0], pcg[1], pcg[2], pcg[3], delta)
+    gen.bit_generator.advance(delta)
+    assert (int(lo) | int(hi) << 64) == gen.bit_generator.state["state"]["state"]
+
+
+_RUN = """
+import sys
+import numpy as np
+from khsim.sim.scenario import load_scenario
+from planner.step_planner import PlannerConfig, StepPlanner
+import numba
+sc = load_scenario(sys.argv[1])
+pl = StepPlanner(sc, PlannerConfig(), rng=3)
+for _ in range(int(sys.argv[2])):
+    pl.pos = pl.plan_step()
+np.save(sys.argv[3], pl.pos)
+print(numba.get_num_threads())
+"""
+
+
+@pytest.mark.parametrize(("name", "steps"), [("paper-table1", 6), ("clutter-30x25-s0", 3)])
+def test_moves_do_not_depend_on_the_thread_count(tmp_path, name: str, steps: int) -> None:
+    """The swarms of a step run side by side on numba's threads, each reading its own
+    draws: a process with one thread plans the same moves bit for bit as one with two
+    (the same machine, the same code)."""
+    out = {}
+    for threads in ("1", "2"):
+        env = dict(os.environ, NUMBA_NUM_THREADS=threads)
+        path = tmp_path / f"pos{threads}.npy"
+        run = subprocess.run(
+            [sys.executable, "-c", _RUN, name, str(steps), str(path)],
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=300,
+        )
+        assert run.stdout.split()[-1] == threads
+        out[threads] = np.load(path)
+    assert np.array_equal(out["1"], out["2"])
+    assert not np.array_equal(out["1"], load_starts(name))  # the robots did move
+
+
+def load_starts(name: str) -> np.ndarray:
+    from khsim.sim.scenario import load_scenario
+
+    sc = load_scenario(name)
+    return np.array([r.start[:2] for r in sc.robots if r.goal is not None], dtype=float)
