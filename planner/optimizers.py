@@ -38,6 +38,7 @@ from dataclasses import dataclass, replace
 from enum import StrEnum
 from functools import lru_cache
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -185,6 +186,7 @@ def minimise_batch(
     params: Params | None = None,
     x0: ArrayLike | None = None,
     jit: bool = True,
+    threads: int = 1,
 ) -> BatchResult:
     """Minimise ``B`` problems at once. ``lo``/``hi`` are ``(B, D)`` (or broadcastable).
 
@@ -195,7 +197,9 @@ def minimise_batch(
     :func:`planner.kernels.hybrid_move`; the numpy code below is its reference). A
     fitness with ``kernel_args`` (:class:`planner.fitness.StepFitness`) and a PCG64
     generator run the whole loop in one compiled call instead, with the same draws and
-    the same results (:func:`planner.kernels.hybrid_minimise`).
+    the same results (:func:`planner.kernels.hybrid_minimise`), its ``B`` swarms shared
+    among ``threads`` of numba's threads (at most ``NUMBA_NUM_THREADS``; the results do
+    not depend on it).
     """
     p = params or Params()
     lo_a, hi_a = _bounds(lo, hi)
@@ -214,7 +218,7 @@ def minimise_batch(
     if jit and p.kind == UpdateRule.HYBRID:
         args = getattr(fitness, "kernel_args", None)
         if args is not None and type(getattr(rng, "bit_generator", None)) is np.random.PCG64:
-            return _minimise_fused(args, p, x, lo3, hi3, vmax, frame, rng)
+            return _minimise_fused(args, p, x, lo3, hi3, vmax, frame, rng, threads)
         return _minimise_compiled(fitness, p, x, lo3, hi3, vmax, frame, rng)
     v = np.zeros_like(x)
     pbest_x, pbest_f = x.copy(), np.full((b, n), np.inf)
@@ -301,6 +305,7 @@ def _minimise_fused(
     vmax: NDArray,
     frame: NDArray | float,
     rng: np.random.Generator,
+    threads: int = 1,
 ) -> BatchResult:
     """:func:`_minimise_compiled` on the step fitness whose compiled arguments are
     ``kernel_args`` (:attr:`planner.fitness.StepFitness.kernel_args`): the whole loop,
@@ -314,9 +319,14 @@ def _minimise_fused(
     state = bits.state
     carry = np.array([state["has_uint32"], state["uinteger"]], dtype=np.int64)
     pcg = _pcg_words(state["state"]["state"], state["state"]["inc"])
-    best_x, best_f, history = hybrid_minimise(
-        pcg, carry, x, lo, hi, vmax2, frame2, ks, coefs, *kernel_args
-    )
+    before = numba.get_num_threads()  # numba's count is per calling thread
+    numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+    try:
+        best_x, best_f, history = hybrid_minimise(
+            pcg, carry, x, lo, hi, vmax2, frame2, ks, coefs, *kernel_args
+        )
+    finally:
+        numba.set_num_threads(before)
     lo_hi = [int(w) for w in pcg]  # the generator as the kernel left it
     state["state"]["state"] = lo_hi[0] | lo_hi[1] << 64
     state["has_uint32"], state["uinteger"] = int(carry[0]), int(carry[1])

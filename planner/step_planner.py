@@ -59,6 +59,7 @@ class PlannerConfig:
     reserve_order: RankOrder = RankOrder.LONGEST  # reserve: who ranks first
     spacetime_wait: float = 0.2  # spacetime: cost of a step, in step lengths, besides its length
     jit: bool = True  # compiled fitness and update (planner.kernels); False: numpy reference
+    threads: int = 1  # jit: threads the robots' swarms of a step share (the moves are the same)
 
     @property
     def eps(self) -> float:
@@ -123,6 +124,8 @@ class StepPlanner(DeadlockResolution, Reservations, SpaceTimeCoordination):
             )
         if self.cfg.reserve_horizon < 1:
             raise ValueError(f"reserve_horizon must be >= 1, not {self.cfg.reserve_horizon}")
+        if not (isinstance(self.cfg.threads, int) and self.cfg.threads >= 1):
+            raise ValueError(f"threads must be an integer >= 1, not {self.cfg.threads!r}")
         if not self.cfg.spacetime_wait >= 0:
             raise ValueError(f"spacetime_wait must be >= 0, not {self.cfg.spacetime_wait}")
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
@@ -390,7 +393,9 @@ class StepPlanner(DeadlockResolution, Reservations, SpaceTimeCoordination):
         v = pb.step[:, None]
         lo, hi = pb.centres - v, pb.centres + v
         seeds = pb.centres[:, None, :]  # "wait" is always a candidate
-        res = minimise_batch(fit, lo, hi, self.rng, self.opt, x0=seeds, jit=self.cfg.jit)
+        res = minimise_batch(
+            fit, lo, hi, self.rng, self.opt, x0=seeds, jit=self.cfg.jit, threads=self.cfg.threads
+        )
         best = res.best_x[:, None, :]
         final = np.array([self.robots[i].mode == Mode.FINAL for i in idx])
         if final.any():  # try the step onto the goal itself

@@ -53,19 +53,19 @@ from khsim.sim.scenario import load_scenario
 from planner.step_planner import PlannerConfig, StepPlanner
 import numba
 sc = load_scenario(sys.argv[1])
-pl = StepPlanner(sc, PlannerConfig(), rng=3)
+pl = StepPlanner(sc, PlannerConfig(threads=2), rng=3)
 for _ in range(int(sys.argv[2])):
     pl.pos = pl.plan_step()
 np.save(sys.argv[3], pl.pos)
-print(numba.get_num_threads())
+print(numba.config.NUMBA_NUM_THREADS)
 """
 
 
 @pytest.mark.parametrize(("name", "steps"), [("paper-table1", 6), ("clutter-30x25-s0", 3)])
 def test_moves_do_not_depend_on_the_thread_count(tmp_path, name: str, steps: int) -> None:
-    """The swarms of a step run side by side on numba's threads, each reading its own
-    draws: a process with one thread plans the same moves bit for bit as one with two
-    (the same machine, the same code)."""
+    """The swarms of a step run side by side on numba's threads (``threads=2``), each
+    reading its own draws: a process with one thread (``NUMBA_NUM_THREADS=1``) plans
+    the same moves bit for bit as one with two (the same machine, the same code)."""
     out = {}
     for threads in ("1", "2"):
         env = dict(os.environ, NUMBA_NUM_THREADS=threads)
@@ -89,3 +89,13 @@ def load_starts(name: str) -> np.ndarray:
 
     sc = load_scenario(name)
     return np.array([r.start[:2] for r in sc.robots if r.goal is not None], dtype=float)
+
+
+def test_threads_must_be_a_positive_integer() -> None:
+    from khsim.sim.scenario import load_scenario
+    from planner.step_planner import PlannerConfig, StepPlanner
+
+    sc = load_scenario("paper-table1")
+    for bad in (0, -1, 1.5):
+        with pytest.raises(ValueError, match="threads must be an integer >= 1"):
+            StepPlanner(sc, PlannerConfig(threads=bad))

@@ -60,3 +60,26 @@ def test_text_output_names_what_each_ratio_compares_with() -> None:
     assert lines[1].endswith("ratio 300.0x (vs the compiled step)")
     assert lines[2].endswith("ratio 2.0x (vs crowd-step-rules)")
     assert lines[3].endswith("ratio 90.0x (vs crowd-step-paper)")
+
+
+def test_threads_add_the_shared_steps_against_one_thread() -> None:
+    """``--threads 2`` adds the geodesic steps with the swarms on two threads, each with
+    its ratio against the same step on one, named with the thread count."""
+    import os
+
+    out = subprocess.run(
+        [sys.executable, "-m", "khsim.cli", "bench", "planner", "--json", "--threads", "2"]
+        + ["--crowd-steps", "1", "--crowd-baseline-robots", "1"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=dict(os.environ, NUMBA_NUM_THREADS="2"),
+    )
+    assert out.returncode == 0, out.stderr
+    rows = {rec["case"]: rec for rec in map(json.loads, out.stdout.splitlines())}
+    for case in ("step-geodesic-2-threads", "crowd-step-rules-2-threads"):
+        assert rows[case]["ratio"] > 0
+    from khsim.cli.benchmarks.planner import format_rows
+
+    line = format_rows([("crowd-step-rules-2-threads", 0.05, 0.6)], as_json=False)[0]
+    assert line.endswith("ratio 0.6x (vs crowd-step-rules, one thread)")

@@ -14,10 +14,16 @@ Cases (``paper-table1``, 6 robots, N = 50 particles, T = 30 iterations, IPSO–I
   as plain Python loops over robots, particles and dimensions, calling the numpy fitness
   one candidate at a time; measured on the first planning step of the same run.
   ``ratio`` = baseline / compiled step of that variant.
+* ``step-geodesic-<n>-threads`` (with ``--threads`` n > 1, at most numba's
+  ``NUMBA_NUM_THREADS``):
+  ``step-geodesic`` with the robots' swarms of each step shared among n threads
+  (``PlannerConfig.threads``; every other case runs on one); ``ratio`` = this / the
+  one-thread step (the moves are the same);
 * ``step-geodesic-reserve``: ``step-geodesic`` with the ``reserve`` coordination;
   ``ratio`` = reserve / rules step.
 * ``crowd-step-<coordination>`` (``rules``, ``reserve``; geodesic) and
-  ``crowd-step-paper`` (the paper variant, its rules): a crowded map,
+  ``crowd-step-paper`` (the paper variant, its rules), and
+  ``crowd-step-rules-<n>-threads`` (n threads, as above): a crowded map,
   ``clutter-30x25-s0`` (25 robots, 30 obstacles), mean step over its first
   ``--crowd-steps`` steps; ``crowd-baseline-step`` (geodesic) and
   ``crowd-baseline-step-paper``: the plain-Python loop on the first
@@ -57,6 +63,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="steps timed on the 25-robot map, %(type)s",
     )
     parser.add_argument(
+        "--threads",
+        type=argtypes.int_in(1, 256),
+        default=1,
+        help="also time the geodesic steps with the swarms shared among this many of "
+        "numba's threads (at most NUMBA_NUM_THREADS), %(type)s",
+    )
+    parser.add_argument(
         "--crowd-baseline-robots",
         type=argtypes.int_in(1, 25),
         default=2,
@@ -65,6 +78,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    import numba
+
     from khsim.base.body import BODY_RADIUS_MM
     from khsim.sim.scenario import load_scenario
     from planner.names import Variant
@@ -76,8 +91,10 @@ def main(args: argparse.Namespace) -> int:
     world = PlanningWorld(sc, BODY_RADIUS_MM)
     rows = [("world", time.perf_counter() - t0, None)]
 
-    def timed_run(variant: str, jit: bool) -> tuple[float, float]:
-        cfg = PlannerConfig(variant=variant, radius=BODY_RADIUS_MM, step=STEP_MM, jit=jit)
+    def timed_run(variant: str, jit: bool, threads: int = 1) -> tuple[float, float]:
+        cfg = PlannerConfig(
+            variant=variant, radius=BODY_RADIUS_MM, step=STEP_MM, jit=jit, threads=threads
+        )
         pl = StepPlanner(sc, cfg, rng=args.seed, world=world)
         t0 = time.perf_counter()
         res = pl.run()
@@ -94,6 +111,11 @@ def main(args: argparse.Namespace) -> int:
         rows.append((f"run-{variant}", run_s, None))
         numpy_step = timed_run(variant, False)[0]
         rows.append((f"step-{variant}-numpy", numpy_step, numpy_step / step_time[variant]))
+    threads = min(args.threads, numba.config.NUMBA_NUM_THREADS)
+    if threads > 1:
+        shared = timed_run(Variant.GEODESIC, True, threads)[0]
+        ratio = shared / step_time[Variant.GEODESIC]
+        rows.append((f"step-geodesic-{threads}-threads", shared, ratio))
     for variant in (Variant.GEODESIC, Variant.PAPER):
         cfg = PlannerConfig(variant=variant, radius=BODY_RADIUS_MM, step=STEP_MM)
         pl = StepPlanner(sc, cfg, rng=args.seed, world=world)
@@ -119,6 +141,8 @@ def format_rows(rows: list[tuple[str, float, float | None]], as_json: bool) -> l
             out.append(json.dumps({"case": case, "seconds": seconds, "ratio": ratio}))
             continue
         against = _AGAINST.get(case, "the compiled step")
+        if case.endswith("-threads"):
+            against = f"{case.rsplit('-', 2)[0]}, one thread"
         extra = f"  ratio {ratio:.1f}x (vs {against})" if ratio else ""
         out.append(f"{case:26s} {seconds * 1e3:10.2f} ms{extra}")
     return out
@@ -147,6 +171,8 @@ def _reserve_step(sc, world, seed: int) -> float:
 
 def _crowd_rows(args: argparse.Namespace) -> list[tuple[str, float, float | None]]:
     """The 25-robot / 30-obstacle cases (see the module doc)."""
+    import numba
+
     from khsim.base.body import BODY_RADIUS_MM
     from khsim.sim.scenario import load_scenario
     from planner.names import Variant
@@ -157,20 +183,29 @@ def _crowd_rows(args: argparse.Namespace) -> list[tuple[str, float, float | None
     world = PlanningWorld(sc, BODY_RADIUS_MM)
     out: list[tuple[str, float, float | None]] = []
     step = {}
-    for case, variant, coord in (
-        ("crowd-step-rules", Variant.GEODESIC, "rules"),
-        ("crowd-step-reserve", Variant.GEODESIC, "reserve"),
-        ("crowd-step-paper", Variant.PAPER, "rules"),
-    ):
+    threads = min(args.threads, numba.config.NUMBA_NUM_THREADS)
+    cases = [
+        ("crowd-step-rules", Variant.GEODESIC, "rules", 1),
+        ("crowd-step-reserve", Variant.GEODESIC, "reserve", 1),
+        ("crowd-step-paper", Variant.PAPER, "rules", 1),
+    ]
+    if threads > 1:
+        cases.append((f"crowd-step-rules-{threads}-threads", Variant.GEODESIC, "rules", threads))
+    for case, variant, coord, n_threads in cases:
         cfg = PlannerConfig(
-            variant=variant, radius=BODY_RADIUS_MM, step=STEP_MM, coordination=coord
+            variant=variant,
+            radius=BODY_RADIUS_MM,
+            step=STEP_MM,
+            coordination=coord,
+            threads=n_threads,
         )
         pl = StepPlanner(sc, cfg, rng=args.seed, world=world)
         t0 = time.perf_counter()
         for _ in range(args.crowd_steps):
             pl.pos = pl.plan_step()
         step[case] = (time.perf_counter() - t0) / args.crowd_steps
-        ratio = step[case] / step["crowd-step-rules"] if coord == "reserve" else None
+        vs_rules = coord == "reserve" or n_threads > 1
+        ratio = step[case] / step["crowd-step-rules"] if vs_rules else None
         out.append((case, step[case], ratio))
     for case, variant, against in (
         ("crowd-baseline-step", Variant.GEODESIC, "crowd-step-rules"),
