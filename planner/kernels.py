@@ -883,15 +883,16 @@ def _row_draws_f32(
     when ``has``)."""
     n = rand_t.shape[1]
     lo_mask = np.uint64(0xFFFFFFFF)
+    q = i * n * k - has  # the half-word of draw (i, 0, 0) past the buffered one
     for j in range(n):
         for a in range(k):
-            q = (i * n + j) * k + a - has
             if q < 0:
                 w = word
             else:
-                u = raw[off + q // 2]
-                w = u & lo_mask if q % 2 == 0 else u >> np.uint64(32)
+                u = raw[off + (q >> 1)]
+                w = u >> np.uint64(32) if q & 1 else u & lo_mask
             rand_t[a, j] = to_float32(w)
+            q += 1
 
 
 @njit(cache=True, inline="always", error_model="numpy")
