@@ -740,7 +740,7 @@ def _gsa_pull_2d(
         acc[j, 0], acc[j, 1] = ax[j], ay[j]
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def hybrid_minimise(
     pcg: NDArray,
     carry: NDArray,
@@ -785,52 +785,170 @@ def hybrid_minimise(
     128-bit state and increment ``pcg`` = (state low, state high, inc low, inc high) as
     uint64 and its buffered half-word ``carry`` = (has_uint32, uinteger), both updated
     in place for the caller to hand back. They do not depend on the fitness, so all of
-    them are made first (:func:`_draw_layout`, :func:`planner.pcg64.raw_into`); then the
-    B swarms, which share nothing else, run side by side (``prange``), each reading its
-    own draws where the sequential run would have drawn them: the same moves bit for
-    bit, whatever the number of threads.
+    them are made first (:func:`_draws`); then each of the B swarms, which share nothing
+    else, runs its T iterations (:func:`_swarm`), reading its own draws where the
+    sequential run would have drawn them. :func:`hybrid_minimise_threads` runs the
+    swarms side by side on numba's threads: the same moves bit for bit.
     Returns the global best positions (B, D), values (B,) and history (T, B)."""
-    b, n, d = x.shape
+    raw, off_r, off_f, has, words = _draws(pcg, carry, ks, coefs, x.shape)
+    state = _swarm_state(x, ks.shape[0] + 1)
+    for i in range(x.shape[0]):
+        _swarm(
+            i, raw, off_r, off_f, has, words, state, x, lo, hi, vmax, frame, ks, coefs,
+            centres, step, goals, aims, use_geo, heading, prev_moves, edges, n_edges, team, team_idx, n_team, geo_pts, geo_dist, geo_n_pts, geo_ctr, geo_perm, geo_score, geo_ptr, geo_pair_e, geo_side, geo_eps, consts,
+        )  # fmt: skip
+    return state[2], state[4], state[5]
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def hybrid_minimise_threads(
+    pcg: NDArray,
+    carry: NDArray,
+    x: NDArray,
+    lo: NDArray,
+    hi: NDArray,
+    vmax: NDArray,
+    frame: NDArray,
+    ks: NDArray,
+    coefs: NDArray,
+    centres: NDArray,
+    step: NDArray,
+    goals: NDArray,
+    aims: NDArray,
+    use_geo: NDArray,
+    heading: NDArray,
+    prev_moves: NDArray,
+    edges: NDArray,
+    n_edges: NDArray,
+    team: NDArray,
+    team_idx: NDArray,
+    n_team: NDArray,
+    geo_pts: NDArray,
+    geo_dist: NDArray,
+    geo_n_pts: NDArray,
+    geo_ctr: NDArray,
+    geo_perm: NDArray,
+    geo_score: NDArray,
+    geo_ptr: NDArray,
+    geo_pair_e: NDArray,
+    geo_side: NDArray,
+    geo_eps: float,
+    consts: NDArray,
+) -> tuple[NDArray, NDArray, NDArray]:
+    """:func:`hybrid_minimise` with the swarms shared among numba's threads (``prange``;
+    as many as ``numba.get_num_threads()``): the same results."""
+    raw, off_r, off_f, has, words = _draws(pcg, carry, ks, coefs, x.shape)
+    state = _swarm_state(x, ks.shape[0] + 1)
+    for i in prange(x.shape[0]):
+        _swarm(
+            i, raw, off_r, off_f, has, words, state, x, lo, hi, vmax, frame, ks, coefs,
+            centres, step, goals, aims, use_geo, heading, prev_moves, edges, n_edges, team, team_idx, n_team, geo_pts, geo_dist, geo_n_pts, geo_ctr, geo_perm, geo_score, geo_ptr, geo_pair_e, geo_side, geo_eps, consts,
+        )  # fmt: skip
+    return state[2], state[4], state[5]
+
+
+@njit(cache=True, error_model="numpy")
+def _draws(pcg: NDArray, carry: NDArray, ks: NDArray, coefs: NDArray, shape: tuple) -> tuple:
+    """Every raw output a hybrid run on positions of ``shape`` (B, N, D) draws
+    (:func:`_draw_layout`, :func:`planner.pcg64.raw_into`), with the layout and the
+    buffered half-word at each GSA draw; ``pcg`` and ``carry`` are left as after the
+    run. Returns ``raw``, ``off_r``, ``off_f``, ``has``, ``words``."""
+    b, n, d = shape
     iters = ks.shape[0] + 1
     off_r, off_f, has, src, total = _draw_layout(carry, ks, coefs, 4 * b * n * d, b * n)
     raw = np.empty(total, dtype=np.uint64)
     raw_into(pcg, raw)
-    words = np.empty(iters, dtype=np.uint64)  # the buffered half-word at each GSA draw
+    words = np.empty(iters, dtype=np.uint64)
     for t in range(iters):
         words[t] = np.uint64(carry[1]) if src[t] < 0 else raw[src[t]] >> np.uint64(32)
     carry[0], carry[1] = has[iters - 1], np.int64(words[iters - 1])
+    return raw, off_r, off_f, has, words
+
+
+@njit(cache=True, error_model="numpy")
+def _swarm_state(x: NDArray, iters: int) -> tuple:
+    """The swarms' arrays at the start of a run from positions ``x`` (B, N, D): v,
+    pbest_x, gbest_x, pbest_f, gbest_f, history (T, B), fit, viol."""
+    b, n, _ = x.shape
     v = np.zeros_like(x)
     pbest_x, pbest_f = x.copy(), np.full((b, n), INF)
     gbest_x, gbest_f = x[:, 0].copy(), np.full(b, INF)
     history = np.empty((iters, b))
-    fit, viol = np.empty((b, n)), np.empty((b, n))
+    return v, pbest_x, gbest_x, pbest_f, gbest_f, history, np.empty((b, n)), np.empty((b, n))
+
+
+@njit(cache=True, error_model="numpy")
+def _swarm(
+    i: int,
+    raw: NDArray,
+    off_r: NDArray,
+    off_f: NDArray,
+    has: NDArray,
+    words: NDArray,
+    state: tuple,
+    x: NDArray,
+    lo: NDArray,
+    hi: NDArray,
+    vmax: NDArray,
+    frame: NDArray,
+    ks: NDArray,
+    coefs: NDArray,
+    centres: NDArray,
+    step: NDArray,
+    goals: NDArray,
+    aims: NDArray,
+    use_geo: NDArray,
+    heading: NDArray,
+    prev_moves: NDArray,
+    edges: NDArray,
+    n_edges: NDArray,
+    team: NDArray,
+    team_idx: NDArray,
+    n_team: NDArray,
+    geo_pts: NDArray,
+    geo_dist: NDArray,
+    geo_n_pts: NDArray,
+    geo_ctr: NDArray,
+    geo_perm: NDArray,
+    geo_score: NDArray,
+    geo_ptr: NDArray,
+    geo_pair_e: NDArray,
+    geo_side: NDArray,
+    geo_eps: float,
+    consts: NDArray,
+) -> None:
+    """Swarm i's whole run (see :func:`hybrid_minimise`): its rows of ``x`` and of the
+    arrays in ``state`` (:func:`_swarm_state`), and nothing else, are written."""
+    v, pbest_x, gbest_x, pbest_f, gbest_f, history, fit, viol = state
+    n, d = x.shape[1], x.shape[2]
+    b = x.shape[0]
+    iters = ks.shape[0] + 1
     kmax = 1
     for t in range(iters - 1):
         kmax = max(kmax, ks[t])
-    for i in prange(b):
-        d_centre = np.empty(edges.shape[1])
-        f, mass, dist = np.empty(n), np.empty(n), np.empty(n)
-        xf, new_v, acc = np.empty((n, d)), np.empty((n, d)), np.empty((n, d))
-        r = np.empty((4, n, d))
-        rand_t = np.empty((kmax, n), dtype=np.float32)
-        for t in range(iters):
-            _fitness_row(
-                i, x, fit, viol, d_centre, centres, step, goals, aims, use_geo, heading,
-                prev_moves, edges, n_edges, team, team_idx, n_team, geo_pts, geo_dist,
-                geo_n_pts, geo_ctr, geo_perm, geo_score, geo_ptr, geo_pair_e, geo_side,
-                geo_eps, consts,
-            )  # fmt: skip
-            _update_row(i, x, fit, pbest_x, pbest_f, gbest_x, gbest_f)
-            history[t, i] = gbest_f[i]
-            if t < iters - 1:  # (no break: it would leave the prange loop)
-                _row_draws(i, b, raw, off_r[t], r)
-                if coefs[t, 5] != 0.0:
-                    _row_draws_f32(i, raw, off_f[t], has[t], words[t], ks[t], rand_t)
-                _move_row(
-                    i, x, v, fit, pbest_x, gbest_x, r, rand_t, frame, lo, hi, vmax,
-                    coefs[t], ks[t], f, mass, xf, dist, new_v, acc,
-                )  # fmt: skip
-    return gbest_x, gbest_f, history
+    d_centre = np.empty(edges.shape[1])
+    f, mass, dist = np.empty(n), np.empty(n), np.empty(n)
+    xf, new_v, acc = np.empty((n, d)), np.empty((n, d)), np.empty((n, d))
+    r = np.empty((4, n, d))
+    rand_t = np.empty((kmax, n), dtype=np.float32)
+    for t in range(iters):
+        _fitness_row(
+            i, x, fit, viol, d_centre, centres, step, goals, aims, use_geo, heading,
+            prev_moves, edges, n_edges, team, team_idx, n_team, geo_pts, geo_dist,
+            geo_n_pts, geo_ctr, geo_perm, geo_score, geo_ptr, geo_pair_e, geo_side,
+            geo_eps, consts,
+        )  # fmt: skip
+        _update_row(i, x, fit, pbest_x, pbest_f, gbest_x, gbest_f)
+        history[t, i] = gbest_f[i]
+        if t == iters - 1:
+            break
+        _row_draws(i, b, raw, off_r[t], r)
+        if coefs[t, 5] != 0.0:
+            _row_draws_f32(i, raw, off_f[t], has[t], words[t], ks[t], rand_t)
+        _move_row(
+            i, x, v, fit, pbest_x, gbest_x, r, rand_t, frame, lo, hi, vmax,
+            coefs[t], ks[t], f, mass, xf, dist, new_v, acc,
+        )  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")

@@ -42,7 +42,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from planner.kernels import hybrid_minimise, hybrid_move, update_bests
+from planner.kernels import hybrid_minimise, hybrid_minimise_threads, hybrid_move, update_bests
 from planner.names import OPTIMISERS, Algorithm
 
 BatchFitness = Callable[[NDArray[np.float64]], NDArray[np.float64]]
@@ -319,14 +319,17 @@ def _minimise_fused(
     state = bits.state
     carry = np.array([state["has_uint32"], state["uinteger"]], dtype=np.int64)
     pcg = _pcg_words(state["state"]["state"], state["state"]["inc"])
-    before = numba.get_num_threads()  # numba's count is per calling thread
-    numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
-    try:
-        best_x, best_f, history = hybrid_minimise(
-            pcg, carry, x, lo, hi, vmax2, frame2, ks, coefs, *kernel_args
-        )
-    finally:
-        numba.set_num_threads(before)
+    threads = max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS))
+    args = (pcg, carry, x, lo, hi, vmax2, frame2, ks, coefs, *kernel_args)
+    if threads == 1:
+        best_x, best_f, history = hybrid_minimise(*args)
+    else:
+        before = numba.get_num_threads()  # numba's count is per calling thread
+        numba.set_num_threads(threads)
+        try:
+            best_x, best_f, history = hybrid_minimise_threads(*args)
+        finally:
+            numba.set_num_threads(before)
     lo_hi = [int(w) for w in pcg]  # the generator as the kernel left it
     state["state"]["state"] = lo_hi[0] | lo_hi[1] << 64
     state["has_uint32"], state["uinteger"] = int(carry[0]), int(carry[1])
