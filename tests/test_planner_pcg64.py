@@ -99,3 +99,35 @@ def test_threads_must_be_a_positive_integer() -> None:
     for bad in (0, -1, 1.5):
         with pytest.raises(ValueError, match="threads must be an integer >= 1"):
             StepPlanner(sc, PlannerConfig(threads=bad))
+
+
+@pytest.mark.parametrize("alg", ["ipso-igsa", "ipso", "igsa"])
+def test_threaded_swarms_equal_the_one_thread_run(alg: str) -> None:
+    """``minimise_batch(threads=2)`` (the swarms on two threads, where numba has them)
+    against one thread on the step problems of a real run: the same best moves and
+    history bit for bit, and the generator left in the same state, its buffered
+    half-word included (it starts with one buffered)."""
+    from khsim.sim.scenario import load_scenario
+    from planner.fitness import StepFitness
+    from planner.optimizers import minimise_batch, params_for
+    from planner.step_planner import PlannerConfig, StepPlanner
+
+    pl = StepPlanner(load_scenario("paper-table1"), PlannerConfig(), rng=4)
+    p = params_for(alg)
+    for step in range(3):
+        idx = np.flatnonzero(pl._active())
+        planned = pl.pos + np.array([rb.last_move for rb in pl.robots])
+        pb = pl._problem(idx, np.stack([pl.pos, planned], axis=1))
+        fit = StepFitness(pb)
+        lo, hi = pb.centres - pb.step[:, None], pb.centres + pb.step[:, None]
+        gens = [np.random.default_rng(step), np.random.default_rng(step)]
+        for g in gens:
+            g.random(1, dtype=np.float32)
+        one, two = (
+            minimise_batch(fit, lo, hi, g, p, x0=pb.centres[:, None], threads=t)
+            for g, t in zip(gens, (1, 2), strict=True)
+        )
+        assert np.array_equal(one.best_x, two.best_x)
+        assert np.array_equal(one.history, two.history)
+        assert gens[0].bit_generator.state == gens[1].bit_generator.state
+        pl.pos = pl.plan_step()
