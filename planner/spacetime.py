@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import heapq
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -67,6 +67,9 @@ SIDE_STEPS = (1.0, 0.5)  # shares of a step in each direction
 # Where the near-shortest search runs out of expansions (a robot must dodge one that
 # passes through where it stands), greedier ones: each dives for the goal, found fast.
 GREEDIER = ((1.5, 800), (3.0, 800))  # (heuristic weight, expansions)
+# Where no complete plan is found with those, the whole plan once more with deeper ones
+# (a pair of robots each blocked when the other goes first: clutter-20x20-s6).
+GREEDIER_RETRY = ((1.5, 3000), (3.0, 3000))
 LONG_WAITS = (2, 4, 8, 16)  # steps of waiting a search takes in one go
 
 
@@ -84,6 +87,7 @@ class SpaceTimeParams:
     ratio_bound: float = 1.2  # a planned path longer than this × shortest is re-ordered
     restarts: int = 10  # re-orderings tried after the first pass
     greed: float = 1.05  # weight of the heuristic (> 1: deeper first, paths within it)
+    greedier: tuple[tuple[float, int], ...] = GREEDIER  # the searches after that one
 
     @property
     def contact(self) -> float:
@@ -295,8 +299,8 @@ class Occupancy:
 
 def search(view: MapView, occ: Occupancy, start: NDArray, goal: NDArray) -> NDArray | None:
     """Robot's trajectory ``(T + 1, 2)`` from ``start`` to ``goal``, or None: the
-    near-shortest search first, then greedier ones (see :data:`GREEDIER`)."""
-    for greed, budget in ((view.p.greed, view.p.max_expansions // 4), *GREEDIER):
+    near-shortest search first, then greedier ones (``view.p.greedier``)."""
+    for greed, budget in ((view.p.greed, view.p.max_expansions // 4), *view.p.greedier):
         found = _search(view, occ, start, goal, greed, min(budget, view.p.max_expansions))
         if found is not None:
             return found
@@ -416,6 +420,19 @@ def _topological(before: list[set[int]], rank: NDArray) -> list[int]:
         order.append(pick)
         left.remove(pick)
     return order
+
+
+def plan_with_retry(
+    view: MapView, pos: NDArray, goals: NDArray, order: list[int] | None = None
+) -> SpaceTimePlan | None:
+    """:func:`plan_all`; where it finds no complete plan, :func:`plan_all` once more with
+    the deeper greedier searches of :data:`GREEDIER_RETRY` (a plan found the first time
+    is the same as without the retry)."""
+    plan = plan_all(view, pos, goals, order)
+    if plan is None and view.p.greedier != GREEDIER_RETRY:
+        view.p = replace(view.p, greedier=GREEDIER_RETRY)
+        plan = plan_all(view, pos, goals, order)
+    return plan
 
 
 def plan_all(
@@ -588,7 +605,7 @@ class SpaceTimeCoordination:
                 return plan
         view = MapView(self.world, self.spacetime_params())
         order = plan.order if plan is not None else self._last_order
-        self.spacetime_plan = plan_all(view, self.pos.copy(), self.goals.copy(), order)
+        self.spacetime_plan = plan_with_retry(view, self.pos.copy(), self.goals.copy(), order)
         self._plan_from = self.step_index
         self.spacetime_plans += 1
         if self.spacetime_plan is not None:

@@ -200,3 +200,24 @@ def test_sweeps_and_hil_take_spacetime() -> None:
     sc = load_scenario("paper-table1")
     assert build_planner(sc, coordination="spacetime").planner.cfg.coordination == "spacetime"
     assert PlannerConfig().coordination == "rules"
+
+
+def test_a_pair_blocked_whichever_goes_first_is_planned_by_the_deeper_retry() -> None:
+    """``clutter-20x20-s6`` (20 robots): robots 4 and 15 each fail their search when the
+    other is planned first, so the searches of ``GREEDIER`` find no complete plan and
+    the run fell back to ``reserve`` (path / shortest 1.208, the one run of the Table 8
+    grid above 1.20). The retry with the deeper searches plans it: no fallback, every
+    goal, no contact, the ratio within the targets."""
+    from planner.paper.experiments import STEP_MM
+
+    sc = load_scenario("clutter-20x20-s6")
+    cfg = PlannerConfig(coordination="spacetime", step=STEP_MM, max_steps=400)
+    planner = StepPlanner(sc, cfg, rng=6)
+    view = MapView(planner.world, planner.spacetime_params())
+    assert plan_all(view, planner.pos.copy(), planner.goals.copy()) is None  # without it
+    res = planner.run()
+    m = run_metrics(res, sc)
+    assert res.success and m.collisions == 0
+    assert not planner.spacetime_failed and planner.spacetime_plans == 1
+    ratio = m.path_length / shortest_paths(sc, R).upper
+    assert ratio.mean() <= 1.05 and ratio.max() <= 1.5
