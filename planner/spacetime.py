@@ -134,7 +134,12 @@ class MapView:
         return self._index[key]
 
     def feasible(self, p: NDArray, q: NDArray) -> NDArray[np.bool_]:
-        """Do the straight moves p → q ``(C, 2)`` keep the disc off obstacles and walls?"""
+        """Do the straight moves p → q ``(C, 2)`` keep the disc off obstacles and walls?
+
+        From a ``p`` already nearer an obstacle than the disc's radius (a measured pose
+        in a HIL run, the planning radius carrying a margin over the body's), a move is
+        allowed that comes no nearer than ``p`` is: the robot can leave, never go deeper.
+        """
         c = self.p.radius * (1.0 + self.p.contact_margin)
         ok = (q[:, 0] >= c) & (q[:, 0] <= self.width - c)
         ok &= (q[:, 1] >= c) & (q[:, 1] <= self.height - c)
@@ -142,8 +147,9 @@ class MapView:
         if len(near):
             d = segment_segment_distance(
                 p[None, None], q[:, None], near[None, :, 0], near[None, :, 1]
-            )
-            ok &= d.min(axis=1) > c
+            ).min(axis=1)
+            inside = float(point_segment_distance(p[None], near[:, 0], near[:, 1]).min())
+            ok &= d > c if inside > c else d >= inside
         return ok
 
     def moves(

@@ -221,3 +221,28 @@ def test_a_pair_blocked_whichever_goes_first_is_planned_by_the_deeper_retry() ->
     assert not planner.spacetime_failed and planner.spacetime_plans == 1
     ratio = m.path_length / shortest_paths(sc, R).upper
     assert ratio.mean() <= 1.05 and ratio.max() <= 1.5
+
+
+def test_a_start_inside_the_planning_margin_can_leave() -> None:
+    """A measured pose nearer an obstacle than the planning radius (38 mm: the body's
+    35 mm and the HIL margin; here 37.8 mm from a block's corner, where the cost-to-go
+    is still defined): every move from it used to count as contact, so the search found
+    nothing and a HIL run on ``clutter-20x15-s2`` stalled with robot 10 1104 mm short.
+    Moves that come no nearer are allowed: it plans to its goal, and no move of the
+    trajectory goes deeper than its start."""
+    r = 38.0
+    block = Obstacle(((500.0, 400.0), (700.0, 400.0), (700.0, 800.0), (500.0, 800.0)))
+    start = np.array([500.0 - 37.8 / 2**0.5, 400.0 - 37.8 / 2**0.5])
+    goal = np.array([1000.0, 600.0])
+    sc = _scenario([(tuple(start), tuple(goal))], (block,))
+    world = PlanningWorld(sc, r, 3)
+    view = MapView(world, SpaceTimeParams(radius=r, step=V))
+    occ = Occupancy(np.zeros((1, 0, 2)), np.zeros((0, 2)), view.p)
+    traj = search(view, occ, start, goal)
+    assert traj is not None and np.linalg.norm(traj[-1] - goal) <= view.p.goal_tol
+    edges = polygon_edges(world.polygons)
+    d = segment_segment_distance(
+        traj[:-1, None], traj[1:, None], edges[None, :, 0], edges[None, :, 1]
+    ).min(axis=1)
+    assert d.min() >= 37.8 - 1e-9
+    assert np.all(d[np.linalg.norm(traj[1:] - start, axis=1) > V] > r)  # out of it after
