@@ -115,3 +115,30 @@ def test_obstacles_with_many_vertices_match_the_plain_model():
         robots=tuple(RobotSpec(s) for s in starts),
     )
     assert compare(sc, 5, 2.4) > 0
+
+
+def test_resting_static_bodies_change_no_bits(monkeypatch):
+    """The walls, obstacles and table are put to sleep when the world is built (PyBullet
+    then skips them at each step); robots rammed into them and into each other move the
+    same bits as in a world whose static bodies were left awake."""
+    from khsim.sim._pybullet import pb
+    from khsim.sim.world import World
+
+    scenario = random_clutter(10, 20, 4)
+    asleep = Simulation(scenario, seed=4)
+    monkeypatch.setattr(World, "_put_to_sleep", lambda self, bodies: None)
+    awake = Simulation(scenario, seed=4)
+    touching = 0
+    try:
+        for sim in (asleep, awake):
+            sim.add_tick_callback(controller(sim, len(sim.robots), 4))
+        for period in range(100):
+            asleep.step(0.02)
+            awake.step(0.02)
+            assert asleep.poses().tobytes() == awake.poses().tobytes(), period
+            contacts = pb.getContactPoints(physicsClientId=asleep.world.client)
+            touching += sum(1 for p in contacts if p[8] < 0.005)
+    finally:
+        asleep.close()
+        awake.close()
+    assert touching > 100  # the robots did press into things

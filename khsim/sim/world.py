@@ -146,6 +146,7 @@ class World:
             [self._add_prism(piece, o.height) for piece in pieces]
             for o, pieces in zip(scenario.obstacles, self._pieces, strict=True)
         ]
+        self._put_to_sleep([self.table_id, *self.wall_ids, *chain(*self.obstacle_ids)])
         self.robot_ids: list[int] = self._add_robots() if robots else []
         # Movable objects live in the full world only (the static ray world never sees
         # them); robots and static bodies then collide with them too.
@@ -227,6 +228,17 @@ class World:
         body = pb.createMultiBody(0, col, vis, useMaximalCoordinates=True, physicsClientId=c)
         pb.setCollisionFilterGroupMask(body, -1, GROUP_STATIC, GROUP_ROBOT, physicsClientId=c)
         return body
+
+    def _put_to_sleep(self, bodies: list[int]) -> None:
+        """Mark the static ``bodies`` asleep. Awake (PyBullet's default for them), every
+        ``stepSimulation`` recomputes each one's bounding box and moves it in the
+        broadphase tree, and queues a moved-body notification for it: on a tiled world of
+        256 tables (2,595 static bodies) that was most of a step. Asleep they are skipped;
+        robots (never asleep) still meet them: a pair is tested when either body is
+        awake. The same bits either way (``tests/test_world_fast_paths.py``)."""
+        c, sleep = self.client, pb.ACTIVATION_STATE_SLEEP
+        for body in bodies:
+            pb.changeDynamics(body, -1, activationState=sleep, physicsClientId=c)
 
     def _add_robots(self) -> list[int]:
         c = self.client
