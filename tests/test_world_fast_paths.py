@@ -142,3 +142,35 @@ def test_resting_static_bodies_change_no_bits(monkeypatch):
         asleep.close()
         awake.close()
     assert touching > 100  # the robots did press into things
+
+
+@pytest.mark.parametrize("name", ["paper-table1", "empty"])
+def test_held_ticks_of_one_robot_are_the_same_world_as_stepping(name):
+    """A world of one robot holds its commands through ``World._repeat_one``: the same
+    poses and encoders as ``step``, bit for bit, with the robot driven into walls and
+    obstacles (it touches them: the test counts the periods it did)."""
+    from dataclasses import replace
+
+    from khsim.sim._pybullet import pb
+
+    table = load_scenario(name)
+    scenario = replace(table, robots=table.robots[:1], text=None)
+    a = Simulation(scenario, seed=3, sensing=False)
+    b = Simulation(scenario, seed=3, sensing=False)
+    rng = np.random.default_rng(1)
+    touched = 0
+    try:
+        for _ in range(300):
+            speeds = rng.uniform(-300, 900, (1, 2))
+            a.set_wheel_speeds_array(speeds)
+            b.set_wheel_speeds_array(speeds)
+            a.step(0.1)
+            b.step_ticks(10)
+            assert a.poses().tobytes() == b.poses().tobytes()
+            assert np.array_equal(a.encoders_array(), b.encoders_array())
+            contacts = pb.getContactPoints(physicsClientId=b.world.client)
+            touched += any(p[8] < 0.005 for p in contacts)  # within 0.5 mm
+    finally:
+        a.close()
+        b.close()
+    assert touched > 10

@@ -107,7 +107,7 @@ class DrivePlan:
     rate ``omega`` and ``half_turn = 0.5 * omega * dt`` (what :func:`body_velocity` adds to the
     heading for the mid-tick direction), as arrays and as lists."""
 
-    __slots__ = ("v", "omega", "half_turn", "v_list", "omega_list", "half_turn_list", "spin")
+    __slots__ = ("_v", "_omega", "_half_turn", "v_list", "omega_list", "half_turn_list", "spin")
 
     def __init__(self, ground_mm_s: NDArray, dt: float) -> None:
         if len(ground_mm_s) <= SMALL_PLAN:  # Python floats: the same operations, cheaper
@@ -115,15 +115,32 @@ class DrivePlan:
             self.v_list = [0.5 * (left + right) for left, right in rows]
             self.omega_list = [(right - left) / WHEEL_BASE_MM for left, right in rows]
             self.half_turn_list = [0.5 * w * dt for w in self.omega_list]
-            self.v, self.omega = np.array(self.v_list), np.array(self.omega_list)
-            self.half_turn = np.array(self.half_turn_list)
+            self._v = self._omega = self._half_turn = None  # as arrays when asked for
             self.spin = [(0.0, 0.0, w) for w in self.omega_list]
             return
         left, right = ground_mm_s[:, 0], ground_mm_s[:, 1]
-        self.v = 0.5 * (left + right)
-        self.omega = (right - left) / WHEEL_BASE_MM
-        self.half_turn = 0.5 * self.omega * dt
-        self.v_list: list[float] = self.v.tolist()
-        self.omega_list: list[float] = self.omega.tolist()
-        self.half_turn_list: list[float] = self.half_turn.tolist()
+        self._v = 0.5 * (left + right)
+        self._omega = (right - left) / WHEEL_BASE_MM
+        self._half_turn = 0.5 * self._omega * dt
+        self.v_list: list[float] = self._v.tolist()
+        self.omega_list: list[float] = self._omega.tolist()
+        self.half_turn_list: list[float] = self._half_turn.tolist()
         self.spin = [(0.0, 0.0, w) for w in self.omega_list]  # angular velocity vectors
+
+    @property
+    def v(self) -> NDArray[np.float64]:
+        if self._v is None:
+            self._v = np.array(self.v_list)
+        return self._v
+
+    @property
+    def omega(self) -> NDArray[np.float64]:
+        if self._omega is None:
+            self._omega = np.array(self.omega_list)
+        return self._omega
+
+    @property
+    def half_turn(self) -> NDArray[np.float64]:
+        if self._half_turn is None:
+            self._half_turn = np.array(self.half_turn_list)
+        return self._half_turn

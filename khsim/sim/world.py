@@ -450,6 +450,9 @@ class World:
             pb.stepSimulation,
             self.client,
         )
+        if len(self.robot_ids) == 1:
+            self._repeat_one(plan, poses, ticks)
+            return
         cos, sin, atan2, scale = _cos, _sin, math.atan2, 1.0 / MM_PER_UNIT
         ids, z0, tol = self.robot_ids, self._z0, OFF_PLANE_TOL
         motion = list(zip(ids, plan.v_list, plan.half_turn_list, plan.spin, strict=True))
@@ -459,7 +462,7 @@ class World:
             for i, (body, v, half, spin) in enumerate(motion):
                 mid = heads[i] + half
                 reset(body, (v * cos(mid) * scale, v * sin(mid) * scale, 0.0), spin, c)
-            step(physicsClientId=c)
+            step(c)
             xy, level = [], True
             for i, body in enumerate(ids):
                 (x, y, z), (qx, qy, qz, qw) = get(body, c)
@@ -475,6 +478,32 @@ class World:
         if ticks:
             poses[:, :2] = xy
             poses[:, 2] = heads
+
+    def _repeat_one(self, plan: DrivePlan, poses: NDArray[np.float64], ticks: int) -> None:
+        """:meth:`advance_repeat`'s loop for a world of one robot (a single-robot env):
+        the same operations on the same floats, without the per-robot loops."""
+        reset, get, step, c = (
+            pb.resetBaseVelocity,
+            pb.getBasePositionAndOrientation,
+            pb.stepSimulation,
+            self.client,
+        )
+        cos, sin, atan2, scale = _cos, _sin, math.atan2, 1.0 / MM_PER_UNIT
+        body, z0, tol = self.robot_ids[0], self._z0, OFF_PLANE_TOL
+        v, half, spin = plan.v_list[0], plan.half_turn_list[0], plan.spin[0]
+        mx, my, h = poses[0].tolist()
+        for _ in range(ticks):
+            mid = h + half
+            reset(body, (v * cos(mid) * scale, v * sin(mid) * scale, 0.0), spin, c)
+            step(c)
+            (x, y, z), (qx, qy, qz, qw) = get(body, c)
+            mx, my = x * MM_PER_UNIT, y * MM_PER_UNIT
+            h = atan2(qz * qw * 2.0, (qw - qz) * (qw + qz))
+            if abs(z - z0) > tol or abs(qx) > tol or abs(qy) > tol:  # rare: re-read, levelled
+                poses[0] = (mx, my, h)
+                self._read_poses_array(poses)
+                mx, my, h = poses[0].tolist()
+        poses[0] = (mx, my, h)
 
     def _level(self, raw: NDArray, poses: NDArray) -> None:
         """Put robots that left the plane back on it (their yaw from the full quaternion)."""
@@ -529,11 +558,14 @@ class World:
         (``numThreads=0``); each ray's result does not depend on the thread count.
         """
         n = len(origins_mm)
-        out = np.empty(n)
         a = np.ascontiguousarray(origins_mm, dtype=float) / MM_PER_UNIT
         b = np.ascontiguousarray(ends_mm, dtype=float) / MM_PER_UNIT
         ray, cid = pb.rayTestBatch, self.client
         extra = {} if mask == -1 else {"collisionFilterMask": mask}
+        if 0 < n <= RAY_BATCH_MAX:  # one batch (what sensing casts, but for huge fleets)
+            res = ray(a, b, numThreads=ray_threads(n), physicsClientId=cid, **extra)
+            return np.fromiter(map(_hit_fraction, res), float, n)
+        out = np.empty(n)
         for s in range(0, n, RAY_BATCH_MAX):
             ca, cb = a[s : s + RAY_BATCH_MAX], b[s : s + RAY_BATCH_MAX]
             res = ray(ca, cb, numThreads=ray_threads(len(ca)), physicsClientId=cid, **extra)
