@@ -174,3 +174,15 @@ def test_held_ticks_of_one_robot_are_the_same_world_as_stepping(name):
         a.close()
         b.close()
     assert touched > 10
+
+
+@pytest.mark.parametrize("robots", [1, 3])
+def test_small_fleets_under_a_lamp_match_the_plain_model(robots):
+    """Fleets of up to four robots with nothing within IR reach cast their light rays
+    alone (``SensorSuite._ambient_alone``): the same ambient and IR readings as the plain
+    model, in the open and pressed against walls and obstacles."""
+    from dataclasses import replace
+
+    table = load_scenario("paper-table1")  # a lamp
+    scenario = replace(table, robots=table.robots[:robots], text=None)
+    assert compare(scenario, 6, 3.0) > 0

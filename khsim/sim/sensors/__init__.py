@@ -278,14 +278,10 @@ class SensorSuite:
         ir_noise, prox = self.ir.noise.next()
         amb_noise, amb = self.ambient.noise.next()
         if (
-            self.n <= QUICK_CHECK_MAX
-            and self.cull
-            and not self._lights
-            and not _has_movers(rays)
-            and self._quiet(poses)
-        ):
+            self.n <= QUICK_CHECK_MAX and self.cull and not _has_movers(rays) and self._quiet(poses)
+        ):  # no IR ray to cast: the light rays alone, if any
             self._last_robot, self.last_cast = _NO_ROBOTS, 0
-            return prox, amb
+            return prox, self._ambient_alone(poses, rays, amb_noise, amb) if self._lights else amb
         caster = as_caster(rays)
         poses = np.ascontiguousarray(poses)
         c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
@@ -321,6 +317,17 @@ class SensorSuite:
             lights[lit] = light
             amb = self.ambient.readings(poses, lights, geometry, amb_noise)
         return prox, amb
+
+    def _ambient_alone(self, poses: NDArray, rays, noise: NDArray, dark: NDArray) -> NDArray:
+        """The ambient readings when no IR ray is cast: the lit light rays in one batch,
+        as the full pass casts them after its (here empty) IR rays; ``dark`` if no
+        sensor faces a light."""
+        lit, start, end, geometry = self._light_rays(poses)
+        if not len(lit):
+            return dark
+        lights = np.ones(self.n * self.ambient.rays_per_robot)
+        lights[lit] = as_caster(rays).ray_fractions(start, end)
+        return self.ambient.readings(poses, lights, geometry, noise)
 
     def _quiet(self, poses: NDArray) -> bool:
         """Whether no robot of a small fleet has anything within ray reach (the kernels'
