@@ -29,3 +29,16 @@ def test_bench_rl_refuses_an_unknown_case() -> None:
     cmd = [sys.executable, "-m", "khsim.cli", "bench", "rl", "--cases", "vector-7"]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and "invalid choice" in out.stderr
+
+
+def test_bench_rl_reports_the_steered_baseline() -> None:
+    """The third bare side (each tick every heading read and the velocity set along it)
+    is reported with its same-run ratio."""
+    cmd = [sys.executable, "-m", "khsim.cli", "bench", "rl", "--json", "--repeat", "1"]
+    cmd += ["--agent-steps", "100", "--cases", "single"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    (row,) = map(json.loads, out.stdout.splitlines())
+    assert row["bare_steered_agent_steps_per_s"] > 0
+    steered = row["bare_steered_agent_steps_per_s"] / row["agent_steps_per_s"]
+    assert abs(row["cost_ratio_steered"] - steered) < 0.01 * steered + 0.002

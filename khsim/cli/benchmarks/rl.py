@@ -20,7 +20,13 @@ program driving robots in PyBullet calls: bodies never commanded are not the wor
 env steps. ``cost_ratio = bare_agent_steps_per_s / agent_steps_per_s`` (1.0 = nothing
 beyond PyBullet's cost). The earlier baseline, the bodies resting (10 ``stepSimulation``
 and the ray batch per period, nothing commanded or read), is timed too:
-``bare_resting_agent_steps_per_s`` and ``cost_ratio_resting``. Each side is timed
+``bare_resting_agent_steps_per_s`` and ``cost_ratio_resting``. A third, **steered**, does
+per 10 ms tick what any differential-drive simulation in PyBullet must: it reads every
+robot's heading (``getBasePositionAndOrientation``: PyBullet takes velocities in the world
+frame) and sets its velocity along it (the speed and turn rate of the same random
+actions), then steps; the ray batch as above: ``bare_steered_agent_steps_per_s`` and
+``cost_ratio_steered``. The robots of the driven baseline turn on the spot, which needs no
+heading: no program that drives them forward can do less. Each side is timed
 ``--repeat`` times, alternating; the best run counts.
 """
 
@@ -28,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 
 import numpy as np
@@ -144,12 +151,39 @@ def _spins(actions: np.ndarray) -> list[list[tuple[float, float, float]]]:
     return [[(0.0, 0.0, w) for w in row] for row in omega.tolist()]
 
 
+def _speeds(actions: np.ndarray) -> list[list[float]]:
+    """Per period, every robot's forward speed (world units/s) from the random actions."""
+    from khsim.sim.world import MM_PER_UNIT
+
+    speeds = np.clip(actions, -1.0, 1.0) * 200.0
+    return (0.5 * (speeds[..., 0] + speeds[..., 1]) / MM_PER_UNIT).tolist()
+
+
+def _steer(ids: list[int], speeds: list[float], spins: list, cid: int) -> None:
+    """One tick of differential drive, the least of it: each robot's heading read, its
+    velocity set along it, then the physics step."""
+    get, reset, cos, sin, atan2 = (
+        pb.getBasePositionAndOrientation,
+        pb.resetBaseVelocity,
+        math.cos,
+        math.sin,
+        math.atan2,
+    )
+    for body, v, spin in zip(ids, speeds, spins, strict=True):
+        _, (_, _, qz, qw) = get(body, cid)
+        h = atan2(qz * qw * 2.0, (qw - qz) * (qw + qz))
+        reset(body, (v * cos(h), v * sin(h), 0.0), spin, cid)
+    pb.stepSimulation(cid)
+
+
 def time_bare(
-    scenario, lights, poses: np.ndarray, agent_steps: int, driven: bool = True
+    scenario, lights, poses: np.ndarray, agent_steps: int, mode: str = "driven"
 ) -> tuple[float, int]:
-    """Agent-steps per second of bare PyBullet: per period 10 ticks (``driven``: each one
-    ``resetBaseVelocity`` per robot, then ``stepSimulation``), one pose read per robot
-    (``driven``) and one ray batch."""
+    """Agent-steps per second of bare PyBullet: per period 10 ticks and one ray batch.
+    ``mode``: ``"driven"``, each tick one ``resetBaseVelocity`` per robot (a turn on the
+    spot), then ``stepSimulation``, and one pose read per robot per period;
+    ``"resting"``, the ticks' ``stepSimulation`` alone; ``"steered"``, each tick every
+    robot's heading read and its velocity set along it (:func:`_steer`)."""
     from khsim.sim.world import RAY_BATCH_MAX, World, ray_threads
 
     n = len(poses)
@@ -166,7 +200,8 @@ def time_bare(
         chunks = [(ca, cb, ray_threads(len(ca))) for ca, cb in chunks]
         periods = max(2, agent_steps // n)
         rng = np.random.default_rng(SEED)
-        spins = _spins(rng.uniform(-1, 1, (periods, n, 2)))
+        actions = rng.uniform(-1, 1, (periods, n, 2))
+        spins, speeds = _spins(actions), _speeds(actions)
         step, ray = pb.stepSimulation, pb.rayTestBatch
         reset, get, ids, still = (
             pb.resetBaseVelocity,
@@ -176,7 +211,10 @@ def time_bare(
         )
         t0 = time.perf_counter()
         for k in range(periods):
-            if driven:
+            if mode == "steered":
+                for _ in range(10):
+                    _steer(ids, speeds[k], spins[k], cid)
+            elif mode == "driven":
                 motion = list(zip(ids, spins[k], strict=True))
                 for _ in range(10):
                     for body, spin in motion:
@@ -196,15 +234,17 @@ def time_bare(
 
 
 def measure(case: str, agent_steps: int, repeat: int) -> dict:
-    best_env = best_bare = best_resting = 0.0
+    best_env = best_bare = best_resting = best_steered = 0.0
     rays = 0
     for _ in range(max(1, repeat)):
         rate, poses, (scenario, lights) = time_env(case, agent_steps)
         best_env = max(best_env, rate)
         bare, rays = time_bare(scenario, lights, poses, agent_steps)
         best_bare = max(best_bare, bare)
-        resting, _ = time_bare(scenario, lights, poses, agent_steps, driven=False)
+        resting, _ = time_bare(scenario, lights, poses, agent_steps, mode="resting")
         best_resting = max(best_resting, resting)
+        steered, _ = time_bare(scenario, lights, poses, agent_steps, mode="steered")
+        best_steered = max(best_steered, steered)
     return {
         "case": case,
         "agent_steps_per_s": round(best_env, 1),
@@ -212,6 +252,8 @@ def measure(case: str, agent_steps: int, repeat: int) -> dict:
         "cost_ratio": round(best_bare / best_env, 3),
         "bare_resting_agent_steps_per_s": round(best_resting, 1),
         "cost_ratio_resting": round(best_resting / best_env, 3),
+        "bare_steered_agent_steps_per_s": round(best_steered, 1),
+        "cost_ratio_steered": round(best_steered / best_env, 3),
         "robots": len(poses),
         "rays_per_period": int(rays),
         "control_period_s": 0.1,
@@ -223,7 +265,7 @@ def main(args: argparse.Namespace) -> int:
     if not args.json:
         print(
             f"{'case':<22} {'agent-steps/s':>14} {'bare PyBullet':>14} {'cost':>7}"
-            f" {'bare resting':>13} {'cost':>7}"
+            f" {'bare resting':>13} {'cost':>7} {'bare steered':>13} {'cost':>7}"
         )
     for case in args.cases:
         row = measure(case, args.agent_steps, args.repeat)
@@ -234,7 +276,9 @@ def main(args: argparse.Namespace) -> int:
                 f"{case:<22} {row['agent_steps_per_s']:>14.0f} "
                 f"{row['bare_agent_steps_per_s']:>14.0f} {row['cost_ratio']:>6.2f}x"
                 f" {row['bare_resting_agent_steps_per_s']:>13.0f}"
-                f" {row['cost_ratio_resting']:>6.2f}x",
+                f" {row['cost_ratio_resting']:>6.2f}x"
+                f" {row['bare_steered_agent_steps_per_s']:>13.0f}"
+                f" {row['cost_ratio_steered']:>6.2f}x",
                 flush=True,
             )
     return 0
