@@ -24,10 +24,11 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import NDArray
 
-from khsim.base.body import CONTROL_DT, IR_COUNT
+from khsim.base.body import BODY_RADIUS_MM, CONTROL_DT, IR_COUNT
 from khsim.base.errors import KhsimError
 from khsim.sim._pybullet import pb
 from khsim.sim.scenario import Obstacle, Scenario
+from khsim.sim.sensors import EXACT_MARGIN_MM, LIGHT_OUTWARD, kernels, obstacle_edges
 from khsim.sim.sensors.ambient import AmbientSensors
 from khsim.sim.simulation import Simulation
 from khsim.sim.world import MM_PER_UNIT, ROBOT_Z_MM, WALL_HEIGHT_MM
@@ -106,6 +107,31 @@ def tile_scenario(tiles: list[Scenario]) -> tuple[Scenario, NDArray[np.float64]]
     )
 
 
+def tile_edges(tiles: list[Scenario]) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """Each table's obstacle boundaries in its own frame, for
+    :func:`khsim.sim.sensors.kernels.light_rays_to_cast`: every table's range of boxes
+    ``(T, 2)``, the table's size, and the edges and boxes of all (tables with the same
+    obstacles share them)."""
+    edges, boxes, ranges, seen = [], [], [], {}
+    for t in tiles:
+        if t.obstacles not in seen:
+            e, b = obstacle_edges(t)
+            b = b.copy()
+            b[:, 4:] += sum(len(x) for x in edges)  # edge ranges into the joined edges
+            first = sum(len(x) for x in boxes)
+            seen[t.obstacles] = (first, first + len(b))
+            edges.append(e)
+            boxes.append(b)
+        ranges.append(seen[t.obstacles])
+    size = np.array([tiles[0].width, tiles[0].height])
+    return (
+        np.array(ranges, np.int64).reshape(-1, 2),
+        size,
+        np.concatenate(edges).reshape(-1, 4),
+        np.concatenate(boxes).reshape(-1, 6),
+    )
+
+
 class Arena:
     """``tiles`` (tables of one size, with the same lights) stepped in one world.
 
@@ -153,6 +179,8 @@ class Arena:
         none = np.zeros((self.n, IR_COUNT), np.int64)
         self.last_readings: tuple[NDArray, NDArray] = (none, none)
         self._robot_body = set(self._body_robot)
+        self._movers = bool(self.sim.world.grippers) or self.sim.world.objects is not None
+        self._light_geometry = tile_edges(self.tiles)
 
     # ----------------------------------------------------------------- state
     def poses(self) -> NDArray[np.float64]:
@@ -194,9 +222,22 @@ class Arena:
         local = self.poses()
         noise = self._ambient.noise.next()[0]
         lit, start, end, geometry = self._ambient.lit_rays_and_geometry(local)
-        shift = self._ray_shift[lit]
         fractions = np.ones(self.n * self._ambient.rays_per_robot)
+        if len(lit) and not self._movers:  # the rays that meet nothing are not cast
+            cast = kernels.light_rays_to_cast(
+                start,
+                end,
+                lit // self._ambient.rays_per_robot,
+                local,
+                self.table_of,
+                *self._light_geometry,
+                EXACT_MARGIN_MM,
+                BODY_RADIUS_MM,
+                LIGHT_OUTWARD,
+            )
+            lit, start, end = lit[cast], start[cast], end[cast]
         if len(lit):
+            shift = self._ray_shift[lit]
             fractions[lit] = self.sim.world.ray_fractions(start + shift, end + shift)
         return self._ambient.readings(local, fractions, geometry, noise)
 

@@ -51,6 +51,10 @@ QUICK_CHECK_MAX = 4  # fleets up to this size test "nothing near" on Python floa
 # A ray this close to a movable body's disc (an object's footprint circle, a gripper part's
 # bounding circle) is cast against every body.
 MOVER_MARGIN_MM = 5.0
+# A light ray leaving its sensor at least this far outward (the cosine between its
+# direction and the way from the robot's centre to its start, in the plane) never meets
+# its own robot; one less outward is cast.
+LIGHT_OUTWARD = 0.2
 _NO_PAIRS = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.bool_))
 _NO_ROBOTS = np.zeros(0, np.int64)
 
@@ -163,6 +167,8 @@ class SensorSuite:
         self._quick_geometry = (field.inv, PAD_MM * field.inv, field.nx, field.ny)
         self._lights = bool(self.ambient.rays_per_robot)
         self._edges, self._boxes = obstacle_edges(scenario)
+        self._one_table = np.zeros(n, np.int64)  # (light_rays_to_cast's tables: this one)
+        self._all_boxes = np.array([[0, len(self._boxes)]], np.int64)
         start, end = self.ir.start_local, self.ir.end_local
         self._local = np.ascontiguousarray(
             np.concatenate((start, end, (end - start) / RAY_LENGTH_MM), axis=1)
@@ -186,6 +192,8 @@ class SensorSuite:
         sensing tick that needs them."""
         one = np.zeros((1, 3))
         kernels.neighbours(np.zeros(2), np.ones(2), 1.0, 0.5)
+        if self._lights:
+            self._light_to_cast(one, np.zeros(1, np.int64), one, one)
         self._plan_rays(one, np.ones(1), np.zeros(1), _NO_PAIRS, every=False)
         f = np.ones(1)
         zero = np.zeros(1, np.int64)
@@ -296,8 +304,11 @@ class SensorSuite:
         robot, ray, start, end, n_static, n_robot, check = planned
         self._last_robot = robot
         lit, light_start, light_end, geometry = self._light_rays(poses)
+        facing = len(lit)  # sensors facing a light (their rays that meet nothing: not cast)
+        if facing and self.cull and movers is None:
+            lit, light_start, light_end = self._light_to_cast(poses, lit, light_start, light_end)
         self.last_cast = n_static + n_robot
-        if not len(ray) and not len(lit):
+        if not len(ray) and not facing:
             return prox, amb
         owners = None
         if getattr(rays, "grippers", None):
@@ -325,9 +336,30 @@ class SensorSuite:
         lit, start, end, geometry = self._light_rays(poses)
         if not len(lit):
             return dark
+        lit, start, end = self._light_to_cast(poses, lit, start, end)
         lights = np.ones(self.n * self.ambient.rays_per_robot)
-        lights[lit] = as_caster(rays).ray_fractions(start, end)
+        if len(lit):
+            lights[lit] = as_caster(rays).ray_fractions(start, end)
         return self.ambient.readings(poses, lights, geometry, noise)
+
+    def _light_to_cast(self, poses: NDArray, lit: NDArray, start: NDArray, end: NDArray):
+        """The light rays of ``lit`` (with their starts and ends) that may meet a body
+        (``kernels.light_rays_to_cast``); the others meet nothing (fraction 1.0)."""
+        cast = kernels.light_rays_to_cast(
+            start,
+            end,
+            lit // self.ambient.rays_per_robot,
+            poses,
+            self._one_table,
+            self._all_boxes,
+            self._table,
+            self._edges,
+            self._boxes,
+            EXACT_MARGIN_MM,
+            BODY_RADIUS_MM,
+            LIGHT_OUTWARD,
+        )
+        return lit[cast], start[cast], end[cast]
 
     def _quiet(self, poses: NDArray) -> bool:
         """Whether no robot of a small fleet has anything within ray reach (the kernels'

@@ -475,3 +475,50 @@ def ambient_readings(
             v = np.rint(bright + (dark - bright) / (1.0 + light) + noise_std * noise[i, j])
             out[i, j] = int(min(max(v, 0.0), 1023.0))
     return out
+
+
+@njit(cache=True)
+def light_rays_to_cast(
+    start: NDArray,
+    end: NDArray,
+    owner: NDArray,
+    poses: NDArray,
+    table_of: NDArray,
+    box_ranges: NDArray,
+    table: NDArray,
+    edges: NDArray,
+    boxes: NDArray,
+    margin: float,
+    radius: float,
+    outward: float,
+) -> NDArray:
+    """Which light rays (starts and ends ``(r, 3)``, of robots ``owner``, in their
+    table's frame) must be cast: those that may meet something. A ray is clear (it hits
+    nothing: its fraction is 1.0) when, in the plane, it leaves its own robot's body
+    (its direction at least ``outward`` in cosine away from the body's centre, so it
+    never comes back), passes farther than ``margin`` from every wall and obstacle
+    boundary of its table (``box_ranges[t]``: table ``t``'s obstacles in ``boxes``) and
+    lies in no obstacle, and passes farther than ``radius + margin`` from every other
+    robot of its table (poses ``(n, 3)``, ``table_of`` per robot). Conservative in the
+    plane: a body's height never clears a ray."""
+    cast = np.zeros(len(start), np.bool_)
+    reach2 = (radius + margin) * (radius + margin)
+    for r in range(len(start)):
+        i = owner[r]
+        sx, sy, ex, ey = start[r, 0], start[r, 1], end[r, 0], end[r, 1]
+        ux, uy, dx, dy = sx - poses[i, 0], sy - poses[i, 1], ex - sx, ey - sy
+        if ux * dx + uy * dy <= outward * np.sqrt((ux * ux + uy * uy) * (dx * dx + dy * dy)):
+            cast[r] = True
+            continue
+        t = table_of[i]
+        lo, hi = box_ranges[t, 0], box_ranges[t, 1]
+        if _segment_near_static(sx, sy, ex, ey, table, edges, boxes[lo:hi], margin):
+            cast[r] = True
+            continue
+        for j in range(len(poses)):
+            if j != i and table_of[j] == t:
+                px, py = poses[j, 0], poses[j, 1]
+                if _segment_distance2(sx, sy, ex, ey, px, py, px, py) < reach2:
+                    cast[r] = True
+                    break
+    return cast
