@@ -71,6 +71,7 @@ class KheperaParallelEnv(OwnsWorld, ParallelEnv):
         )
         self.render_mode = render_mode
         self.possible_agents = [agent_name(i) for i in range(count)]
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self.agents: list[str] = []
         obs, act = spaces("goal", max_speed_mm_s)
         self._obs_space = {a: obs for a in self.possible_agents}
@@ -110,23 +111,30 @@ class KheperaParallelEnv(OwnsWorld, ParallelEnv):
         if self.episodes is None:
             raise EnvError("call reset() before step()")
         ep = self.episodes
+        index = self._index
         act = np.zeros((ep.n, 2))
         for a, value in actions.items():
-            act[self.possible_agents.index(a)] = np.asarray(value, dtype=float).reshape(2)
+            act[index[a]] = np.asarray(value, dtype=float).reshape(2)
         obs, rew, term, trunc = ep.step(act)
         if self._recorder is not None:
             self._recorder.step()
             self._recorder.ended(ep, term, trunc)
         live = list(self.agents)
-        idx = [self.possible_agents.index(a) for a in live]
+        idx = [index[a] for a in live]
+        rew_, term_, trunc_, active = (
+            rew.tolist(),
+            term.tolist(),
+            trunc.tolist(),
+            ep.active.tolist(),
+        )
         out = (
             {a: obs[i] for a, i in zip(live, idx, strict=True)},
-            {a: float(rew[i]) for a, i in zip(live, idx, strict=True)},
-            {a: bool(term[i]) for a, i in zip(live, idx, strict=True)},
-            {a: bool(trunc[i]) for a, i in zip(live, idx, strict=True)},
+            {a: rew_[i] for a, i in zip(live, idx, strict=True)},
+            {a: term_[i] for a, i in zip(live, idx, strict=True)},
+            {a: trunc_[i] for a, i in zip(live, idx, strict=True)},
             {a: {} for a in live},
         )
-        self.agents = [a for a, i in zip(live, idx, strict=True) if ep.active[i]]
+        self.agents = [a for a, i in zip(live, idx, strict=True) if active[i]]
         return out
 
     def render(self):
