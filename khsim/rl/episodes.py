@@ -214,6 +214,8 @@ class Episodes:
         self.prox = np.zeros((n, IR_COUNT), np.int64)
         tasks.fm_fitness(np.zeros((1, 2)), self.prox[:1], self.max_speed)  # compiled now
         tasks.wheel_commands(np.zeros((1, 2)), self.max_speed)
+        one, no = np.ones(1, np.bool_), np.zeros(1, np.bool_)
+        tasks.settle(one, no, np.zeros(1), np.zeros(1, np.int64), 1, np.zeros(1), one.copy())
         self.grippers = None
         if task == "forage":
             if len(tiles) != 1:
@@ -302,12 +304,9 @@ class Episodes:
             terminated = live & everything_in
         else:
             rew = tasks.fm_fitness(wheels, self.prox, self.max_speed)
-        if not everyone:
-            rew = np.where(live, rew, 0.0)
-        self.steps += live
-        truncated = live & ~terminated & (self.steps >= self.max_steps)
-        self.fitness += rew
-        self.active &= ~(terminated | truncated)
+        rew, truncated = tasks.settle(
+            live, terminated, rew, self.steps, self.max_steps, self.fitness, self.active
+        )
         return obs, rew, terminated, truncated
 
     def _odometry(self) -> None:

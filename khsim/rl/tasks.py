@@ -146,3 +146,32 @@ def reward(
     if task == "avoid":
         return fm_fitness(wheels, prox, max_speed_mm_s)
     return (before_mm - after_mm) / PROGRESS_MM
+
+
+@njit(cache=True)
+def settle(
+    live: NDArray,
+    terminated: NDArray,
+    rew: NDArray,
+    steps: NDArray,
+    max_steps: int,
+    fitness: NDArray,
+    active: NDArray,
+) -> tuple[NDArray, NDArray]:
+    """The end of a control period, robot by robot, in place: rewards of robots not
+    ``live`` set to 0, ``steps`` counted, the episode's ``fitness`` summed, ``active``
+    cleared for episodes that ended; returns the rewards and the truncations (at
+    ``max_steps``). The operations of ``np.where``, ``+=``, ``&``, ``~`` on the arrays, in
+    one call."""
+    n = len(live)
+    out = np.empty(n)
+    truncated = np.empty(n, np.bool_)
+    for k in range(n):
+        r = rew[k] if live[k] else 0.0
+        if live[k]:
+            steps[k] += 1
+        truncated[k] = live[k] and not terminated[k] and steps[k] >= max_steps
+        fitness[k] = fitness[k] + r
+        active[k] = active[k] and not (terminated[k] or truncated[k])
+        out[k] = r
+    return out, truncated
