@@ -115,3 +115,74 @@ def test_obstacles_with_many_vertices_match_the_plain_model():
         robots=tuple(RobotSpec(s) for s in starts),
     )
     assert compare(sc, 5, 2.4) > 0
+
+
+def test_resting_static_bodies_change_no_bits(monkeypatch):
+    """The walls, obstacles and table are put to sleep when the world is built (PyBullet
+    then skips them at each step); robots rammed into them and into each other move the
+    same bits as in a world whose static bodies were left awake."""
+    from khsim.sim._pybullet import pb
+    from khsim.sim.world import World
+
+    scenario = random_clutter(10, 20, 4)
+    asleep = Simulation(scenario, seed=4)
+    monkeypatch.setattr(World, "_put_to_sleep", lambda self, bodies: None)
+    awake = Simulation(scenario, seed=4)
+    touching = 0
+    try:
+        for sim in (asleep, awake):
+            sim.add_tick_callback(controller(sim, len(sim.robots), 4))
+        for period in range(100):
+            asleep.step(0.02)
+            awake.step(0.02)
+            assert asleep.poses().tobytes() == awake.poses().tobytes(), period
+            contacts = pb.getContactPoints(physicsClientId=asleep.world.client)
+            touching += sum(1 for p in contacts if p[8] < 0.005)
+    finally:
+        asleep.close()
+        awake.close()
+    assert touching > 100  # the robots did press into things
+
+
+@pytest.mark.parametrize("name", ["paper-table1", "empty"])
+def test_held_ticks_of_one_robot_are_the_same_world_as_stepping(name):
+    """A world of one robot holds its commands through ``World._repeat_one``: the same
+    poses and encoders as ``step``, bit for bit, with the robot driven into walls and
+    obstacles (it touches them: the test counts the periods it did)."""
+    from dataclasses import replace
+
+    from khsim.sim._pybullet import pb
+
+    table = load_scenario(name)
+    scenario = replace(table, robots=table.robots[:1], text=None)
+    a = Simulation(scenario, seed=3, sensing=False)
+    b = Simulation(scenario, seed=3, sensing=False)
+    rng = np.random.default_rng(1)
+    touched = 0
+    try:
+        for _ in range(300):
+            speeds = rng.uniform(-300, 900, (1, 2))
+            a.set_wheel_speeds_array(speeds)
+            b.set_wheel_speeds_array(speeds)
+            a.step(0.1)
+            b.step_ticks(10)
+            assert a.poses().tobytes() == b.poses().tobytes()
+            assert np.array_equal(a.encoders_array(), b.encoders_array())
+            contacts = pb.getContactPoints(physicsClientId=b.world.client)
+            touched += any(p[8] < 0.005 for p in contacts)  # within 0.5 mm
+    finally:
+        a.close()
+        b.close()
+    assert touched > 10
+
+
+@pytest.mark.parametrize("robots", [1, 3])
+def test_small_fleets_under_a_lamp_match_the_plain_model(robots):
+    """Fleets of up to four robots with nothing within IR reach cast their light rays
+    alone (``SensorSuite._ambient_alone``): the same ambient and IR readings as the plain
+    model, in the open and pressed against walls and obstacles."""
+    from dataclasses import replace
+
+    table = load_scenario("paper-table1")  # a lamp
+    scenario = replace(table, robots=table.robots[:robots], text=None)
+    assert compare(scenario, 6, 3.0) > 0
