@@ -6,7 +6,8 @@
   (every test under ``tests/e2e/``);
 * ``browser``: in headless Chromium (every test under ``tests/browser/``);
 * ``bench``: the benchmarks' own tests (every test under ``tests/bench/``);
-* ``slow``: all of those, and the other test modules listed in ``SLOW``.
+* ``slow``: all of those, the other test modules listed in ``SLOW``, and single tests
+  marked ``@pytest.mark.slow`` in their module.
 
 The README's test command (and ``.ci/run``) runs everything, markers or not. Either runs on
 one worker process a core, at most four (pytest-xdist, ``addopts`` in ``pyproject.toml``;

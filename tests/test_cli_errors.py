@@ -176,6 +176,7 @@ def test_closed_stdout_is_not_a_traceback() -> None:
     assert "Traceback" not in out.stderr
 
 
+@pytest.mark.slow
 def test_sigterm_during_replay_video_leaves_a_playable_file(
     recording: Path, tmp_path: Path
 ) -> None:

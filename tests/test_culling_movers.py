@@ -6,6 +6,7 @@ foraging table with robots pushing objects about and their arms and fingers movi
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from khsim.sim.scenario import load_scenario
 from khsim.sim.simulation import Simulation
@@ -22,6 +23,7 @@ def _drive(sim: Simulation, rng: np.random.Generator, k: int) -> None:
             sim.robots[i].turret("gripper").set_fingers((k // 300) % 2 == 1)
 
 
+@pytest.mark.slow
 def test_culled_readings_are_every_rays_readings_on_the_foraging_table() -> None:
     scenario = load_scenario("foraging")
     with Simulation(scenario, seed=4) as culled, Simulation(scenario, seed=4) as every:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+import pytest
 
 import khsim.rl  # noqa: F401  (registers the envs)
 from khsim.sim.scenario import load_scenario
@@ -58,6 +59,7 @@ def _vector_run(steps: int) -> list[bytes]:
     return seen
 
 
+@pytest.mark.slow
 def test_vector_env_observes_the_same_with_every_light_ray_cast(monkeypatch):
     """Tables of different clutter side by side (each table's ambient readings from its
     own lamp, computed by the arena): the same observations and rewards, bit for bit, as

@@ -100,6 +100,7 @@ def test_a_swap_through_a_gap_is_planned_without_contact() -> None:
     assert (plan.lengths / plan.shortest).mean() <= 1.2
 
 
+@pytest.mark.slow  # several searches run out their budgets: seconds
 def test_without_a_complete_plan_the_reserve_layer_takes_over() -> None:
     """A swap through a one-lane gap (two bodies wide, the swap's ends on each other's
     starts): no complete plan is found within the search budget, and the run still
@@ -160,6 +161,7 @@ def test_the_paper_map_is_no_worse_than_the_rules() -> None:
     assert float(np.mean(m.path_length / shortest_paths(sc, R).upper)) <= 1.026
 
 
+@pytest.mark.slow
 def test_determinism_by_seed() -> None:
     sc = _corridor()
     runs = [
@@ -202,6 +204,7 @@ def test_sweeps_and_hil_take_spacetime() -> None:
     assert PlannerConfig().coordination == "rules"
 
 
+@pytest.mark.slow  # a 20-robot plan made twice, the second with deeper searches: seconds
 def test_a_pair_blocked_whichever_goes_first_is_planned_by_the_deeper_retry() -> None:
     """``clutter-20x20-s6`` (20 robots): robots 4 and 15 each fail their search when the
     other is planned first, so the searches of ``GREEDIER`` find no complete plan and

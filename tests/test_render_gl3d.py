@@ -191,6 +191,7 @@ def test_png_stills_carry_their_print_resolution() -> None:
     assert png_dpi(encode_png(img, 300)) == pytest.approx(300, abs=0.01)
 
 
+@pytest.mark.slow
 def test_replay_3d_stills_at_300_dpi_and_clear_errors(tmp_path: Path) -> None:
     _renderer(SCENE, 64, 64)  # skips without EGL
     rec = str(wander_run())

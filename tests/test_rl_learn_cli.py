@@ -11,6 +11,7 @@ import pytest
 from khsim.cli import main
 
 
+@pytest.mark.slow
 def test_evolve_saves_a_policy_that_loads_and_refuses_to_replace_it(tmp_path: Path, capsys) -> None:
     from khsim.rl.policy import MLPPolicy
 

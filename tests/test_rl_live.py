@@ -46,6 +46,7 @@ def test_a_vector_env_is_served_live_through_its_sinks():
     assert len(tf["transforms"]) == 4  # every table's robot
 
 
+@pytest.mark.slow
 def test_khsim_env_live_serves_the_episode_to_a_viewer(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     cmd = [sys.executable, "-m", "khsim", "env", "KheperaAvoid-v0", "--max-steps", "15"]
@@ -87,6 +88,7 @@ def test_khsim_env_refuses_bad_input_in_one_line(bad, tmp_path):
     assert "Traceback" not in proc.stderr and "error" in proc.stderr
 
 
+@pytest.mark.slow
 def test_khsim_env_runs_a_policy_as_the_env_does(tmp_path):
     """``khsim env ID --policy FILE``: the episode's reward is the in-process env's for
     the same policy and seed (bit for bit, same machine)."""

@@ -43,6 +43,7 @@ def test_methods_are_told_apart_by_coordination() -> None:
     assert method({"algorithm": "orca", "variant": "geodesic"}) == "orca/geodesic"
 
 
+@pytest.mark.slow
 def test_figures_are_written_as_png_pdf_and_svg(tmp_path) -> None:
     made = make_figures(_rows(), tmp_path, {(10, 5): (10, 19, 0, 0), (20, 10): (15, 27, 0, 0)})
     assert [p.name for p in made] == ["grid_ratio_steps.png", "by_robots.png"]

@@ -104,6 +104,7 @@ def test_apply_puts_the_robots_at_the_drafts_starts_and_names_what_it_cannot(ser
         controls.apply(fewer)
 
 
+@pytest.mark.slow
 def test_the_planner_heads_the_robots_for_their_goals_and_stops_between_steps(served) -> None:
     server, controls = served
     controls.set_goal(1, 500.0, 120.0)  # robot 1 had none: a right-click's goal
@@ -138,6 +139,7 @@ def test_the_page_planners_steps_reach_the_pages_state(served) -> None:
         view.close()
 
 
+@pytest.mark.slow
 def test_a_recorded_runs_page_planner_writes_its_steps_into_the_recording(tmp_path) -> None:
     """``khsim serve --view --record``: the planner started from the page has its steps in
     the MCAP (as a planned run's), and the page still gets them, through the recording."""
