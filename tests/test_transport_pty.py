@@ -287,4 +287,9 @@ def test_six_robots_at_once_without_cross_talk(served: Server) -> None:
     for t in threads:
         t.join(60)
     assert errors == []
+    # the server counts an exchange once its reply is sent: a client may have read its
+    # last reply (and ended) just before that count
+    end = time.monotonic() + 10.0
+    while sum(lk.exchanges for lk in served.links) < 720 and time.monotonic() < end:
+        time.sleep(0.01)
     assert [lk.exchanges for lk in served.links] == [120] * 6

@@ -17,13 +17,18 @@ from khsim.base.signals import (
 
 
 def test_sigint_inside_the_block_is_raised_when_it_ends() -> None:
-    before = signal.getsignal(signal.SIGINT)
-    reached_end_of_block = False
-    with pytest.raises(KeyboardInterrupt), deferred_interrupts():
-        signal.raise_signal(signal.SIGINT)  # would raise here without the block
-        reached_end_of_block = True
-    assert reached_end_of_block
-    assert signal.getsignal(signal.SIGINT) is before  # the handler is back
+    # Python's own SIGINT handler, as in a program started from a terminal (a process
+    # started in the background by a shell inherits SIGINT ignored, and so does pytest's)
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        reached_end_of_block = False
+        with pytest.raises(KeyboardInterrupt), deferred_interrupts():
+            signal.raise_signal(signal.SIGINT)  # would raise here without the block
+            reached_end_of_block = True
+        assert reached_end_of_block
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # it is back
+    finally:
+        signal.signal(signal.SIGINT, inherited)
 
 
 def test_no_signal_no_exception_and_handlers_restored() -> None:
