@@ -38,10 +38,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planner.geometry import norm2, point_segment_distance
+from planner.state import PlannerState
 
 if TYPE_CHECKING:
-    from planner.deadlock import RobotState
-    from planner.step_planner import PlannerConfig, PlanningWorld
     from planner.visibility import CostToGo
 
 CLEAR_RINGS = np.arange(1, 13) * 0.5  # clear-spot candidates, in body radii from the robot
@@ -50,16 +49,8 @@ HAND_OVER_WINDOW = 30  # steps without team progress before the rules take over
 PASS_PATIENCE = 8  # steps a robot may take to pass a parked one before that one clears
 
 
-class Reservations:
+class Reservations(PlannerState):
     """Ranks, planning layers, reservations and clear spots (see the module doc)."""
-
-    cfg: PlannerConfig
-    world: PlanningWorld
-    n: int
-    pos: NDArray
-    goals: NDArray
-    robots: list[RobotState]
-    step_index: int
 
     def _init_reservations(self) -> None:
         self._rank: NDArray | None = None

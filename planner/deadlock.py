@@ -28,7 +28,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,9 +35,7 @@ from numpy.typing import NDArray
 from khsim.base import events
 from planner.geometry import norm2, point_segment_distance
 from planner.names import Variant
-
-if TYPE_CHECKING:
-    from planner.step_planner import PlannerConfig, PlanningWorld
+from planner.state import PlannerState
 
 
 class Mode(StrEnum):
@@ -91,16 +88,9 @@ class RobotState:
     d_next: tuple[NDArray, float, NDArray] | None = None  # D at the planned move
 
 
-class DeadlockResolution:
+class DeadlockResolution(PlannerState):
     """Progress watch and resolutions (yield, sub-goals, final step); see the module doc."""
 
-    cfg: PlannerConfig
-    world: PlanningWorld
-    n: int
-    pos: NDArray  # (R, 2) current positions
-    goals: NDArray  # (R, 2)
-    robots: list[RobotState]
-    step_index: int
     events: list[Event]
 
     def _detect(self, active: NDArray) -> None:

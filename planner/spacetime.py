@@ -37,7 +37,6 @@ from __future__ import annotations
 import heapq
 import math
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,11 +48,8 @@ from planner.geometry import (
     segment_segment_distance,
     swept_distance,
 )
+from planner.state import PlannerState
 from planner.visibility import CostToGo, LocalCostToGo
-
-if TYPE_CHECKING:
-    from planner.deadlock import RobotState
-    from planner.step_planner import PlannerConfig, PlanningWorld
 
 DIRECTIONS = np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False)
 ADVANCES = (1.0, 0.75, 0.5, 0.25)  # shares of a step along the shortest path
@@ -570,18 +566,10 @@ def _stack(trajs: list[NDArray]) -> NDArray:
     return out
 
 
-class SpaceTimeCoordination:
+class SpaceTimeCoordination(PlannerState):
     """The ``spacetime`` coordination of :class:`planner.step_planner.StepPlanner`: plays
     a :class:`SpaceTimePlan` back one step per ``plan_step`` (see the module doc). Mixed
     into the step planner; reads and changes its state."""
-
-    cfg: PlannerConfig
-    world: PlanningWorld
-    n: int
-    pos: NDArray
-    goals: NDArray
-    robots: list[RobotState]
-    step_index: int
 
     def _init_spacetime(self) -> None:
         self.spacetime_plan: SpaceTimePlan | None = None
