@@ -43,6 +43,12 @@ BUMP = {
     "robot": [{"start": [200, 300, 0], "goal": [800, 300]}],
 }
 
+# The same block with a second robot following the first, 20 mm behind it.
+TRAIN = {**BUMP, "name": "train", "robot": [
+    {"start": [200, 300, 0], "goal": [800, 300]},
+    {"start": [110, 300, 0], "goal": [710, 300]},
+]}  # fmt: skip
+
 ODOMETRY_TOLERANCE_MM = 2.0  # odometry vs true final position (no wheel slip modelled)
 HEADING_TOLERANCE_DEG = 1.0
 
@@ -119,6 +125,21 @@ def test_the_ir_safety_stop_halts_a_robot_at_an_unexpected_obstacle() -> None:
     assert run.true_poses[0, 0] < 500 - BODY_RADIUS_MM
     # the first stop ended the drive short of its waypoint, by odometry as well
     assert result.robots[0].final_pose[0] < 500 - BODY_RADIUS_MM
+
+
+def test_a_robot_the_bumper_stops_holds_the_teammate_driving_into_it() -> None:
+    # robot 0 is stopped short of the unmapped block in the third step; robot 1, 100 mm
+    # behind its waypoint and sure the way is clear (its bumper takes robot 0 for a known
+    # teammate), would drive on into it: it is held where it is
+    scenario = load_scenario(TRAIN)
+    planner = StraightLinePlanner([(800.0, 300.0), (710.0, 300.0)], step_mm=100)
+    walls_only = KnownMap.from_scenario(dataclasses.replace(scenario, obstacles=()))
+    run = run_planned(scenario, planner, config=ExecutiveConfig(max_steps=3), known_map=walls_only)
+    robots = run.result.robots
+    assert robots[0].safety_stops == 1 and robots[1].held == 1
+    assert run.truth.robot_contacts == 0 and run.truth.obstacle_contacts == 0
+    assert run.true_poses[1, 0] < run.true_poses[0, 0] - 2 * BODY_RADIUS_MM
+    assert run.summary()["held_drives"] == [0, 1]
 
 
 def test_without_the_safety_stop_the_same_drive_hits_the_block() -> None:

@@ -49,17 +49,25 @@ from numpy.typing import NDArray
 
 from khsim.base import events
 from khsim.base.body import (
+    BODY_RADIUS_MM,
     MM_PER_PULSE,
     SENSE_DT,
     WHEEL_BASE_MM,
 )
 from khsim.base.errors import KhsimError
+from khsim.base.geometry import point_segment_distance
 from khsim.base.pacing import DEFAULT_BAUD, wire_time
 from khsim.base.signals import deferred_interrupts
 from planner.geometry import swept_distance
 from planner.hil.khepera import KheperaLinkFailure
 from planner.hil.known_map import bumper_sees
-from planner.hil.motion import bumper_speed, profile_seconds, synchronised_profiles
+from planner.hil.motion import (
+    Pace,
+    bumper_speed,
+    profile_seconds,
+    synchronised_moves,
+    travelled_pulses,
+)
 from planner.hil.odometry import Odometry, wrap_angle
 from planner.hil.result import ExecutionResult, LinkLoss, RobotReport
 from planner.names import MAX_STEPS
@@ -115,6 +123,32 @@ class _Motion:
     give_up: float
     stopping: bool = False
     next_ir: float = 0.0  # when N is worth asking again (the IR refreshes every 20 ms)
+
+
+# A robot the bumper stopped holds every drive whose rest passes closer than two bodies
+# and this (the planning margin on both robots' sides, PLANNING_MARGIN_MM).
+HOLD_CLEARANCE_MM = 6.0
+
+
+@dataclass
+class _Drive:
+    """A drive under way: where it started, along which heading, when, how far, at what
+    pace; the executive's prediction of where the robot is between two ``H`` reads."""
+
+    x: float
+    y: float
+    heading: float
+    start: float  # on the pacer's clock
+    pulses: int
+    pace: Pace
+
+    def position(self, now: float) -> tuple[float, float]:
+        s = travelled_pulses(now - self.start, self.pulses, self.pace) * MM_PER_PULSE
+        return self.x + s * math.cos(self.heading), self.y + s * math.sin(self.heading)
+
+    def target(self) -> tuple[float, float]:
+        s = self.pulses * MM_PER_PULSE
+        return self.x + s * math.cos(self.heading), self.y + s * math.sin(self.heading)
 
 
 class Pacer:
@@ -194,6 +228,7 @@ class Executive:
         self.steps = 0
         self.stalled = False  # the run ended because nothing moved for max_idle_steps
         self._arrived: set[int] = set()  # robots reported at their goal (events)
+        self._drives: dict[int, _Drive] = {}  # the drives under way, while a step drives
 
     # -- the run ---------------------------------------------------------------------------
     def run(self) -> ExecutionResult:
@@ -370,9 +405,43 @@ class Executive:
         self._count(i, "N", "n," + ",".join(str(v) for v in readings))
         explained = None
         if self.known_map is not None:
-            others = np.array([[o.x, o.y] for j, o in enumerate(self.odometry) if j != i])
-            explained = self.known_map.explained(self.odometry[i].pose, others.reshape(-1, 2))
+            # where the robots are now, by their drives' profiles (the odometry is as old
+            # as the step): a teammate passing is known where it is, not where it set out
+            now = self.pacer.now()
+            xy = [self._where(j, now) for j in range(len(self.robots))]
+            others = np.array([p for j, p in enumerate(xy) if j != i]).reshape(-1, 2)
+            pose = (*xy[i], self.odometry[i].heading)
+            explained = self.known_map.explained(pose, others)
         return bumper_sees(readings, self.config.safety_thresholds, explained)
+
+    def _where(self, i: int, now: float) -> tuple[float, float]:
+        """Robot ``i``'s position now: its drive's prediction, or its odometry."""
+        drive = self._drives.get(i)
+        return drive.position(now) if drive else (self.odometry[i].x, self.odometry[i].y)
+
+    def _hold_behind(
+        self, stopped: int, moves: dict[int, _Motion], waiting: dict[int, float]
+    ) -> None:
+        """After a safety stop, stop (or do not start) every drive whose rest passes where
+        the stopped robot stands: the plan had it moving on, out of their way."""
+        now = self.pacer.now()
+        here = np.asarray(self._where(stopped, now))
+        reach = 2.0 * BODY_RADIUS_MM + HOLD_CLEARANCE_MM
+        for j in [j for j in (*moves, *waiting) if j != stopped and j in self._drives]:
+            drive = self._drives[j]
+            rest = np.asarray(drive.position(now)), np.asarray(drive.target())
+            if float(point_segment_distance(here, *rest)) >= reach:
+                continue
+            if j in waiting:
+                del waiting[j]
+                del self._drives[j]
+            elif not moves[j].stopping:
+                self._stop(j)
+                moves[j].stopping = True
+            else:
+                continue
+            self.reports[j].held += 1
+            events.emit("held", f"stopped: robot {stopped} stopped on its way", j)
 
     def _stop(self, i: int) -> None:
         self.robots[i].set_speed(0, 0)
@@ -392,8 +461,8 @@ class Executive:
                 continue
             report.turns += 1
             deltas.append((-arc, arc))
-        profile = (self.config.turn_speed, self.config.acceleration)
-        self._move(deltas, [profile] * len(deltas), watch_ir=False)
+        pace = Pace(self.config.turn_speed, self.config.acceleration)
+        self._move(deltas, [pace] * len(deltas), watch_ir=False)
 
     def _drive_to(self, waypoints: NDArray[np.float64]) -> None:
         deltas: list[tuple[int, int] | None] = []
@@ -413,38 +482,58 @@ class Executive:
                 report.withheld += 1
                 deltas[i] = None
         lengths = [0 if d is None else d[0] for d in deltas]
-        profiles = synchronised_profiles(lengths, self.drive_speed, self.config.acceleration)
-        self._move(deltas, profiles, watch_ir=True)
+        paces = synchronised_moves(
+            lengths, self.drive_speed, self.config.acceleration, self._start_offsets(deltas)
+        )
+        self._move(deltas, paces, watch_ir=True)
+
+    def _start_offsets(self, deltas: Sequence[tuple[int, int] | None]) -> list[float]:
+        """Seconds after the first ``C`` of a phase that each robot's ``C`` goes out: the
+        wire time of the ``C`` exchanges before it (``_move`` sends them back to back)."""
+        offsets, t = [], 0.0
+        for i, delta in enumerate(deltas):
+            offsets.append(t)
+            if delta is not None:
+                counts = self.odometry[i].last_counts
+                assert counts is not None  # read in _setup
+                command = f"C,{counts[0] + delta[0]},{counts[1] + delta[1]}"
+                t += wire_time(len(command) + 1, len("c") + 2, self.config.baud)
+        return offsets
 
     def _move(
         self,
         deltas: Sequence[tuple[int, int] | None],
-        profiles: Sequence[tuple[int, int]],
+        paces: Sequence[Pace],
         watch_ir: bool,
     ) -> None:
-        """Start relative wheel moves on every robot, then wait for all of them to settle."""
-        cfg = self.config
+        """Start relative wheel moves on every robot, then wait for all of them to settle.
+
+        Every ``J`` goes out first, then the ``C``'s back to back; a robot whose pace has a
+        delay gets its ``C`` that long after its turn, while the others are watched."""
         moves: dict[int, _Motion] = {}
+        for i, delta in enumerate(deltas):  # every J first: the C's then go out back to back
+            if delta is not None:
+                self._set_profile(i, (paces[i].speed, paces[i].acc))
         t0 = self.pacer.now()
+        waiting: dict[int, float] = {}  # robot -> when its C is due
         for i, delta in enumerate(deltas):
-            if delta is None:
-                continue
-            counts = self.odometry[i].last_counts
-            assert counts is not None  # read in _setup
-            self._set_profile(i, profiles[i])
-            self._start_move(i, counts[0] + delta[0], counts[1] + delta[1])
-            if watch_ir:
-                self.reports[i].blocked = False
-            span = profile_seconds(max(map(abs, delta)), *profiles[i])
-            moves[i] = _Motion(
-                t0 + span + cfg.settle_margin_s, t0 + cfg.give_up_factor * span + 2.0
-            )
-        if not moves:
+            if delta is not None and paces[i].delay > 0.0:
+                waiting[i] = self.pacer.now() + paces[i].delay
+                if watch_ir:  # where it will go: what a safety stop of another checks
+                    o = self.odometry[i]
+                    self._drives[i] = _Drive(o.x, o.y, o.heading, math.inf, delta[0], paces[i])
+            elif delta is not None:
+                moves[i] = self._start(i, delta, paces[i], watch_ir)
+        if not moves and not waiting:
             return
-        started = sorted(moves)
+        started = sorted(set(moves) | set(waiting))
         ir_period = SENSE_DT if self.pacer.clock == "realtime" else 0.0
-        while moves:
+        while moves or waiting:
             asked = False
+            for i in [i for i, due in waiting.items() if self.pacer.now() >= due]:
+                del waiting[i]
+                moves[i] = self._start(i, deltas[i], paces[i], watch_ir)  # type: ignore[arg-type]
+                asked = True
             for i in list(moves):
                 m = moves[i]
                 if watch_ir and not m.stopping and self.pacer.now() >= m.next_ir:
@@ -456,6 +545,7 @@ class Executive:
                         events.emit("safety_stop", "stopped: something unmapped ahead", i)
                         self.reports[i].blocked = True
                         m.stopping = True
+                        self._hold_behind(i, moves, waiting)
                         continue
                 if m.stopping or self.pacer.now() >= m.end:
                     asked = True
@@ -468,9 +558,26 @@ class Executive:
                         )
             if not asked and moves:
                 first = min(moves, key=lambda k: moves[k].end)
-                wake = moves[first].end
+                wake = min([moves[first].end, *waiting.values()])
                 if watch_ir:
                     wake = min([wake] + [m.next_ir for m in moves.values() if not m.stopping])
                 if not self.pacer.wait_until(wake) and self._on_target(first):
                     del moves[first]
+            elif not asked and waiting and not self.pacer.wait_until(min(waiting.values())):
+                waiting = dict.fromkeys(waiting, self.pacer.now())  # nothing left to pace them by
+        self._drives.clear()
         self._read_odometry(started)  # robots that did not move: their counters stand
+
+    def _start(self, i: int, delta: tuple[int, int], pace: Pace, watch_ir: bool) -> _Motion:
+        """Send robot ``i``'s ``C`` now; its motion's predicted end and give-up time."""
+        counts = self.odometry[i].last_counts
+        assert counts is not None  # read in _setup
+        now = self.pacer.now()
+        self._start_move(i, counts[0] + delta[0], counts[1] + delta[1])
+        if watch_ir:  # a drive: straight ahead
+            self.reports[i].blocked = False
+            o = self.odometry[i]
+            self._drives[i] = _Drive(o.x, o.y, o.heading, now, delta[0], pace)
+        span = profile_seconds(max(map(abs, delta)), pace.speed, pace.acc)
+        now, cfg = self.pacer.now(), self.config
+        return _Motion(now + span + cfg.settle_margin_s, now + cfg.give_up_factor * span + 2.0)

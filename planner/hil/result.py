@@ -22,6 +22,7 @@ class RobotReport:
     turns: int = 0
     safety_stops: int = 0  # drives stopped by the IR bumper (D,0,0)
     withheld: int = 0  # drives not started: the bumper still saw something ahead
+    held: int = 0  # drives stopped (or not started): a robot the bumper stopped was on their way
     blocked: bool = False  # the last drive ended in a safety stop
 
     @property
@@ -83,6 +84,7 @@ class ExecutionResult:
             "turns": [r.turns for r in self.robots],
             "safety_stops": [r.safety_stops for r in self.robots],
             "withheld_drives": [r.withheld for r in self.robots],
+            "held_drives": [r.held for r in self.robots],
             "min_separation_mm": _finite(self.min_separation_mm),
             "collisions": self.odometry_collisions(),
             "exchanges": self.exchanges,

@@ -65,7 +65,8 @@ def _robot_lines(summary: dict[str, Any]) -> list[str]:
     n = len(summary["path_lengths_mm"])
     truth = summary.get("true_goal_errors_mm", [None] * n)
     odo_err = summary.get("odometry_errors_mm", [None] * n)
-    held = summary.get("withheld_drives", [0] * n)
+    withheld = summary.get("withheld_drives", [0] * n)
+    held = summary.get("held_drives", [0] * n)
     lines = []
     for i in range(n):
         err = summary["goal_errors_mm"][i]
@@ -74,8 +75,10 @@ def _robot_lines(summary: dict[str, Any]) -> list[str]:
             text += f" (simulator {truth[i]:.1f} mm)"
         text += f", path {summary['path_lengths_mm'][i]:.1f} mm"
         text += f", {plural(summary['safety_stops'][i], 'safety stop')}"
+        if withheld[i]:
+            text += f", {plural(withheld[i], 'drive')} withheld"
         if held[i]:
-            text += f", {plural(held[i], 'drive')} withheld"
+            text += f", {plural(held[i], 'drive')} held for a stopped teammate"
         if odo_err[i] is not None:
             text += f", odometry off by {odo_err[i]:.1f} mm"
         lines.append(f"  robot {i}: {text}")
