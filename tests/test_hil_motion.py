@@ -3,9 +3,8 @@ profile prediction against the emulated motor is in test_hil_executive.py)."""
 
 from __future__ import annotations
 
-import pytest
-
 import numpy as np
+import pytest
 
 from khsim.base.body import MM_PER_PULSE
 from planner.hil.motion import (
