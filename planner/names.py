@@ -48,6 +48,13 @@ class Coordination(StrEnum):
     SPACETIME = "spacetime"  # whole trajectories planned in space and time, waiting first
 
 
+def default_coordination(variant: str) -> Coordination:
+    """The coordination a planner of ``variant`` gets unless told otherwise: ``spacetime``
+    for ``geodesic`` (shorter paths, at least as safe over serial: docs/planner.md), the
+    paper's deadlock rules for ``paper``, so that the reproduction stays one."""
+    return Coordination.RULES if Variant(variant) is Variant.PAPER else Coordination.SPACETIME
+
+
 class RankOrder(StrEnum):
     """Which robots ``reserve`` ranks first (``PlannerConfig.reserve_order``)."""
 

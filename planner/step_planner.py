@@ -30,7 +30,7 @@ from planner.coordination import Reservations
 from planner.deadlock import DeadlockResolution, Event, Mode, RobotState
 from planner.fitness import FitnessParams, StepFitness, StepProblem
 from planner.geometry import FAR, norm2, polygon_edges, swept_distance
-from planner.names import Algorithm, Coordination, RankOrder, Variant
+from planner.names import Algorithm, Coordination, RankOrder, Variant, default_coordination
 from planner.optimizers import Params, minimise_batch, params_for
 from planner.spacetime import SpaceTimeCoordination
 from planner.visibility import CostToGo, LocalCostToGo, VisibilityGraph
@@ -54,12 +54,16 @@ class PlannerConfig:
     stuck_window: int = 4
     stuck_progress: float = 0.5  # steps of progress expected per window
     resolve_deadlocks: bool = True
-    coordination: Coordination = Coordination.RULES  # how robots resolve each other
+    coordination: Coordination | None = None  # None: default_coordination(variant)
     reserve_horizon: int = 3  # reserve: steps of shortest path each robot reserves
     reserve_order: RankOrder = RankOrder.LONGEST  # reserve: who ranks first
     spacetime_wait: float = 0.2  # spacetime: cost of a step, in step lengths, besides its length
     jit: bool = True  # compiled fitness and update (planner.kernels); False: numpy reference
     threads: int = 1  # jit: threads the robots' swarms of a step share (the moves are the same)
+
+    def __post_init__(self) -> None:
+        if self.coordination is None:  # spacetime for geodesic, the paper's rules for paper
+            object.__setattr__(self, "coordination", default_coordination(self.variant))
 
     @property
     def eps(self) -> float:

@@ -70,9 +70,10 @@ def test_two_robots_reach_their_goals_without_contact() -> None:
     goals = np.array([r["goal"] for r in SWAP["robot"]], dtype=float)
     true_errors = np.hypot(*(run.true_poses[:, :2] - goals).T)
     assert np.all(true_errors <= GOAL_TOLERANCE_MM + ODOMETRY_TOLERANCE_MM)
-    # the robots really had to pass each other: paths longer than the straight line
+    # the robots really had to pass each other: spacetime (the default) keeps robot 0 on
+    # its straight line and sends robot 1 round it
     lengths = [r.path_length_mm for r in run.result.robots]
-    assert all(length > 700 for length in lengths)
+    assert lengths[0] == pytest.approx(700.0, abs=1.0) and lengths[1] > 720
     # odometry's own view agrees: no overlap, and the summary says so
     summary = run.summary()
     assert summary["collisions"] == 0 and summary["min_separation_mm"] >= 2 * BODY_RADIUS_MM
@@ -84,8 +85,8 @@ def test_odometry_matches_the_true_pose_after_a_run() -> None:
     for report, true in zip(run.result.robots, run.true_poses, strict=True):
         dh = (report.final_pose[2] - true[2] + math.pi) % (2 * math.pi) - math.pi
         assert abs(math.degrees(dh)) <= HEADING_TOLERANCE_DEG
-    # and it was a real run: the robots turned and covered distance
-    assert all(r.turns >= 1 for r in run.result.robots)
+    # and it was a real run: the robot sent round turned (robot 0 drove straight on)
+    assert run.result.robots[1].turns >= 1
 
 
 def test_a_run_is_deterministic_by_seed() -> None:

@@ -14,8 +14,11 @@ from planner.paper.metrics import run_metrics, shortest_paths
 from planner.step_planner import PlannerConfig, StepPlanner
 
 
-def test_rules_stay_the_default() -> None:
-    assert PlannerConfig().coordination == Coordination.RULES
+def test_spacetime_is_the_geodesic_default_and_the_paper_keeps_its_rules() -> None:
+    assert PlannerConfig().coordination == Coordination.SPACETIME
+    assert PlannerConfig(variant="geodesic").coordination == Coordination.SPACETIME
+    assert PlannerConfig(variant="paper").coordination == Coordination.RULES
+    assert PlannerConfig(coordination="rules").coordination == Coordination.RULES
 
 
 def test_resample_takes_points_every_half_step_from_one_step_ahead() -> None:
@@ -122,7 +125,8 @@ def test_hil_planners_take_the_coordination() -> None:
 
     sc = load_scenario("paper-table1")
     assert build_planner(sc, coordination="reserve").planner.cfg.coordination == "reserve"
-    assert build_planner(sc).planner.cfg.coordination == "rules"
+    assert build_planner(sc).planner.cfg.coordination == "spacetime"
+    assert build_planner(sc, variant="paper").planner.cfg.coordination == "rules"
 
 
 def test_a_stalled_team_hands_over_to_the_rules() -> None:

@@ -201,7 +201,7 @@ def test_sweeps_and_hil_take_spacetime() -> None:
     assert dict(spec.grid)["coordination"] == ("spacetime",)
     sc = load_scenario("paper-table1")
     assert build_planner(sc, coordination="spacetime").planner.cfg.coordination == "spacetime"
-    assert PlannerConfig().coordination == "rules"
+    assert PlannerConfig(variant="paper").coordination == "rules"  # the default: spacetime
 
 
 @pytest.mark.slow  # a 20-robot plan made twice, the second with deeper searches: seconds

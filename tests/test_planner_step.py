@@ -114,7 +114,7 @@ def test_clutter_deadlocks_that_once_livelocked_now_resolve(
 
 def test_plan_step_api_answers_next_waypoints() -> None:
     sc = load_scenario("paper-table1")
-    pl = StepPlanner(sc, PlannerConfig(), rng=1)
+    pl = StepPlanner(sc, PlannerConfig(coordination="rules"), rng=1)
     pos = pl.starts.copy()
     pos[3] = pl.goals[3]  # robot 4 is already at its goal
     nxt = pl.plan_step(pos)

@@ -80,9 +80,11 @@ def parameters() -> dict[str, Parameter]:
     """Every ``[grid]`` key, by name (do not modify the dict)."""
     from planner.fitness import FitnessParams
     from planner.hil.executive import ExecutiveConfig
+    from planner.names import Coordination
     from planner.optimizers import Params
     from planner.step_planner import PlannerConfig
 
+    optional_choices = {"coordination": Coordination}  # None by default: the variant's
     out: dict[str, Parameter] = {}
     sources = (
         ("optimizer", Params, MODES),
@@ -96,8 +98,9 @@ def parameters() -> dict[str, Parameter]:
                 continue
             name = _ALIASES.get(f.name, f.name)
             default = _default(f)
-            kind = _OPTIONAL_KINDS.get(f.name) or _kind_of(default)
-            choices = tuple(m.value for m in type(default)) if kind == "choice" else ()
+            enum = optional_choices.get(f.name) if target == "planner" else None
+            kind = "choice" if enum else _OPTIONAL_KINDS.get(f.name) or _kind_of(default)
+            choices = tuple(m.value for m in (enum or type(default))) if kind == "choice" else ()
             out[name] = Parameter(name, target, f.name, kind, modes, choices)
     out["robots"] = Parameter("robots", "run", "robots", "int", MODES)
     out["margin_mm"] = Parameter("margin_mm", "run", "margin_mm", "float", ("hil",))

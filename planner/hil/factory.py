@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 
 from khsim.base.body import BODY_RADIUS_MM
 from planner.hil.executive import ExecutiveError, StepPlannerLike
-from planner.names import Algorithm, Coordination, Variant
+from planner.names import Algorithm, Variant
 
 
 def scenario_starts(scenario: Any) -> list[tuple[float, float, float]]:
@@ -106,14 +106,15 @@ def build_planner(
     step_mm: float | None = None,
     margin_mm: float = PLANNING_MARGIN_MM,
     goal_tolerance_mm: float = GOAL_TOLERANCE_MM,
-    coordination: str = Coordination.RULES,
+    coordination: str | None = None,
 ) -> StepPlannerLike:
     """The step planner for driving ``scenario``'s robots on the table (mm).
 
     ``algorithm``: ``ipso-igsa``, ``ipso``, ``igsa`` (the swarm step planner) or
     ``straight`` (:class:`StraightLinePlanner`). The swarm planner plans for a Khepera II
     (``BODY_RADIUS_MM``) plus ``margin_mm`` of room for execution error, with its default
-    step length (one body diameter) unless ``step_mm`` is given.
+    step length (one body diameter) unless ``step_mm`` is given. ``coordination``: None
+    for the variant's default (``planner.names.default_coordination``).
     """
     missing = [i for i, r in enumerate(scenario.robots) if r.goal is None]
     if missing:

@@ -30,7 +30,14 @@ import numpy as np
 from khsim.base.body import BODY_RADIUS_MM
 from khsim.sim.scenario import RobotSpec, Scenario, load_scenario
 from planner.deadlock import EventKind
-from planner.names import MAX_STEPS, PAPER_ALGORITHMS, Algorithm, Experiment, Variant
+from planner.names import (
+    MAX_STEPS,
+    PAPER_ALGORITHMS,
+    Algorithm,
+    Coordination,
+    Experiment,
+    Variant,
+)
 from planner.paper.metrics import run_metrics, shortest_paths
 from planner.step_planner import PlannerConfig, PlanningWorld, StepPlanner
 
@@ -159,6 +166,9 @@ def run_job(job: Job) -> dict:
         radius=BODY_RADIUS_MM,
         step=STEP_MM,
         max_steps=MAX_STEPS,
+        # the harness compares the optimisers, which choose the moves under the rules only
+        # (spacetime plans them itself): every variant runs with the rules
+        coordination=Coordination.RULES,
     )
     planner = StepPlanner(sc, cfg, rng=np.random.default_rng(job.seed), world=world)
     t0 = time.perf_counter()

@@ -35,7 +35,7 @@ def test_bench_hil_planned_case_times_the_run_against_its_compute() -> None:
     assert row["case"] == "inproc" and row["repeat"] == 2
     # the benchmark's run is paper-table1's planned run: every robot at its goal, 24 steps
     assert row["success"] is True and row["steps"] == 24
-    assert row["sim_s"] == 62.85
+    assert row["sim_s"] == 63.68
     assert row["compute_s"] == row["world_s"] + row["planning_s"]
     assert row["world_s"] > 0 and row["planning_s"] > 0
     assert row["ratio"] == row["wall_s"] / row["compute_s"]

@@ -29,8 +29,10 @@ def test_bench_planner_reports_every_case() -> None:
         "baseline-step",
         "baseline-step-paper",
         "step-geodesic-reserve",
+        "step-geodesic-spacetime",
         "crowd-step-rules",
         "crowd-step-reserve",
+        "crowd-step-spacetime",
         "crowd-step-paper",
         "crowd-baseline-step",
         "crowd-baseline-step-paper",
@@ -39,6 +41,7 @@ def test_bench_planner_reports_every_case() -> None:
     cases = ("step-geodesic-numpy", "step-paper-numpy", "baseline-step", "crowd-baseline-step")
     cases += ("baseline-step-paper", "crowd-baseline-step-paper")
     cases += ("step-geodesic-reserve", "crowd-step-reserve")
+    cases += ("step-geodesic-spacetime", "crowd-step-spacetime")
     for case in cases:
         assert rows[case]["ratio"] > 0  # a ratio against the compiled step, measured here
     assert rows["world"]["ratio"] is None

@@ -87,7 +87,8 @@ def test_drive_record_holds_both_directions_of_every_link(
             ports.append(rec["port"])
         out = tmp_path / "drive.mcap"
         cmd = [sys.executable, "-m", "khsim.cli", "drive", "--scenario", str(scenario_file),
-               "--baud", "115200", "--clock", "virtual", f"--record={out}"]  # fmt: skip
+               "--baud", "115200", "--clock", "virtual", f"--record={out}",
+               "--coordination", "rules"]  # the optimiser chooses the moves  # fmt: skip
         for p in ports:
             cmd += ["--port", p]
         done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)

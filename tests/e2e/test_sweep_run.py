@@ -25,7 +25,7 @@ KHSIM = [sys.executable, "-m", "khsim.cli"]
 GRID = """name = "t"
 scenarios = ["empty", "nogoal.toml"]
 algorithms = ["ipso-igsa", "ipso"]
-variants = ["geodesic"]
+variants = ["paper"]  # its default coordination, the rules, lets the optimiser choose moves
 seeds = [0, 1]
 [grid]
 particles = [10]
@@ -121,7 +121,7 @@ def test_local_pool_writes_one_row_per_run_and_failing_runs_are_rows(local) -> N
     assert cells[0]["mean_steps"] == sum(int(r["steps"]) for r in rows[:2]) / 2
     assert cells[-1]["errors"] == 2 and cells[-1]["mean_steps"] is None
     report = (out / "report.md").read_text()
-    assert "| empty | ipso | geodesic | 10 | 5 | 2/2 | 0 | 100 % |" in report
+    assert "| empty | ipso | paper | 10 | 5 | 2/2 | 0 | 100 % |" in report
     assert "## Runs with an error (8)" in report and FAILING in report
 
 
@@ -276,7 +276,8 @@ def test_a_worker_killed_mid_run_is_retried_or_reported_lost(files) -> None:
 
     spec = files / "long.toml"
     spec.write_text(
-        'scenarios = ["paper-table1"]\n[grid]\nparticles = [10, 100]\niterations = [5, 250]\n'
+        'scenarios = ["paper-table1"]\nvariants = ["paper"]\n'
+        "[grid]\nparticles = [10, 100]\niterations = [5, 250]\n"
     )
     runs = expand(load_sweep(spec))
     # ~0.1 s and ~4 s of planning: the long run is still going when the short one ends
@@ -349,6 +350,8 @@ def test_sweep_rows_are_khsim_paper_rows(tmp_path) -> None:
         text = f'scenarios = ["paper-table1"]\nvariants = ["{variant}"]\nseeds = [{seed}]\n'
         if robots:
             text += f"[grid]\nrobots = [{robots}]\n"
+        else:  # khsim paper runs every variant with the rules
+            text += '[grid]\ncoordination = ["rules"]\n'
         spec = tmp_path / f"{variant}.toml"
         spec.write_text(text)
         assert _sweep([str(spec), "--out", str(tmp_path / variant), "--jobs", "1"])[0] == 0

@@ -1,6 +1,7 @@
 """``khsim bench hil``: virtual-clock hardware-in-the-loop runs against their own compute.
 
-Cases (paper-table1, 6 robots, 9600 baud, virtual clock, IPSO-IGSA geodesic, seed 1):
+Cases (the demo's run: paper-table1, 6 robots, 9600 baud, virtual clock, IPSO-IGSA
+geodesic with the rules, seed 1):
 
 * ``inproc``: ``khsim run --planner --fast``: world + emulators + executive in one
   process, in-process links;
@@ -164,7 +165,7 @@ def _planned_case(transport: str, seed: int, repeat: int = 1) -> dict:
     rx: list[tuple[float, int, bytes]] = []
     first = run_planned(
         scenario,
-        build_planner(scenario, "ipso-igsa", "geodesic", seed),
+        build_planner(scenario, "ipso-igsa", "geodesic", seed, coordination="rules"),
         transport="inproc",
         baud=BAUD,
         seed=seed,
@@ -174,7 +175,9 @@ def _planned_case(transport: str, seed: int, repeat: int = 1) -> dict:
     )
     walls, planning, worlds = [], [], []
     for _ in range(repeat):  # timed run and world alone in turn: both see the same host
-        planner = _Timed(build_planner(scenario, "ipso-igsa", "geodesic", seed))
+        planner = _Timed(
+            build_planner(scenario, "ipso-igsa", "geodesic", seed, coordination="rules")
+        )
         t0 = time.perf_counter()
         run = run_planned(scenario, planner, transport=transport, baud=BAUD, seed=seed)
         walls.append(time.perf_counter() - t0)

@@ -21,7 +21,10 @@ Cases (``paper-table1``, 6 robots, N = 50 particles, T = 30 iterations, IPSO–I
   one-thread step (the moves are the same);
 * ``step-geodesic-reserve``: ``step-geodesic`` with the ``reserve`` coordination;
   ``ratio`` = reserve / rules step.
-* ``crowd-step-<coordination>`` (``rules``, ``reserve``; geodesic) and
+* ``step-geodesic-spacetime``: a whole run of the paper's map with ``spacetime`` (the
+  geodesic variant's default: the first step plans every trajectory, the others play
+  them back) per step; ``ratio`` = spacetime / rules step.
+* ``crowd-step-<coordination>`` (``rules``, ``reserve``, ``spacetime``; geodesic) and
   ``crowd-step-paper`` (the paper variant, its rules), and
   ``crowd-step-rules-<n>-threads`` (n threads, as above): a crowded map,
   ``clutter-30x25-s0`` (25 robots, 30 obstacles), mean step over its first
@@ -91,9 +94,16 @@ def main(args: argparse.Namespace) -> int:
     world = PlanningWorld(sc, BODY_RADIUS_MM)
     rows = [("world", time.perf_counter() - t0, None)]
 
-    def timed_run(variant: str, jit: bool, threads: int = 1) -> tuple[float, float]:
+    def timed_run(
+        variant: str, jit: bool, threads: int = 1, coordination: str = "rules"
+    ) -> tuple[float, float]:
         cfg = PlannerConfig(
-            variant=variant, radius=BODY_RADIUS_MM, step=STEP_MM, jit=jit, threads=threads
+            variant=variant,
+            radius=BODY_RADIUS_MM,
+            step=STEP_MM,
+            jit=jit,
+            threads=threads,
+            coordination=coordination,  # the swarm's step: the rules, whatever the default
         )
         pl = StepPlanner(sc, cfg, rng=args.seed, world=world)
         t0 = time.perf_counter()
@@ -116,8 +126,12 @@ def main(args: argparse.Namespace) -> int:
         shared = timed_run(Variant.GEODESIC, True, threads)[0]
         ratio = shared / step_time[Variant.GEODESIC]
         rows.append((f"step-geodesic-{threads}-threads", shared, ratio))
+    spacetime = timed_run(Variant.GEODESIC, True, coordination="spacetime")[0]
+    rows.append(("step-geodesic-spacetime", spacetime, spacetime / step_time[Variant.GEODESIC]))
     for variant in (Variant.GEODESIC, Variant.PAPER):
-        cfg = PlannerConfig(variant=variant, radius=BODY_RADIUS_MM, step=STEP_MM)
+        cfg = PlannerConfig(
+            variant=variant, radius=BODY_RADIUS_MM, step=STEP_MM, coordination="rules"
+        )
         pl = StepPlanner(sc, cfg, rng=args.seed, world=world)
         base = 0.0
         for _ in range(args.baseline_steps):
@@ -152,6 +166,8 @@ _AGAINST = {
     "baseline-step-paper": "step-paper",
     "step-geodesic-reserve": "step-geodesic, the rules",
     "crowd-step-reserve": "crowd-step-rules",
+    "step-geodesic-spacetime": "step-geodesic, the rules",
+    "crowd-step-spacetime": "crowd-step-rules",
     "crowd-baseline-step": "crowd-step-rules",
     "crowd-baseline-step-paper": "crowd-step-paper",
 }
@@ -187,6 +203,7 @@ def _crowd_rows(args: argparse.Namespace) -> list[tuple[str, float, float | None
     cases = [
         ("crowd-step-rules", Variant.GEODESIC, "rules", 1),
         ("crowd-step-reserve", Variant.GEODESIC, "reserve", 1),
+        ("crowd-step-spacetime", Variant.GEODESIC, "spacetime", 1),
         ("crowd-step-paper", Variant.PAPER, "rules", 1),
     ]
     if threads > 1:
@@ -204,14 +221,16 @@ def _crowd_rows(args: argparse.Namespace) -> list[tuple[str, float, float | None
         for _ in range(args.crowd_steps):
             pl.pos = pl.plan_step()
         step[case] = (time.perf_counter() - t0) / args.crowd_steps
-        vs_rules = coord == "reserve" or n_threads > 1
+        vs_rules = coord != "rules" or n_threads > 1
         ratio = step[case] / step["crowd-step-rules"] if vs_rules else None
         out.append((case, step[case], ratio))
     for case, variant, against in (
         ("crowd-baseline-step", Variant.GEODESIC, "crowd-step-rules"),
         ("crowd-baseline-step-paper", Variant.PAPER, "crowd-step-paper"),
     ):
-        cfg = PlannerConfig(variant=variant, radius=BODY_RADIUS_MM, step=STEP_MM)
+        cfg = PlannerConfig(
+            variant=variant, radius=BODY_RADIUS_MM, step=STEP_MM, coordination="rules"
+        )
         pl = StepPlanner(sc, cfg, rng=args.seed, world=world)
         k = args.crowd_baseline_robots
         base = _baseline_step(pl, robots=k) * pl.n / k

@@ -38,9 +38,11 @@ def add_planner_arguments(parser: Any, flag: str = "--algorithm") -> None:
     parser.add_argument(
         "--coordination",
         choices=names(Coordination),
-        default=Coordination.RULES.value,
-        help="how robots resolve each other: rules (one batch, yields) or reserve "
-        "(fixed priorities, reservations along the shortest paths); default rules",
+        default=None,
+        help="how robots resolve each other: spacetime (whole trajectories in space and "
+        "time, waiting first), rules (one batch, yields) or reserve (fixed priorities, "
+        "reservations along the shortest paths); default spacetime with the geodesic "
+        "variant, rules with paper",
     )
     parser.add_argument(
         "--max-steps",

@@ -25,7 +25,7 @@ from typing import Any
 from khsim.base import argtypes
 from khsim.base.pacing import DEFAULT_BAUD
 from khsim.cli.commands._planner_options import names
-from planner.names import PAPER_ALGORITHMS, Algorithm, Variant
+from planner.names import PAPER_ALGORITHMS, Algorithm, Coordination, Variant
 
 HELP = "plan paper-table1 with IPSO-IGSA over emulated serial links; write MCAP, MP4, stills"
 
@@ -44,6 +44,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--algorithm", choices=names(PAPER_ALGORITHMS), default=Algorithm.IPSO_IGSA.value
     )
     parser.add_argument("--variant", choices=names(Variant), default=Variant.GEODESIC.value)
+    parser.add_argument(
+        "--coordination",
+        choices=names(Coordination),
+        default=Coordination.RULES.value,
+        help="how robots resolve each other; default rules, under which the optimiser "
+        "chooses every move (spacetime, the geodesic default elsewhere, plans the moves "
+        "itself)",
+    )
     parser.add_argument(
         "--seed", type=argtypes.seed, default=1, help="world and planner seed, %(type)s"
     )
@@ -121,7 +129,9 @@ def main(args: argparse.Namespace) -> int:
         ):
             yield session
 
-    planner = build_planner(scenario, args.algorithm, args.variant, args.seed)
+    planner = build_planner(
+        scenario, args.algorithm, args.variant, args.seed, coordination=args.coordination
+    )
     planner = steered(args, planner, scenario)  # --live/--view: pause between steps, goals
     links = "in-process links" if args.fast else "ptys"
     if not args.json:
