@@ -41,6 +41,9 @@ def test_methods_are_told_apart_by_coordination() -> None:
     assert {k[0] for k in cells} == {"ipso-igsa/geodesic", "ipso-igsa/geodesic+reserve"}
     assert all(len(v) == 4 for v in cells.values())
     assert method({"algorithm": "orca", "variant": "geodesic"}) == "orca/geodesic"
+    # a row without a coordination ran its variant's default
+    assert method({"algorithm": "ipso", "variant": "geodesic"}) == "ipso/geodesic+spacetime"
+    assert method({"algorithm": "ipso", "variant": "paper", "coordination": ""}) == "ipso/paper"
 
 
 @pytest.mark.slow

@@ -18,10 +18,15 @@ FORMATS = ("png", "pdf", "svg")
 
 
 def method(row: dict[str, Any]) -> str:
-    """A row's method label: ``algorithm/variant`` and its coordination if not the rules."""
+    """A row's method label: ``algorithm/variant`` and its coordination if not the rules
+    (a row without one ran the variant's default, ``planner.names.default_coordination``)."""
+    from planner.names import Algorithm, default_coordination
+
     label = f"{row['algorithm']}/{row['variant']}"
-    coord = row.get("coordination")
-    return f"{label}+{coord}" if coord not in (None, "", "rules") else label
+    coord = row.get("coordination") or None
+    if coord is None and row["algorithm"] != Algorithm.ORCA:
+        coord = default_coordination(row["variant"])
+    return f"{label}+{coord}" if coord not in (None, "rules") else label
 
 
 def ci95(x: list[float]) -> float:
