@@ -7,7 +7,7 @@ import json
 import pytest
 
 from khsim.cli import main
-from khsim.sweep.grid import expand, fingerprint
+from khsim.sweep.grid import _default_coordination, expand, fingerprint
 from khsim.sweep.manifest import Manifest, check_state
 from khsim.sweep.results import MEASURES
 from khsim.sweep.spec import SweepError, load_sweep, parse_sweep
@@ -52,6 +52,19 @@ def test_expansion_order_counts_seed_templates_and_keys() -> None:
     match = [r for r in match if r.params["particles"] == 50 and r.algorithm == "ipso-igsa"]
     assert other[0].key == next(r.key for r in match if r.variant == "geodesic")
     assert fingerprint(spec) != fingerprint(_spec())
+
+
+def test_a_geodesic_run_that_names_no_coordination_is_not_a_rules_run(monkeypatch) -> None:
+    # spacetime replaced the rules as the geodesic default: the key of a run that names
+    # no coordination says so, or a folder of rules runs would be resumed as today's
+    from khsim.sweep import grid
+
+    (plain,) = expand(_spec(variants=["geodesic"]))
+    assert _default_coordination(plain) == "spacetime"
+    monkeypatch.setattr(grid, "_default_coordination", lambda run: None)
+    assert expand(_spec(variants=["geodesic"]))[0].key != plain.key  # the rules-era key
+    # the paper variant kept its rules: its runs are keyed as before
+    assert _default_coordination(expand(_spec(variants=["paper"]))[0]) is None
 
 
 def test_scenario_files_travel_as_text_and_changes_change_keys(tmp_path) -> None:

@@ -106,6 +106,17 @@ def expand(spec: SweepSpec, out_dir: str | Path | None = None) -> list[Run]:
     return runs
 
 
+def _default_coordination(run: Run) -> str | None:
+    """The coordination a run gets without naming one, where it is not the rules (the
+    ``geodesic`` default, ``spacetime``, since it replaced them); None otherwise."""
+    from planner.names import Algorithm, Coordination, default_coordination
+
+    if "coordination" in run.params or run.algorithm == Algorithm.ORCA:
+        return None
+    coordination = default_coordination(run.variant)
+    return None if coordination is Coordination.RULES else str(coordination)
+
+
 def _complete(spec: SweepSpec, sources: _Sources, run: Run, out_dir: str | Path | None) -> Run:
     """``run`` with its expanded scenario, key and payload."""
     name = run.template.format(seed=run.seed)
@@ -123,6 +134,9 @@ def _complete(spec: SweepSpec, sources: _Sources, run: Run, out_dir: str | Path 
     }
     if spec.mode == "hil":
         what.update(transport=spec.transport, record=spec.record, video=spec.video)
+    default = _default_coordination(run)
+    if default is not None:  # a run that planned with the rules before is not this one
+        what["coordination"] = default
     key = _digest(what)[:20]
     payload = {
         "mode": spec.mode,
