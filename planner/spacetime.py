@@ -41,6 +41,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from planner import spacetime_kernels as kernels
 from planner.geometry import (
     edges_near,
     norm2,
@@ -48,6 +49,7 @@ from planner.geometry import (
     segment_segment_distance,
     swept_distance,
 )
+from planner.spacetime_kernels import as_points
 from planner.state import PlannerState
 from planner.visibility import CostToGo, LocalCostToGo
 
@@ -84,6 +86,7 @@ class SpaceTimeParams:
     restarts: int = 10  # re-orderings tried after the first pass
     greed: float = 1.05  # weight of the heuristic (> 1: deeper first, paths within it)
     greedier: tuple[tuple[float, int], ...] = GREEDIER  # the searches after that one
+    jit: bool = True  # the map tests compiled (planner.spacetime_kernels); False: numpy
 
     @property
     def contact(self) -> float:
@@ -112,7 +115,8 @@ class MapView:
         self.world = world
         self.p = params
         self.edges = world.edges
-        self.width, self.height = world.width, world.height
+        self._edges = as_points(np.asarray(world.edges).reshape(-1, 2, 2))
+        self.width, self.height = float(world.width), float(world.height)
         self._index: dict[int, dict[bytes, int]] = {}
         self._moves: dict[tuple[int, bytes], tuple] = {}
         v = params.step
@@ -135,7 +139,18 @@ class MapView:
         From a ``p`` already nearer an obstacle than the disc's radius (a measured pose
         in a HIL run, the planning radius carrying a margin over the body's), a move is
         allowed that comes no nearer than ``p`` is: the robot can leave, never go deeper.
+        Compiled (:mod:`planner.spacetime_kernels`) unless ``params.jit`` is off.
         """
+        if not self.p.jit:
+            return self.feasible_numpy(p, q)
+        c = self.p.radius * (1.0 + self.p.contact_margin)
+        reach = self.p.step + c + 1.0
+        return kernels.feasible(
+            as_points(p), as_points(q), self._edges, reach, c, self.width, self.height
+        )
+
+    def feasible_numpy(self, p: NDArray, q: NDArray) -> NDArray[np.bool_]:
+        """:meth:`feasible` in numpy: the reference."""
         c = self.p.radius * (1.0 + self.p.contact_margin)
         ok = (q[:, 0] >= c) & (q[:, 0] <= self.width - c)
         ok &= (q[:, 1] >= c) & (q[:, 1] <= self.height - c)
@@ -193,7 +208,16 @@ class MapView:
 
     def pushed(self, p: NDArray, q: NDArray) -> NDArray:
         """Each ``q`` ``(A, 2)`` and copies pushed away from the obstacle edge nearest to
-        the middle of p → q by :data:`PUSHES` (``(A · len(PUSHES), 2)``)."""
+        the middle of p → q by :data:`PUSHES` (``(A · len(PUSHES), 2)``). Compiled unless
+        ``params.jit`` is off."""
+        if not self.p.jit:
+            return self.pushed_numpy(p, q)
+        reach = self.p.step + 2.0 * self.p.radius
+        push = np.array(PUSHES) * self.p.radius
+        return kernels.pushed(as_points(p), as_points(q), self._edges, reach, push, self.p.step)
+
+    def pushed_numpy(self, p: NDArray, q: NDArray) -> NDArray:
+        """:meth:`pushed` in numpy: the reference."""
         near = edges_near(self.edges, p[None], self.p.step + 2.0 * self.p.radius)[0]
         if not len(near):
             return q
@@ -248,12 +272,26 @@ class Occupancy:
         self.traj = traj  # (T + 1, H, 2); parked on the last row after T
         self.standing = standing  # (K, 2)
         self.p = params
+        self._traj = as_points(traj)
+        self._standing = as_points(np.asarray(standing).reshape(-1, 2))
 
     def at(self, t: int) -> NDArray:
         return self.traj[min(t, len(self.traj) - 1)]
 
     def free(self, p: NDArray, q: NDArray, t: int) -> NDArray[np.bool_]:
-        """Are the moves p → q ``(C, 2)`` over step t → t + 1 clear of everyone?"""
+        """Are the moves p → q ``(C, 2)`` over step t → t + 1 clear of everyone?
+        Compiled (:mod:`planner.spacetime_kernels`) unless ``params.jit`` is off."""
+        if not self.p.jit:
+            return self.free_numpy(p, q, t)
+        reach = 2.0 * self.p.step + self.p.contact + 1.0
+        last = len(self._traj) - 1
+        a0, a1 = self._traj[min(t, last)], self._traj[min(t + 1, last)]
+        return kernels.free(
+            as_points(p), as_points(q), a0, a1, self._standing, self.p.contact, reach
+        )
+
+    def free_numpy(self, p: NDArray, q: NDArray, t: int) -> NDArray[np.bool_]:
+        """:meth:`free` in numpy: the reference."""
         contact = self.p.contact
         reach = 2.0 * self.p.step + contact + 1.0
         ok = np.ones(len(q), dtype=bool)
@@ -272,7 +310,16 @@ class Occupancy:
         return ok
 
     def can_wait(self, p: NDArray, t: int, most: int) -> int:
-        """How many steps from ``t`` on (at most ``most``) standing at ``p`` stays clear."""
+        """How many steps from ``t`` on (at most ``most``) standing at ``p`` stays clear.
+        Compiled unless ``params.jit`` is off."""
+        if not self.traj.shape[1]:
+            return most
+        if not self.p.jit:
+            return self.can_wait_numpy(p, t, most)
+        return int(kernels.can_wait(as_points(p), self._traj, t, most, self.p.contact))
+
+    def can_wait_numpy(self, p: NDArray, t: int, most: int) -> int:
+        """:meth:`can_wait` in numpy: the reference."""
         if not self.traj.shape[1]:
             return most
         contact = self.p.contact
@@ -588,6 +635,7 @@ class SpaceTimeCoordination(PlannerState):
             goal_tol=c.eps,
             wait_cost=c.spacetime_wait,
             horizon=c.max_steps,
+            jit=c.jit,
         )
 
     def _spacetime_current(self) -> SpaceTimePlan | None:

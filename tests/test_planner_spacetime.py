@@ -249,3 +249,33 @@ def test_a_start_inside_the_planning_margin_can_leave() -> None:
     ).min(axis=1)
     assert d.min() >= 37.8 - 1e-9
     assert np.all(d[np.linalg.norm(traj[1:] - start, axis=1) > V] > r)  # out of it after
+
+
+def test_the_compiled_map_and_occupancy_tests_give_the_references_bits() -> None:
+    # random moves on a crowded map, from free poses and from poses inside the margin
+    sc = load_scenario("clutter-30x25-s0")
+    world = PlanningWorld(sc, 38.0)
+    pl = StepPlanner(sc, PlannerConfig(radius=38.0, coordination="spacetime"), world=world)
+    view = MapView(world, pl.spacetime_params())
+    rng = np.random.default_rng(7)
+    traj = rng.uniform(0, [sc.width, sc.height], (40, 12, 2))
+    occ = Occupancy(traj, rng.uniform(0, [sc.width, sc.height], (6, 2)), view.p)
+    for _ in range(500):
+        p = rng.uniform(0, [sc.width, sc.height])
+        q = p + rng.normal(0, 50, (int(rng.integers(1, 30)), 2))
+        t, most = int(rng.integers(0, 45)), int(rng.integers(0, 12))
+        assert np.array_equal(view.feasible(p, q), view.feasible_numpy(p, q))
+        assert np.array_equal(view.pushed(p, q), view.pushed_numpy(p, q))
+        assert np.array_equal(occ.free(p, q, t), occ.free_numpy(p, q, t))
+        assert occ.can_wait(p, t, most) == occ.can_wait_numpy(p, t, most)
+
+
+def test_a_plan_with_the_compiled_tests_is_the_references_plan(monkeypatch) -> None:
+    sc = load_scenario("clutter-20x5-s2")
+    cfg = PlannerConfig(radius=38.0, coordination="spacetime")
+    compiled = StepPlanner(sc, cfg).run()
+    for cls, name in ((MapView, "feasible"), (MapView, "pushed"), (Occupancy, "free")):
+        monkeypatch.setattr(cls, name, getattr(cls, name + "_numpy"))
+    monkeypatch.setattr(Occupancy, "can_wait", Occupancy.can_wait_numpy)
+    reference = StepPlanner(sc, cfg).run()
+    assert compiled.steps > 10 and np.array_equal(compiled.trajectories, reference.trajectories)

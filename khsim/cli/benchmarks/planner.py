@@ -126,6 +126,7 @@ def main(args: argparse.Namespace) -> int:
         shared = timed_run(Variant.GEODESIC, True, threads)[0]
         ratio = shared / step_time[Variant.GEODESIC]
         rows.append((f"step-geodesic-{threads}-threads", shared, ratio))
+    timed_run(Variant.GEODESIC, True, coordination="spacetime")  # its kernels compiled
     spacetime = timed_run(Variant.GEODESIC, True, coordination="spacetime")[0]
     rows.append(("step-geodesic-spacetime", spacetime, spacetime / step_time[Variant.GEODESIC]))
     for variant in (Variant.GEODESIC, Variant.PAPER):

@@ -1,0 +1,190 @@
+"""The space-time search's map tests, compiled: which moves keep a disc off the obstacles,
+and the moves pushed away from the nearest edge.
+
+Each kernel does the arithmetic of its numpy reference in :class:`planner.spacetime.MapView`
+(``feasible_numpy``, ``pushed_numpy``) in the same order, without fast-math, so both give
+the same bits (tested). The search asks them a few hundred times a plan, each time for a
+few dozen moves against a few dozen edges: numpy's per-call cost was most of a plan.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+
+@numba.njit(cache=True)
+def _point_segment(px, py, ax, ay, bx, by):  # noqa: ANN001, ANN202 - a numba kernel
+    """``khsim.base.geometry.point_segment_distance`` for one point and one segment."""
+    abx, aby = bx - ax, by - ay
+    apx, apy = px - ax, py - ay
+    len2 = abx * abx + aby * aby
+    t = (apx * abx + apy * aby) / (len2 if len2 > 0 else 1.0)
+    t = min(max(t, 0.0), 1.0)
+    dx, dy = apx - t * abx, apy - t * aby
+    return math.sqrt(dx * dx + dy * dy)
+
+
+@numba.njit(cache=True)
+def _cross(ux, uy, vx, vy):  # noqa: ANN001, ANN202 - a numba kernel
+    return ux * vy - uy * vx
+
+
+@numba.njit(cache=True)
+def _segment_segment(p0x, p0y, p1x, p1y, q0x, q0y, q1x, q1y):  # noqa: ANN001, ANN202
+    """``planner.geometry.segment_segment_distance`` for one pair of segments."""
+    dpx, dpy = p1x - p0x, p1y - p0y
+    dqx, dqy = q1x - q0x, q1y - q0y
+    d1 = _cross(dqx, dqy, p0x - q0x, p0y - q0y)
+    d2 = _cross(dqx, dqy, p1x - q0x, p1y - q0y)
+    d3 = _cross(dpx, dpy, q0x - p0x, q0y - p0y)
+    d4 = _cross(dpx, dpy, q1x - p0x, q1y - p0y)
+    crosses = ((d1 > 0.0 and d2 < 0.0) or (d1 < 0.0 and d2 > 0.0)) and (
+        (d3 > 0.0 and d4 < 0.0) or (d3 < 0.0 and d4 > 0.0)
+    )
+    if crosses:
+        return 0.0
+    return min(
+        min(
+            _point_segment(p0x, p0y, q0x, q0y, q1x, q1y),
+            _point_segment(p1x, p1y, q0x, q0y, q1x, q1y),
+        ),
+        min(
+            _point_segment(q0x, q0y, p0x, p0y, p1x, p1y),
+            _point_segment(q1x, q1y, p0x, p0y, p1x, p1y),
+        ),
+    )
+
+
+@numba.njit(cache=True)
+def _near(edges, px, py, reach):  # noqa: ANN001, ANN202 - a numba kernel
+    """Indices of the edges within ``reach`` of the point, and the nearest one's distance."""
+    keep = np.empty(edges.shape[0], dtype=np.int64)
+    n = 0
+    nearest = math.inf
+    for e in range(edges.shape[0]):
+        d = _point_segment(px, py, edges[e, 0, 0], edges[e, 0, 1], edges[e, 1, 0], edges[e, 1, 1])
+        if d <= reach:
+            keep[n] = e
+            n += 1
+            nearest = min(nearest, d)
+    return keep[:n], nearest
+
+
+@numba.njit(cache=True)
+def feasible(p, q, edges, reach, c, width, height):  # noqa: ANN001, ANN201 - a numba kernel
+    """Do the straight moves ``p → q`` ``(C, 2)`` keep a disc of radius ``c`` on the
+    table and off the edges (from a ``p`` nearer than ``c``: no nearer than ``p`` is)?
+    ``reach``: how far from ``p`` an edge can matter."""
+    n = q.shape[0]
+    ok = np.empty(n, dtype=np.bool_)
+    for k in range(n):
+        ok[k] = q[k, 0] >= c and q[k, 0] <= width - c and q[k, 1] >= c and q[k, 1] <= height - c
+    near, inside = _near(edges, p[0], p[1], reach)
+    if len(near) == 0:
+        return ok
+    for k in range(n):
+        d = math.inf
+        for e in near:
+            d = min(
+                d,
+                _segment_segment(
+                    p[0], p[1], q[k, 0], q[k, 1],
+                    edges[e, 0, 0], edges[e, 0, 1], edges[e, 1, 0], edges[e, 1, 1],
+                ),
+            )  # fmt: skip
+        ok[k] = ok[k] and (d > c if inside > c else d >= inside)
+    return ok
+
+
+@numba.njit(cache=True)
+def pushed(p, q, edges, reach, pushes, step):  # noqa: ANN001, ANN201 - a numba kernel
+    """Each ``q`` ``(A, 2)`` and copies pushed by ``pushes`` (lengths) away from the edge
+    nearest to the middle of ``p → q``, pulled back to at most ``step`` from ``p``
+    (``(A · len(pushes), 2)``); ``q`` itself when no edge is within ``reach`` of ``p``."""
+    near, _ = _near(edges, p[0], p[1], reach)
+    if len(near) == 0:
+        return q.copy()
+    a_n, k_n = q.shape[0], len(pushes)
+    out = np.empty((a_n * k_n, 2))
+    for i in range(a_n):
+        mx, my = 0.5 * (p[0] + q[i, 0]), 0.5 * (p[1] + q[i, 1])
+        best, fx, fy = math.inf, 0.0, 0.0
+        for e in near:
+            ax, ay = edges[e, 0, 0], edges[e, 0, 1]
+            abx, aby = edges[e, 1, 0] - ax, edges[e, 1, 1] - ay
+            s = ((mx - ax) * abx + (my - ay) * aby) / max(abx * abx + aby * aby, 1e-12)
+            s = min(max(s, 0.0), 1.0)
+            footx, footy = ax + s * abx, ay + s * aby
+            dx, dy = mx - footx, my - footy
+            dist = math.sqrt(dx * dx + dy * dy)
+            if dist < best:
+                best, fx, fy = dist, footx, footy
+        awx, awy = mx - fx, my - fy
+        length = max(math.sqrt(awx * awx + awy * awy), 1e-9)
+        awx, awy = awx / length, awy / length
+        for j in range(k_n):
+            ox, oy = q[i, 0] + pushes[j] * awx, q[i, 1] + pushes[j] * awy
+            vx, vy = ox - p[0], oy - p[1]
+            d = math.sqrt(vx * vx + vy * vy)
+            f = min(1.0, step / max(d, 1e-12))
+            out[i * k_n + j, 0] = p[0] + vx * f
+            out[i * k_n + j, 1] = p[1] + vy * f
+    return out
+
+
+@numba.njit(cache=True)
+def free(p, q, a0, a1, standing, contact, reach):  # noqa: ANN001, ANN201 - a numba kernel
+    """Are the moves ``p → q`` ``(C, 2)`` over one step clear of the robots moving from
+    ``a0`` to ``a1`` ``(H, 2)`` meanwhile and of the ``standing`` discs ``(K, 2)``: every
+    swept gap above ``contact``? Robots and discs beyond ``reach`` of ``p`` are skipped."""
+    n = q.shape[0]
+    ok = np.ones(n, dtype=np.bool_)
+    for h in range(a0.shape[0]):
+        ex, ey = a0[h, 0] - p[0], a0[h, 1] - p[1]
+        if not math.sqrt(ex * ex + ey * ey) <= reach:
+            continue
+        for k in range(n):
+            d0x, d0y = p[0] - a0[h, 0], p[1] - a0[h, 1]
+            dvx = (q[k, 0] - p[0]) - (a1[h, 0] - a0[h, 0])
+            dvy = (q[k, 1] - p[1]) - (a1[h, 1] - a0[h, 1])
+            vv = dvx * dvx + dvy * dvy
+            t = -(d0x * dvx + d0y * dvy) / (vv if vv > 0 else 1.0)
+            t = min(max(t, 0.0), 1.0)
+            gx, gy = d0x + t * dvx, d0y + t * dvy
+            if not math.sqrt(gx * gx + gy * gy) > contact:
+                ok[k] = False
+    for h in range(standing.shape[0]):
+        ex, ey = standing[h, 0] - p[0], standing[h, 1] - p[1]
+        if not math.sqrt(ex * ex + ey * ey) <= reach:
+            continue
+        for k in range(n):
+            d = _point_segment(standing[h, 0], standing[h, 1], p[0], p[1], q[k, 0], q[k, 1])
+            if not d > contact:
+                ok[k] = False
+    return ok
+
+
+@numba.njit(cache=True)
+def can_wait(p, traj, t, most, contact):  # noqa: ANN001, ANN201 - a numba kernel
+    """How many steps from ``t`` on (at most ``most``) a disc standing at ``p`` stays
+    clear (gaps above ``contact``) of the trajectories ``traj`` ``(T + 1, H, 2)``, parked
+    on their last row after ``T``."""
+    last = traj.shape[0] - 1
+    for k in range(most):
+        r0, r1 = min(t + k, last), min(t + k + 1, last)
+        for h in range(traj.shape[1]):
+            d = _point_segment(
+                p[0], p[1], traj[r0, h, 0], traj[r0, h, 1], traj[r1, h, 0], traj[r1, h, 1]
+            )
+            if d <= contact:
+                return k
+    return most
+
+
+def as_points(a: NDArray) -> NDArray[np.float64]:
+    """A C-contiguous float64 copy (or view) of ``a``, as the kernels take it."""
+    return np.ascontiguousarray(a, dtype=np.float64)
