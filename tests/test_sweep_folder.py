@@ -115,6 +115,7 @@ def _tampered(done: Path) -> list[tuple[str, bytes, str]]:
     row_list = {**good, "row": list(good["row"].values())}
     seed_text = {**good, "row": {**good["row"], "seed": "abc"}}
     steps_text = {**good, "row": {**good["row"], "steps": "many"}}
+    long_name = {**good, "row": {**good["row"], "coordination": "x" * 65}}
     no_key = {k: v for k, v in good.items() if k != "key"}
     no_row = {k: v for k, v in good.items() if k != "row"}
     deep = "[" * 100_000 + "]" * 100_000
@@ -133,10 +134,15 @@ def _tampered(done: Path) -> list[tuple[str, bytes, str]]:
         ("not UTF-8", dumps(good) + b'{"key": "\xff\xfe"}\n', "line 2: not UTF-8 text"),
         ("deep", (deep + "\n").encode(), "line 1: not a manifest entry: nested too deep"),
         ("extra", dumps({**good, "extra": {"path_px": "x"}}), "extra.path_px: expected a list"),
+        (
+            "long name",
+            dumps(long_name),
+            'row.coordination: expected a grid value (a number, true/false, numbers or a name), got "xxxx',
+        ),
     ]
 
 
-@pytest.mark.parametrize("case", range(10))
+@pytest.mark.parametrize("case", range(11))
 def test_a_tampered_manifest_is_one_line_naming_file_and_line(done, tmp_path, capsys, case):
     what, data, message = _tampered(done)[case]
     out = _copy(done, tmp_path)
@@ -215,3 +221,17 @@ def test_a_recording_path_planted_as_a_link_is_the_runs_error(tmp_path) -> None:
         row["error"] == f"ValueError: {mcap} is a symbolic link: a sweep writes no file through it"
     )
     assert outside.read_text() == "precious\n"
+
+
+def test_a_sweep_over_named_choices_resumes(tmp_path, capsys) -> None:
+    # a [grid] of names (coordination, reserve_order) was refused on resume: the manifest
+    # check took every grid value for a number
+    spec = 'name = "choices"\nscenarios = ["empty"]\n[grid]\ncoordination = ["reserve"]\n'
+    spec += 'reserve_order = ["shortest"]\n'
+    (tmp_path / "tiny.toml").write_text(spec)
+    out = tmp_path / "out"
+    assert _sweep(tmp_path, out, "--no-progress") == 0
+    first = (out / "results.csv").read_text()
+    assert "reserve,shortest" in first
+    assert _sweep(tmp_path, out, "--no-progress") == 0  # nothing to run, nothing refused
+    assert (out / "results.csv").read_text() == first

@@ -16,6 +16,7 @@ from khsim.sweep.limits import MAX_SEED
 from khsim.sweep.results import KEYS, MEASURES
 
 MAX_LINE_BYTES = 1 << 20  # a run's line: its row, per-robot lengths, a short traceback
+MAX_NAME = 64  # a choice-valued [grid] value (coordination, reserve_order): a short name
 _TEXT = ("scenario", "algorithm", "variant", "worker", "khsim_version", "error")
 _COUNTS = ("collisions", "steps")
 _REALS = ("path_ratio", "attpd", "auttd", "turns", "plan_seconds", "wall_seconds")
@@ -80,9 +81,10 @@ def _check_row(row: dict[str, Any]) -> None:
         for key in _COUNTS + _REALS[:4]:
             _want(row, key, row[key] is not None, "a number (the run has no error)", "row.")
     for key, v in row.items():
-        if key not in KEYS + MEASURES:  # a [grid] value
+        if key not in KEYS + MEASURES:  # a [grid] value, or the coordination a run took
             ok = isinstance(v, bool) or _real(v) or (isinstance(v, list) and all(map(_real, v)))
-            _want(row, key, ok, "a grid value (a number, true/false or numbers)", "row.")
+            ok = ok or (isinstance(v, str) and len(v) <= MAX_NAME)  # a choice: a name
+            _want(row, key, ok, "a grid value (a number, true/false, numbers or a name)", "row.")
 
 
 def _check_extra(extra: Any) -> None:

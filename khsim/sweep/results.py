@@ -1,7 +1,8 @@
 """The results table: one row per run, written as ``results.csv`` and ``results.parquet``.
 
-Columns: ``scenario``, ``algorithm``, ``variant``, ``seed``, one per ``[grid]`` key, then
-:data:`MEASURES`. Rows are in the sweep's order (not the order runs ended), so the table
+Columns: ``scenario``, ``algorithm``, ``variant``, ``seed``, one per ``[grid]`` key,
+``coordination`` where the grid does not name it (what the run planned with: its variant's
+default, empty for ORCA), then :data:`MEASURES`. Rows are in the sweep's order (not the order runs ended), so the table
 of a sweep is the same whichever backend ran it, except :data:`CLOCK_COLUMNS` (timings
 and the worker's name). Both files are replaced whole (written beside, then renamed:
 :func:`khsim.sweep.folder.replacing`).
@@ -25,7 +26,8 @@ PARQUET_HINT = "pip install -e '.[cluster]' (or pip install pyarrow)"
 
 
 def columns(grid_keys: tuple[str, ...]) -> list[str]:
-    return list(KEYS) + list(grid_keys) + list(MEASURES)
+    coordination = [] if "coordination" in grid_keys else ["coordination"]
+    return list(KEYS) + list(grid_keys) + coordination + list(MEASURES)
 
 
 def make_row(run: Run, result: dict[str, Any] | None, error: str = "") -> dict[str, Any]:
@@ -39,6 +41,8 @@ def make_row(run: Run, result: dict[str, Any] | None, error: str = "") -> dict[s
         "seed": run.seed,
     }
     row.update(run.params)
+    if "coordination" not in run.params:
+        row["coordination"] = _default_coordination(run.algorithm, run.variant)
     for name in METRICS + ("plan_seconds",):
         row[name] = metrics.get(name)
     if not metrics:
@@ -48,6 +52,13 @@ def make_row(run: Run, result: dict[str, Any] | None, error: str = "") -> dict[s
     row["khsim_version"] = result.get("khsim_version", "")
     row["error"] = result.get("error") or error
     return row
+
+
+def _default_coordination(algorithm: str, variant: str) -> str:
+    """The coordination a run that names none planned with ("" for ORCA, which has none)."""
+    from planner.names import Algorithm, default_coordination
+
+    return "" if algorithm == Algorithm.ORCA else str(default_coordination(variant))
 
 
 def write_csv(path: Path, rows: list[dict[str, Any]], cols: list[str]) -> None:
@@ -85,6 +96,7 @@ def write_parquet(path: Path, rows: list[dict[str, Any]], cols: list[str]) -> bo
         "scenario": pa.string(),
         "algorithm": pa.string(),
         "variant": pa.string(),
+        "coordination": pa.string(),
         "seed": pa.int64(),
         "success": pa.bool_(),
         "collisions": pa.int64(),
