@@ -266,14 +266,29 @@ def advance(ctg: CostToGo, first: int, p: NDArray, length: float) -> NDArray:
 
 
 class Occupancy:
-    """The robots planned before one robot (trajectories) and after it (standing discs)."""
+    """The robots planned before one robot (trajectories) and after it (standing discs).
 
-    def __init__(self, traj: NDArray, standing: NDArray, params: SpaceTimeParams) -> None:
+    Two discs touch at ``params.contact``; a robot starting nearer a teammate than that
+    (``origin``: a measured pose in a HIL run, an execution error of a fraction of a mm)
+    may not come nearer than it starts, as it may not go deeper into an obstacle's margin
+    (:meth:`MapView.feasible`); it can leave."""
+
+    def __init__(
+        self,
+        traj: NDArray,
+        standing: NDArray,
+        params: SpaceTimeParams,
+        origin: NDArray | None = None,
+    ) -> None:
         self.traj = traj  # (T + 1, H, 2); parked on the last row after T
         self.standing = standing  # (K, 2)
         self.p = params
         self._traj = as_points(traj)
         self._standing = as_points(np.asarray(standing).reshape(-1, 2))
+        self.contact_traj = _pair_contact(
+            self._traj[0] if len(self._traj) else None, origin, params
+        )
+        self.contact_standing = _pair_contact(self._standing, origin, params)
 
     def at(self, t: int) -> NDArray:
         return self.traj[min(t, len(self.traj) - 1)]
@@ -287,7 +302,14 @@ class Occupancy:
         last = len(self._traj) - 1
         a0, a1 = self._traj[min(t, last)], self._traj[min(t + 1, last)]
         return kernels.free(
-            as_points(p), as_points(q), a0, a1, self._standing, self.p.contact, reach
+            as_points(p),
+            as_points(q),
+            a0,
+            a1,
+            self._standing,
+            self.contact_traj,
+            self.contact_standing,
+            reach,
         )
 
     def free_numpy(self, p: NDArray, q: NDArray, t: int) -> NDArray[np.bool_]:
@@ -300,13 +322,13 @@ class Occupancy:
             near = norm2(a0 - p) <= reach
             if near.any():
                 d = swept_distance(p[None, None], q[:, None], a0[near][None], a1[near][None])
-                ok &= d.min(axis=1) > contact
+                ok &= (d > self.contact_traj[near][None]).all(axis=1)
         if len(self.standing):
             near = norm2(self.standing - p) <= reach
             if near.any():
                 s = self.standing[near]
                 d = point_segment_distance(s[None], p[None, None], q[:, None])
-                ok &= d.min(axis=1) > contact
+                ok &= (d > self.contact_standing[near][None]).all(axis=1)
         return ok
 
     def can_wait(self, p: NDArray, t: int, most: int) -> int:
@@ -316,16 +338,16 @@ class Occupancy:
             return most
         if not self.p.jit:
             return self.can_wait_numpy(p, t, most)
-        return int(kernels.can_wait(as_points(p), self._traj, t, most, self.p.contact))
+        return int(kernels.can_wait(as_points(p), self._traj, t, most, self.contact_traj))
 
     def can_wait_numpy(self, p: NDArray, t: int, most: int) -> int:
         """:meth:`can_wait` in numpy: the reference."""
         if not self.traj.shape[1]:
             return most
-        contact = self.p.contact
         rows = np.minimum(np.arange(t, t + most + 1), len(self.traj) - 1)
         seg = self.traj[rows]  # (most + 1, H, 2)
-        hit = point_segment_distance(p[None, None], seg[:-1], seg[1:]).min(axis=1) <= contact
+        gap = point_segment_distance(p[None, None], seg[:-1], seg[1:])
+        hit = (gap <= self.contact_traj[None]).any(axis=1)
         k = np.flatnonzero(hit)
         return int(k[0]) if len(k) else most
 
@@ -344,6 +366,20 @@ class Occupancy:
         hit = point_segment_distance(goal[None, None], a0, a1).min(axis=1) <= contact
         k = np.flatnonzero(hit)
         return float(k[-1] + 1) if len(k) else 0.0
+
+
+def _pair_contact(
+    others: NDArray | None, origin: NDArray | None, params: SpaceTimeParams
+) -> NDArray[np.float64]:
+    """The contact distance to each of ``others`` ``(H, 2)`` of a robot starting at
+    ``origin``: ``params.contact``, or a hair under their distance where that is less."""
+    n = 0 if others is None else len(others)
+    contact = np.full(n, params.contact)
+    if n and origin is not None:
+        start = norm2(others - np.asarray(origin, dtype=float))
+        inside = start < contact
+        contact[inside] = start[inside] * (1.0 - 1e-9)
+    return contact
 
 
 def search(view: MapView, occ: Occupancy, start: NDArray, goal: NDArray) -> NDArray | None:
@@ -553,7 +589,7 @@ class Passes:
         return trajs, -1
 
     def _search(self, i: int, higher: list[NDArray], standing: list[int]) -> NDArray | None:
-        occ = Occupancy(_stack(higher), self.pos[standing], self.view.p)
+        occ = Occupancy(_stack(higher), self.pos[standing], self.view.p, self.pos[i])
         return search(self.view, occ, self.pos[i], self.goals[i])
 
     def _higher(self, order: list[int], i: int) -> list[NDArray] | None:
@@ -671,7 +707,7 @@ class SpaceTimeCoordination(PlannerState):
         # A safety net (a plan is collision-free by construction, so in pure geometry
         # this never acts): whoever still conflicts waits, and the plan is made again.
         for _ in range(self.n + 1):
-            pairs = self._conflicts(moves)
+            pairs = self._conflicts(moves, relax=True)
             if not pairs:
                 break
             for i, j in pairs:

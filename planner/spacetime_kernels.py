@@ -137,10 +137,11 @@ def pushed(p, q, edges, reach, pushes, step):  # noqa: ANN001, ANN201 - a numba 
 
 
 @numba.njit(cache=True)
-def free(p, q, a0, a1, standing, contact, reach):  # noqa: ANN001, ANN201 - a numba kernel
+def free(p, q, a0, a1, standing, contact, contact_standing, reach):  # noqa: ANN001, ANN201
     """Are the moves ``p → q`` ``(C, 2)`` over one step clear of the robots moving from
     ``a0`` to ``a1`` ``(H, 2)`` meanwhile and of the ``standing`` discs ``(K, 2)``: every
-    swept gap above ``contact``? Robots and discs beyond ``reach`` of ``p`` are skipped."""
+    swept gap above that robot's ``contact`` ``(H,)`` (``contact_standing`` ``(K,)``)?
+    Robots and discs beyond ``reach`` of ``p`` are skipped."""
     n = q.shape[0]
     ok = np.ones(n, dtype=np.bool_)
     for h in range(a0.shape[0]):
@@ -155,7 +156,7 @@ def free(p, q, a0, a1, standing, contact, reach):  # noqa: ANN001, ANN201 - a nu
             t = -(d0x * dvx + d0y * dvy) / (vv if vv > 0 else 1.0)
             t = min(max(t, 0.0), 1.0)
             gx, gy = d0x + t * dvx, d0y + t * dvy
-            if not math.sqrt(gx * gx + gy * gy) > contact:
+            if not math.sqrt(gx * gx + gy * gy) > contact[h]:
                 ok[k] = False
     for h in range(standing.shape[0]):
         ex, ey = standing[h, 0] - p[0], standing[h, 1] - p[1]
@@ -163,7 +164,7 @@ def free(p, q, a0, a1, standing, contact, reach):  # noqa: ANN001, ANN201 - a nu
             continue
         for k in range(n):
             d = _point_segment(standing[h, 0], standing[h, 1], p[0], p[1], q[k, 0], q[k, 1])
-            if not d > contact:
+            if not d > contact_standing[h]:
                 ok[k] = False
     return ok
 
@@ -171,8 +172,8 @@ def free(p, q, a0, a1, standing, contact, reach):  # noqa: ANN001, ANN201 - a nu
 @numba.njit(cache=True)
 def can_wait(p, traj, t, most, contact):  # noqa: ANN001, ANN201 - a numba kernel
     """How many steps from ``t`` on (at most ``most``) a disc standing at ``p`` stays
-    clear (gaps above ``contact``) of the trajectories ``traj`` ``(T + 1, H, 2)``, parked
-    on their last row after ``T``."""
+    clear (gaps above each robot's ``contact`` ``(H,)``) of the trajectories ``traj``
+    ``(T + 1, H, 2)``, parked on their last row after ``T``."""
     last = traj.shape[0] - 1
     for k in range(most):
         r0, r1 = min(t + k, last), min(t + k + 1, last)
@@ -180,7 +181,7 @@ def can_wait(p, traj, t, most, contact):  # noqa: ANN001, ANN201 - a numba kerne
             d = _point_segment(
                 p[0], p[1], traj[r0, h, 0], traj[r0, h, 1], traj[r1, h, 0], traj[r1, h, 1]
             )
-            if d <= contact:
+            if d <= contact[h]:
                 return k
     return most
 

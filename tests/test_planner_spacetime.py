@@ -259,7 +259,10 @@ def test_the_compiled_map_and_occupancy_tests_give_the_references_bits() -> None
     view = MapView(world, pl.spacetime_params())
     rng = np.random.default_rng(7)
     traj = rng.uniform(0, [sc.width, sc.height], (40, 12, 2))
-    occ = Occupancy(traj, rng.uniform(0, [sc.width, sc.height], (6, 2)), view.p)
+    standing = rng.uniform(0, [sc.width, sc.height], (6, 2))
+    origin = traj[0, 3] + [75.9, 0.0]  # inside contact of robot 3: that pair's limit is less
+    occ = Occupancy(traj, standing, view.p, origin)
+    assert occ.contact_traj[3] < view.p.contact and occ.contact_traj.min() == occ.contact_traj[3]
     for _ in range(500):
         p = rng.uniform(0, [sc.width, sc.height])
         q = p + rng.normal(0, 50, (int(rng.integers(1, 30)), 2))
@@ -279,3 +282,24 @@ def test_a_plan_with_the_compiled_tests_is_the_references_plan(monkeypatch) -> N
     monkeypatch.setattr(Occupancy, "can_wait", Occupancy.can_wait_numpy)
     reference = StepPlanner(sc, cfg).run()
     assert compiled.steps > 10 and np.array_equal(compiled.trajectories, reference.trajectories)
+
+
+def test_robots_starting_a_hair_inside_contact_are_planned_apart() -> None:
+    # a HIL re-plan from measured poses: two robots 75.99 mm apart, 0.09 mm inside the
+    # contact distance of 38 mm discs, every move and every wait counted as contact, the
+    # plan failed at every step and the run stalled (clutter-30x15-s1 over serial)
+    sc = Scenario(
+        name="hair",
+        width=1200.0,
+        height=600.0,
+        obstacles=(),
+        robots=(
+            RobotSpec((300.0, 300.0, 0.0), (900.0, 250.0)),
+            RobotSpec((300.0, 375.99, 0.0), (900.0, 420.0)),
+        ),
+    )
+    pl = StepPlanner(sc, PlannerConfig(radius=38.0, coordination="spacetime"))
+    res = pl.run()
+    assert res.success and not pl.spacetime_failed and pl.spacetime_plans == 1
+    gaps = np.hypot(*(res.trajectories[:, 0] - res.trajectories[:, 1]).T)
+    assert gaps.min() >= 75.99 * (1.0 - 1e-9)  # never nearer than they started
