@@ -675,11 +675,15 @@ class SpaceTimeCoordination(PlannerState):
         )
 
     def _spacetime_current(self) -> SpaceTimePlan | None:
-        """The plan, made again when a robot is off its planned position."""
+        """The plan, made again when a robot is off its planned position, or when the plan
+        is played out and a robot is not at its goal (a HIL run: its last planned position
+        within ε of the goal, the robot's measured one just outside)."""
         plan = self.spacetime_plan
         if plan is not None:
-            off = norm2(plan.at(self.step_index - self._plan_from) - self.pos).max()
-            if off <= SPACETIME_TOLERANCE * self.cfg.radius:
+            t = self.step_index - self._plan_from
+            off = norm2(plan.at(t) - self.pos).max()
+            played_out = t >= len(plan.positions) - 1 and not self.arrived().all()
+            if off <= SPACETIME_TOLERANCE * self.cfg.radius and not played_out:
                 return plan
         view = MapView(self.world, self.spacetime_params())
         order = plan.order if plan is not None else self._last_order

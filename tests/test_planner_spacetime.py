@@ -303,3 +303,25 @@ def test_robots_starting_a_hair_inside_contact_are_planned_apart() -> None:
     assert res.success and not pl.spacetime_failed and pl.spacetime_plans == 1
     gaps = np.hypot(*(res.trajectories[:, 0] - res.trajectories[:, 1]).T)
     assert gaps.min() >= 75.99 * (1.0 - 1e-9)  # never nearer than they started
+
+
+def test_a_played_out_plan_with_a_robot_short_of_its_goal_is_made_again() -> None:
+    # a HIL run: the plan's last position within ε of the goal, the measured pose 0.3 mm
+    # further, outside ε; the plan's waypoint was that last position, a move under the
+    # executive's 0.5 mm, never made: the run stalled (clutter-10x5-s9)
+    sc = Scenario(
+        name="short",
+        width=1000.0,
+        height=600.0,
+        obstacles=(),
+        robots=(RobotSpec((200.0, 300.0, 0.0), (700.0, 300.0)),),
+    )
+    pl = StepPlanner(sc, PlannerConfig(radius=38.0, goal_tol=3.0, coordination="spacetime"))
+    pl.run()
+    plan = pl.spacetime_plan
+    goal = pl.goals[0]
+    plan.positions[-1, 0] = goal - [2.9, 0.0]  # within ε = 3 mm
+    pl.pos = (goal - [3.2, 0.0])[None]  # 0.3 mm off it, outside ε
+    pl.step_index = pl._plan_from + len(plan.positions) - 1
+    nxt = pl.plan_step()
+    assert np.hypot(*(nxt[0] - goal)) < 1.0  # planned again from the pose: to the goal
