@@ -15,37 +15,14 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-
-@numba.njit(cache=True)
-def _point_segment(px, py, ax, ay, bx, by):  # noqa: ANN001, ANN202 - a numba kernel
-    """``khsim.base.geometry.point_segment_distance`` for one point and one segment."""
-    abx, aby = bx - ax, by - ay
-    apx, apy = px - ax, py - ay
-    len2 = abx * abx + aby * aby
-    t = (apx * abx + apy * aby) / (len2 if len2 > 0 else 1.0)
-    t = min(max(t, 0.0), 1.0)
-    dx, dy = apx - t * abx, apy - t * aby
-    return math.sqrt(dx * dx + dy * dy)
-
-
-@numba.njit(cache=True)
-def _cross(ux, uy, vx, vy):  # noqa: ANN001, ANN202 - a numba kernel
-    return ux * vy - uy * vx
+from planner.kernels import _crosses  # segments_cross for one pair
+from planner.kernels import _seg_dist as _point_segment  # point_segment_distance, one pair
 
 
 @numba.njit(cache=True)
 def _segment_segment(p0x, p0y, p1x, p1y, q0x, q0y, q1x, q1y):  # noqa: ANN001, ANN202
     """``planner.geometry.segment_segment_distance`` for one pair of segments."""
-    dpx, dpy = p1x - p0x, p1y - p0y
-    dqx, dqy = q1x - q0x, q1y - q0y
-    d1 = _cross(dqx, dqy, p0x - q0x, p0y - q0y)
-    d2 = _cross(dqx, dqy, p1x - q0x, p1y - q0y)
-    d3 = _cross(dpx, dpy, q0x - p0x, q0y - p0y)
-    d4 = _cross(dpx, dpy, q1x - p0x, q1y - p0y)
-    crosses = ((d1 > 0.0 and d2 < 0.0) or (d1 < 0.0 and d2 > 0.0)) and (
-        (d3 > 0.0 and d4 < 0.0) or (d3 < 0.0 and d4 > 0.0)
-    )
-    if crosses:
+    if _crosses(p0x, p0y, p1x, p1y, q0x, q0y, q1x, q1y, 0.0):
         return 0.0
     return min(
         min(
