@@ -494,11 +494,15 @@ class Executive:
         for i, delta in enumerate(deltas):
             offsets.append(t)
             if delta is not None:
-                counts = self.odometry[i].last_counts
-                assert counts is not None  # read in _setup
-                command = f"C,{counts[0] + delta[0]},{counts[1] + delta[1]}"
+                command = "C,{},{}".format(*self._target(i, delta))
                 t += wire_time(len(command) + 1, len("c") + 2, self.config.baud)
         return offsets
+
+    def _target(self, i: int, delta: tuple[int, int]) -> tuple[int, int]:
+        """Robot ``i``'s ``C`` target: its counters now plus ``delta``."""
+        counts = self.odometry[i].last_counts
+        assert counts is not None  # read in _setup
+        return counts[0] + delta[0], counts[1] + delta[1]
 
     def _move(
         self,
@@ -570,10 +574,8 @@ class Executive:
 
     def _start(self, i: int, delta: tuple[int, int], pace: Pace, watch_ir: bool) -> _Motion:
         """Send robot ``i``'s ``C`` now; its motion's predicted end and give-up time."""
-        counts = self.odometry[i].last_counts
-        assert counts is not None  # read in _setup
         now = self.pacer.now()
-        self._start_move(i, counts[0] + delta[0], counts[1] + delta[1])
+        self._start_move(i, *self._target(i, delta))
         if watch_ir:  # a drive: straight ahead
             self.reports[i].blocked = False
             o = self.odometry[i]
