@@ -1103,6 +1103,21 @@ def local_geodesic(
     their D, counts, pairs (point index and edge), pair counts, and the derived arrays
     ``ptr``, ``side``, ``perm``, ``score_lo`` (the same arithmetic as the numpy build and
     :class:`~planner.visibility.LocalCostToGo`'s ``__post_init__``)."""
+    return local_geodesic_kept(points, dist, centres, d_centres, reach, edges, eps)[:10]
+
+
+@njit(cache=True, error_model="numpy")
+def local_geodesic_kept(
+    points: NDArray,
+    dist: NDArray,
+    centres: NDArray,
+    d_centres: NDArray,
+    reach: NDArray,
+    edges: NDArray,
+    eps: float,
+) -> tuple:
+    """:func:`local_geodesic`, and last the index in its table of each kept point
+    (B, U; -1 padding)."""
     b, m = dist.shape
     kept, pairs_u, pairs_e = [], [], []
     umax, pmax = 1, 1
@@ -1143,7 +1158,11 @@ def local_geodesic(
             pu[k, s] = iu[s]
             pe[k, s] = edges[ie[s]]
     ptr, side, perm, score_lo = local_geodesic_order(pts, dd, pu, pe, n_pairs, centres, eps)
-    return pts, dd, n_pts, pu, pe, n_pairs, ptr, side, perm, score_lo
+    kept_idx = np.full((b, umax), -1, dtype=np.int64)
+    for k in range(b):
+        for s in range(kept[k].shape[0]):
+            kept_idx[k, s] = kept[k][s]
+    return pts, dd, n_pts, pu, pe, n_pairs, ptr, side, perm, score_lo, kept_idx
 
 
 FAR_PAD = 1e12  # planner.geometry.FAR: the padding coordinate
