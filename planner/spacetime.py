@@ -102,6 +102,7 @@ class SpaceTimePlan:
     lengths: NDArray  # planned path length per robot
     shortest: NDArray  # exact shortest distance per robot at planning time
     restarts: int  # re-orderings it took
+    contact: NDArray | None = None  # (R, R): how near each pair was planned to come, at most
 
     def at(self, t: int) -> NDArray:
         """Everyone's planned position at step ``t`` (parked on the last one after)."""
@@ -118,11 +119,18 @@ class MapView:
         self._edges = as_points(np.asarray(world.edges).reshape(-1, 2, 2))
         self.width, self.height = float(world.width), float(world.height)
         self._index: dict[int, dict[bytes, int]] = {}
+        self._tables: dict[int, tuple] = {}
         self._moves: dict[tuple[int, bytes], tuple] = {}
         v = params.step
         self._offsets = np.array(
             [(s * v * math.cos(a), s * v * math.sin(a)) for s in SIDE_STEPS for a in DIRECTIONS]
         )
+        graph = world.graph
+        self._graph_edges = as_points(np.asarray(graph.edges).reshape(-1, 2, 2))
+        self._graph_eps = graph.tol * graph.tol
+        r = params.radius
+        self._geo = np.array([r, v, params.contact_margin, self.width, self.height])
+        self._pushes = np.array(PUSHES) * r
 
     def ctg(self, goal: NDArray) -> CostToGo:
         return self.world.cost_to_go(goal)
@@ -132,6 +140,19 @@ class MapView:
         if key not in self._index:
             self._index[key] = {row.tobytes(): k for k, row in enumerate(ctg.points)}
         return self._index[key]
+
+    def _table(self, ctg: CostToGo) -> tuple:
+        """``ctg``'s arrays as :func:`planner.spacetime_kernels.moves` takes them, kept
+        per table: points, D, next nodes, each node's index by :meth:`node_index` (a
+        repeated point has its last one), the goal."""
+        key = id(ctg)
+        if key not in self._tables:
+            index = self.node_index(ctg)
+            canon = np.array([index[row.tobytes()] for row in ctg.points], dtype=np.int64)
+            pred = np.zeros(0, np.int64) if ctg.pred is None else ctg.pred.astype(np.int64)
+            goal = as_points(ctg.goal)
+            self._tables[key] = (as_points(ctg.points), as_points(ctg.dist), pred, canon, goal)
+        return self._tables[key]
 
     def feasible(self, p: NDArray, q: NDArray) -> NDArray[np.bool_]:
         """Do the straight moves p → q ``(C, 2)`` keep the disc off obstacles and walls?
@@ -168,11 +189,30 @@ class MapView:
     ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
         """The moves from ``pos`` the map allows, towards ``ctg``'s goal: end points
         ``(C, 2)`` (waiting first), their D, first waypoints and lengths. They do not
-        depend on the step, so they are kept per (goal, exact position)."""
+        depend on the step, so they are kept per (goal, exact position). Compiled
+        (:func:`planner.spacetime_kernels.moves`) unless ``params.jit`` is off."""
         key = (id(ctg), pos.tobytes())
         hit = self._moves.get(key)
         if hit is not None:
             return hit
+        if self.p.jit:
+            points, dist, pred, canon, goal = self._table(ctg)
+            out = kernels.moves(
+                as_points(pos), float(d), int(wp), points, dist, pred, canon, goal,
+                self._edges, self._graph_edges, self._graph_eps, self._offsets,
+                np.array(ADVANCES), self._pushes, self._geo, float(self.p.goal_tol),
+            )  # fmt: skip
+        else:
+            out = self.moves_numpy(ctg, pos, d, wp)
+        if len(self._moves) > 200_000:
+            self._moves.clear()
+        self._moves[key] = out
+        return out
+
+    def moves_numpy(
+        self, ctg: CostToGo, pos: NDArray, d: float, wp: int
+    ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """:meth:`moves` in numpy, uncached: the reference."""
         v = self.p.step
         cands = [pos[None]]
         if d > 1e-9 and wp >= 0:
@@ -200,11 +240,7 @@ class MapView:
         dc[at_goal], wc[at_goal] = 0.0, len(ctg.points) - 1  # arrived (within ε)
         keep = np.isfinite(dc)
         keep[0] = True
-        out = (cand[keep], dc[keep], wc[keep], norm2(cand[keep] - pos))
-        if len(self._moves) > 200_000:
-            self._moves.clear()
-        self._moves[key] = out
-        return out
+        return cand[keep], dc[keep], wc[keep], norm2(cand[keep] - pos)
 
     def pushed(self, p: NDArray, q: NDArray) -> NDArray:
         """Each ``q`` ``(A, 2)`` and copies pushed away from the obstacle edge nearest to
@@ -271,7 +307,11 @@ class Occupancy:
     Two discs touch at ``params.contact``; a robot starting nearer a teammate than that
     (``origin``: a measured pose in a HIL run, an execution error of a fraction of a mm)
     may not come nearer than it starts, as it may not go deeper into an obstacle's margin
-    (:meth:`MapView.feasible`); it can leave."""
+    (:meth:`MapView.feasible`); it can leave. Likewise a robot whose ``goal`` is nearer
+    a planned teammate's last position than contact (goals drawn a body diameter and a
+    few mm apart, planned with a radius carrying a margin: ``clutter-30x25-s8``'s robots
+    1 and 16, 75.1 mm against 76.08) may come as near that teammate as their two goals
+    are, and no nearer: both can park."""
 
     def __init__(
         self,
@@ -279,14 +319,16 @@ class Occupancy:
         standing: NDArray,
         params: SpaceTimeParams,
         origin: NDArray | None = None,
+        goal: NDArray | None = None,
     ) -> None:
         self.traj = traj  # (T + 1, H, 2); parked on the last row after T
         self.standing = standing  # (K, 2)
         self.p = params
         self._traj = as_points(traj)
         self._standing = as_points(np.asarray(standing).reshape(-1, 2))
-        self.contact_traj = _pair_contact(
-            self._traj[0] if len(self._traj) else None, origin, params
+        first, last = (self._traj[0], self._traj[-1]) if len(self._traj) else (None, None)
+        self.contact_traj = np.minimum(
+            _pair_contact(first, origin, params), _pair_contact(last, goal, params)
         )
         self.contact_standing = _pair_contact(self._standing, origin, params)
 
@@ -353,17 +395,17 @@ class Occupancy:
 
     def goal_free_from(self, goal: NDArray) -> float:
         """The first step from which nobody touches ``goal`` again (inf: never)."""
-        contact = self.p.contact
-        if len(self.standing) and norm2(self.standing - goal).min() <= contact:
+        if len(self.standing) and (norm2(self.standing - goal) <= self.contact_standing).any():
             return math.inf
         if not self.traj.shape[1]:
             return 0.0
-        if norm2(self.traj[-1] - goal).min() <= contact:
+        if (norm2(self.traj[-1] - goal) <= self.contact_traj).any():
             return math.inf
         a0, a1 = self.traj[:-1], self.traj[1:]
         if not len(a0):
             return 0.0
-        hit = point_segment_distance(goal[None, None], a0, a1).min(axis=1) <= contact
+        gap = point_segment_distance(goal[None, None], a0, a1)
+        hit = (gap <= self.contact_traj[None]).any(axis=1)
         k = np.flatnonzero(hit)
         return float(k[-1] + 1) if len(k) else 0.0
 
@@ -409,18 +451,25 @@ def _search(
     if norm2(start - goal) <= p.goal_tol:
         d0[0] = 0.0
     elif not np.isfinite(d0[0]):
-        return None
+        d0[0] = _distance_off_graph(view, ctg, start)
+        if not np.isfinite(d0[0]):
+            return None
     free_from = occ.goal_free_from(goal)
     if not math.isfinite(free_from):
         return None
     if norm2(start - goal) <= p.goal_tol and t0 >= free_from:
         return start[None].copy()
 
-    def h(d: float) -> float:
+    def h(d: float, t: int) -> float:
+        # every step costs at least lam: d / v steps to go at least, and no arrival
+        # before free_from (a robot planned earlier passes the goal until then)
+        wait = free_from - t - d / v
+        if wait > 0:
+            return greed * (d * (1.0 + lam / v) + lam * wait)
         return greed * d * (1.0 + lam / v)
 
     states = [(start.copy(), t0, float(d0[0]), int(parent[0]), -1)]  # pos, t, D, wp, prev
-    heap = [(round(h(float(d0[0])), 3), -0.0, 0)]  # ties: the deeper state first
+    heap = [(round(h(float(d0[0]), t0), 3), -0.0, 0)]  # ties: the deeper state first
     best_g = {_key(start, t0): 0.0}
     expansions = 0
     while heap and expansions < budget:
@@ -444,14 +493,26 @@ def _search(
             succ += [(0, w) for w in LONG_WAITS if w <= free]
         for c, w in succ:
             q, dq, wq = cand[c], float(dc[c]), int(wc[c])
+            if c == 0:  # waiting keeps the state's D (a start off the graph: see above)
+                dq, wq = d, wp
             ng = g + float(step_len[c]) + w * lam
             key = _key(q, t + w)
             if ng >= best_g.get(key, math.inf) - 1e-9:
                 continue
             best_g[key] = ng
             states.append((q, t + w, dq, wq, k))
-            heapq.heappush(heap, (round(ng + h(dq), 3), -ng, len(states) - 1))
+            heapq.heappush(heap, (round(ng + h(dq, t + w), 3), -ng, len(states) - 1))
     return None
+
+
+def _distance_off_graph(view: MapView, ctg: CostToGo, start: NDArray) -> float:
+    """D at a start the cost-to-go graph cannot see from: a measured pose a hair inside
+    an obstacle's planning margin (HIL runs), which no waypoint is visible from. The
+    least over the start's side steps (which may leave the margin, never go deeper) of
+    the step's length plus D where it ends; inf if none has a finite D."""
+    cand, dc, _, step_len = view.moves(ctg, start, math.inf, -1)
+    total = dc[1:] + step_len[1:]
+    return float(total.min()) if len(total) else math.inf
 
 
 def _key(p: NDArray, t: int) -> tuple[int, int, int]:
@@ -543,7 +604,8 @@ def plan_all(
             ratio = np.where(shortest > 1e-9, lengths / np.maximum(shortest, 1e-9), 1.0)
             score = float(ratio.mean())
             if score < best_score:
-                best = SpaceTimePlan(positions, list(order), lengths, shortest, attempt)
+                contact = _plan_contact(p, positions, goals, order)
+                best = SpaceTimePlan(positions, list(order), lengths, shortest, attempt, contact)
                 best_score = score
             over = [i for i in order if ratio[i] > p.ratio_bound]
             if not over:
@@ -554,6 +616,24 @@ def plan_all(
             break
         tried.add(passes.state(order))
     return best
+
+
+def _plan_contact(
+    p: SpaceTimeParams, positions: NDArray, goals: NDArray, order: list[int]
+) -> NDArray:
+    """The nearest each pair of a plan ``positions`` ``(T + 1, R, 2)`` may come: the
+    contact its :class:`Occupancy` gave the robot planned later against the earlier one
+    (``(R, R)``, symmetric). The safety net of a HIL run holds the robots to it."""
+    n = positions.shape[1]
+    out = np.full((n, n), p.contact)
+    for k, i in enumerate(order):
+        higher = order[:k]
+        if not higher:
+            continue
+        start = _pair_contact(positions[0, higher], positions[0, i], p)
+        parked = _pair_contact(positions[-1, higher], goals[i], p)
+        out[i, higher] = out[higher, i] = np.minimum(start, parked)
+    return out
 
 
 class Passes:
@@ -589,7 +669,7 @@ class Passes:
         return trajs, -1
 
     def _search(self, i: int, higher: list[NDArray], standing: list[int]) -> NDArray | None:
-        occ = Occupancy(_stack(higher), self.pos[standing], self.view.p, self.pos[i])
+        occ = Occupancy(_stack(higher), self.pos[standing], self.view.p, self.pos[i], self.goals[i])
         return search(self.view, occ, self.pos[i], self.goals[i])
 
     def _higher(self, order: list[int], i: int) -> list[NDArray] | None:
@@ -711,7 +791,7 @@ class SpaceTimeCoordination(PlannerState):
         # A safety net (a plan is collision-free by construction, so in pure geometry
         # this never acts): whoever still conflicts waits, and the plan is made again.
         for _ in range(self.n + 1):
-            pairs = self._conflicts(moves, relax=True)
+            pairs = self._conflicts(moves, relax=True, limit=plan.contact)
             if not pairs:
                 break
             for i, j in pairs:

@@ -419,9 +419,12 @@ class StepPlanner(DeadlockResolution, Reservations, SpaceTimeCoordination):
                     self.robots[i].d_next = (moves[k].copy(), float(d[k, 0]), wp[k, 0].copy())
         return moves
 
-    def _conflicts(self, moves: NDArray, relax: bool = False) -> list[tuple[int, int]]:
+    def _conflicts(
+        self, moves: NDArray, relax: bool = False, limit: NDArray | None = None
+    ) -> list[tuple[int, int]]:
         """Pairs whose swept discs touch; ``relax``: a pair already nearer than contact
-        (a measured pose) touches only if it comes nearer (``spacetime``'s rule)."""
+        (a measured pose) touches only if it comes nearer (``spacetime``'s rule);
+        ``limit`` ``(R, R)``: nearer contacts a plan allowed (goals nearer than contact)."""
         pos = self.pos
         i, j = _pairs(self.n)
         gap = swept_distance(pos[i], moves[i], pos[j], moves[j])
@@ -429,6 +432,8 @@ class StepPlanner(DeadlockResolution, Reservations, SpaceTimeCoordination):
         if relax:
             start = norm2(pos[i] - pos[j])
             contact = np.where(start < contact, start * (1.0 - 1e-9), contact)
+        if limit is not None:
+            contact = np.minimum(contact, limit[i, j])
         bad = gap <= contact
         return list(zip(i[bad].tolist(), j[bad].tolist(), strict=True))
 

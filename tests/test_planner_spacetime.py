@@ -204,20 +204,22 @@ def test_sweeps_and_hil_take_spacetime() -> None:
     assert PlannerConfig(variant="paper").coordination == "rules"  # the default: spacetime
 
 
-@pytest.mark.slow  # a 20-robot plan made twice, the second with deeper searches: seconds
-def test_a_pair_blocked_whichever_goes_first_is_planned_by_the_deeper_retry() -> None:
-    """``clutter-20x20-s6`` (20 robots): robots 4 and 15 each fail their search when the
-    other is planned first, so the searches of ``GREEDIER`` find no complete plan and
-    the run fell back to ``reserve`` (path / shortest 1.208, the one run of the Table 8
-    grid above 1.20). The retry with the deeper searches plans it: no fallback, every
-    goal, no contact, the ratio within the targets."""
+@pytest.mark.slow  # a 20-robot plan: seconds
+def test_a_pair_blocked_whichever_goes_first_is_planned_in_the_first_pass() -> None:
+    """``clutter-20x20-s6`` (20 robots): robots 4 and 15 each failed their search when
+    the other was planned first, so the searches of ``GREEDIER`` found no complete plan
+    and the run fell back to ``reserve`` (path / shortest 1.208, the one run of the
+    Table 8 grid above 1.20); only the retry with deeper searches planned it. The one
+    planned second must wait for the first to pass its goal: with the heuristic counting
+    those steps the first searches find it, no retry needed; no fallback, every goal, no
+    contact, the ratio within the targets."""
     from planner.paper.experiments import STEP_MM
 
     sc = load_scenario("clutter-20x20-s6")
     cfg = PlannerConfig(coordination="spacetime", step=STEP_MM, max_steps=400)
     planner = StepPlanner(sc, cfg, rng=6)
     view = MapView(planner.world, planner.spacetime_params())
-    assert plan_all(view, planner.pos.copy(), planner.goals.copy()) is None  # without it
+    assert plan_all(view, planner.pos.copy(), planner.goals.copy()) is not None
     res = planner.run()
     m = run_metrics(res, sc)
     assert res.success and m.collisions == 0
@@ -273,12 +275,34 @@ def test_the_compiled_map_and_occupancy_tests_give_the_references_bits() -> None
         assert occ.can_wait(p, t, most) == occ.can_wait_numpy(p, t, most)
 
 
+def test_the_compiled_moves_give_the_references_bits() -> None:
+    # the search's moves from random poses towards three goals: on the graph, off it (D
+    # inf: inside an obstacle's margin), at the goal; end points, D, waypoints, lengths
+    sc = load_scenario("clutter-30x25-s0")
+    world = PlanningWorld(sc, 38.0)
+    pl = StepPlanner(sc, PlannerConfig(radius=38.0, coordination="spacetime"), world=world)
+    view = MapView(world, pl.spacetime_params())
+    rng = np.random.default_rng(11)
+    kinds = set()
+    for goal in pl.goals[:3]:
+        ctg = view.ctg(goal)
+        starts = np.vstack([rng.uniform(0, [sc.width, sc.height], (150, 2)), goal[None]])
+        d, wp = ctg.query_with_parent(starts)
+        for p, dp, w in zip(starts, d, wp, strict=True):
+            got, ref = view.moves(ctg, p, float(dp), int(w)), view.moves_numpy(ctg, p, dp, w)
+            for a, b in zip(got, ref, strict=True):
+                assert a.dtype == b.dtype and np.array_equal(a, b)
+            kinds.add("off" if not np.isfinite(dp) else "on" if len(got[0]) > 1 else "boxed")
+    assert {"on", "off"} <= kinds
+
+
 def test_a_plan_with_the_compiled_tests_is_the_references_plan(monkeypatch) -> None:
     sc = load_scenario("clutter-20x5-s2")
     cfg = PlannerConfig(radius=38.0, coordination="spacetime")
     compiled = StepPlanner(sc, cfg).run()
     for cls, name in ((MapView, "feasible"), (MapView, "pushed"), (Occupancy, "free")):
         monkeypatch.setattr(cls, name, getattr(cls, name + "_numpy"))
+    monkeypatch.setattr(MapView, "moves", MapView.moves_numpy)
     monkeypatch.setattr(Occupancy, "can_wait", Occupancy.can_wait_numpy)
     reference = StepPlanner(sc, cfg).run()
     assert compiled.steps > 10 and np.array_equal(compiled.trajectories, reference.trajectories)
@@ -325,3 +349,43 @@ def test_a_played_out_plan_with_a_robot_short_of_its_goal_is_made_again() -> Non
     pl.step_index = pl._plan_from + len(plan.positions) - 1
     nxt = pl.plan_step()
     assert np.hypot(*(nxt[0] - goal)) < 1.0  # planned again from the pose: to the goal
+
+
+def test_a_robot_starting_a_hair_inside_an_obstacles_margin_is_planned_out() -> None:
+    # a HIL re-plan from measured poses: robot 16 of clutter-10x25-s9 stood 37.43 mm
+    # from an obstacle, 0.57 mm inside the 38 mm planning radius, where the cost-to-go
+    # graph sees no waypoint (D = inf): its search gave up at once, every re-plan failed,
+    # reserve took over and the run stalled at step 67
+    block = Obstacle(((500.0, 400.0), (700.0, 400.0), (700.0, 800.0), (500.0, 800.0)))
+    sc = Scenario(
+        name="margin",
+        width=1200.0,
+        height=1200.0,
+        obstacles=(block,),
+        robots=(RobotSpec((462.6, 600.0, 0.0), (900.0, 600.0)),),
+    )
+    pl = StepPlanner(sc, PlannerConfig(radius=38.0, coordination="spacetime"))
+    assert not np.isfinite(pl.world.cost_to_go(pl.goals[0]).query(pl.pos[:1])[0])
+    res = pl.run()
+    assert res.success and not pl.spacetime_failed and pl.spacetime_plans == 1
+    assert res.steps <= 15  # round the block: 8.6 steps of shortest path, a few to leave
+    tr = res.trajectories[:, 0]
+    edges = polygon_edges(pl.world.polygons)
+    gap = segment_segment_distance(
+        tr[:-1, None], tr[1:, None], edges[None, :, 0], edges[None, :, 1]
+    ).min()
+    assert gap >= 37.4 - 1e-9  # it left the margin, never went deeper
+
+
+def test_robots_whose_goals_are_nearer_than_the_planning_contact_both_park() -> None:
+    # clutter goals are drawn 75 mm apart (a body diameter and 5 mm); planned with the
+    # HIL radius of 38 mm, contact is 76.08 mm: robots 1 and 16 of clutter-30x25-s8
+    # (goals 75.1 mm apart) each failed when the other went first, no complete plan was
+    # found and the run ended at the 400-step limit over serial
+    sc = _scenario([((200.0, 300.0), (800.0, 300.0)), ((200.0, 500.0), (800.0, 375.1))])
+    pl = StepPlanner(sc, PlannerConfig(radius=38.0, goal_tol=3.0, coordination="spacetime"))
+    res = pl.run()
+    assert res.success and not pl.spacetime_failed and pl.spacetime_plans == 1
+    tr = res.trajectories
+    gap = swept_distance(tr[:-1, 0], tr[1:, 0], tr[:-1, 1], tr[1:, 1])
+    assert gap.min() >= 75.1 * (1.0 - 1e-9)  # as near as their goals, never nearer
