@@ -16,8 +16,9 @@ whole or half step in one of eight directions. A step costs its length plus ``wa
 (in step lengths), so the search takes the shortest path in length first and among those
 the earliest arrival, and it waits rather than detouring unless the wait is long; the
 heuristic is the exact remaining distance plus ``wait_cost`` times the steps it needs at
-least (admissible). A robot is done when it stands on its goal and no robot planned
-before it touches the goal from then on.
+least: to cover that distance, and no fewer than until its goal is free of the robots
+planned before it (admissible). A robot is done when it stands on its goal and no robot
+planned before it touches the goal from then on.
 
 The priority order starts with the longest shortest path first and is then fixed up by
 two rules that decide most crowded encounters before they happen: a robot standing on
@@ -66,8 +67,8 @@ SIDE_STEPS = (1.0, 0.5)  # shares of a step in each direction
 # passes through where it stands), greedier ones: each dives for the goal, found fast.
 GREEDIER = ((1.5, 800), (3.0, 800))  # (heuristic weight, expansions)
 # Where no complete plan is found with those, the whole plan once more with deeper ones
-# (a pair of robots each blocked when the other goes first: clutter-20x20-s6).
-GREEDIER_RETRY = ((1.5, 3000), (3.0, 3000))
+# (as deep as a search may go: ``max_expansions``).
+GREEDIER_RETRY = ((1.5, 1500), (3.0, 1500))
 LONG_WAITS = (2, 4, 8, 16)  # steps of waiting a search takes in one go
 
 
@@ -310,8 +311,8 @@ class Occupancy:
     (:meth:`MapView.feasible`); it can leave. Likewise a robot whose ``goal`` is nearer
     a planned teammate's last position than contact (goals drawn a body diameter and a
     few mm apart, planned with a radius carrying a margin: ``clutter-30x25-s8``'s robots
-    1 and 16, 75.1 mm against 76.08) may come as near that teammate as their two goals
-    are, and no nearer: both can park."""
+    1 and 16, 75.1 mm against 76.08) may come as near that teammate as its goal is to
+    the teammate's last position, and no nearer: both can park."""
 
     def __init__(
         self,
