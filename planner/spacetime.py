@@ -471,13 +471,13 @@ def _search(
 
     states = [(start.copy(), t0, float(d0[0]), int(parent[0]), -1)]  # pos, t, D, wp, prev
     heap = [(round(h(float(d0[0]), t0), 3), -0.0, 0)]  # ties: the deeper state first
-    best_g = {_key(start, t0): 0.0}
+    best_g = {_key(start, t0, float(d0[0])): 0.0}
     expansions = 0
     while heap and expansions < budget:
         _, neg_g, k = heapq.heappop(heap)
         g = -neg_g
         pos, t, d, wp, _ = states[k]
-        if best_g.get(_key(pos, t), math.inf) < g - 1e-9:
+        if best_g.get(_key(pos, t, d), math.inf) < g - 1e-9:
             continue
         if d <= 1e-9 and t >= free_from:
             return _trace(states, k, t0)
@@ -497,7 +497,7 @@ def _search(
             if c == 0:  # waiting keeps the state's D (a start off the graph: see above)
                 dq, wq = d, wp
             ng = g + float(step_len[c]) + w * lam
-            key = _key(q, t + w)
+            key = _key(q, t + w, dq)
             if ng >= best_g.get(key, math.inf) - 1e-9:
                 continue
             best_g[key] = ng
@@ -516,8 +516,11 @@ def _distance_off_graph(view: MapView, ctg: CostToGo, start: NDArray) -> float:
     return float(total.min()) if len(total) else math.inf
 
 
-def _key(p: NDArray, t: int) -> tuple[int, int, int]:
-    return (round(float(p[0]) * 0.5), round(float(p[1]) * 0.5), t)
+def _key(p: NDArray, t: int, d: float) -> tuple[int, int, int, bool]:
+    """A state's merge key: its 2 mm cell and step, and whether it has arrived (D = 0): a
+    last move onto the goal ends in the cell it starts in when under 2 mm, and a wait
+    there, cheaper, took the key (clutter-20x25-s6's robot 15 never arrived, alone)."""
+    return (round(float(p[0]) * 0.5), round(float(p[1]) * 0.5), t, d <= 1e-9)
 
 
 def _trace(states: list, k: int, t0: int) -> NDArray:

@@ -389,3 +389,18 @@ def test_robots_whose_goals_are_nearer_than_the_planning_contact_both_park() -> 
     tr = res.trajectories
     gap = swept_distance(tr[:-1, 0], tr[1:, 0], tr[:-1, 1], tr[1:, 1])
     assert gap.min() >= 75.1 * (1.0 - 1e-9)  # as near as their goals, never nearer
+
+
+def test_a_last_move_within_the_start_cell_arrives() -> None:
+    # search states merge by 2 mm cell and step; a last move onto the goal shorter than
+    # that ended in the cell it started from, where waiting, cheaper, had taken the key:
+    # the robot waited there for ever (clutter-20x25-s6's robot 15, even alone; three
+    # maps of the 150-run grid fell back to reserve so)
+    start, goal = np.array([596.61, 42.75]), np.array([595.3, 41.3])
+    assert 1.4 < np.linalg.norm(start - goal) < 2.0  # outside ε, inside one cell
+    sc = _scenario([(tuple(start), tuple(goal))])
+    world = PlanningWorld(sc, R)
+    view = MapView(world, SpaceTimeParams(radius=R, step=V, goal_tol=1.4))
+    occ = Occupancy(np.zeros((1, 0, 2)), np.zeros((0, 2)), view.p)
+    traj = search(view, occ, start, goal)
+    assert traj is not None and len(traj) == 2 and np.linalg.norm(traj[-1] - goal) <= 1.4
