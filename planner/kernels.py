@@ -1100,24 +1100,10 @@ def local_geodesic(
     """:meth:`planner.visibility.LocalCostToGo.build` for B robots whose cost-to-go
     tables share one graph: ``points`` (B, M, 2) and ``dist`` (B, M) are each robot's
     table, ``edges`` (E, 2, 2) the graph's boundary. Returns the padded kept points,
-    their D, counts, pairs (point index and edge), pair counts, and the derived arrays
+    their D, counts, pairs (point index and edge), pair counts, the derived arrays
     ``ptr``, ``side``, ``perm``, ``score_lo`` (the same arithmetic as the numpy build and
-    :class:`~planner.visibility.LocalCostToGo`'s ``__post_init__``)."""
-    return local_geodesic_kept(points, dist, centres, d_centres, reach, edges, eps)[:10]
-
-
-@njit(cache=True, error_model="numpy")
-def local_geodesic_kept(
-    points: NDArray,
-    dist: NDArray,
-    centres: NDArray,
-    d_centres: NDArray,
-    reach: NDArray,
-    edges: NDArray,
-    eps: float,
-) -> tuple:
-    """:func:`local_geodesic`, and last the index in its table of each kept point
-    (B, U; -1 padding)."""
+    :class:`~planner.visibility.LocalCostToGo`'s ``__post_init__``), and last the index
+    in its table of each kept point (B, U; -1 padding)."""
     b, m = dist.shape
     kept, pairs_u, pairs_e = [], [], []
     umax, pmax = 1, 1

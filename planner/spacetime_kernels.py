@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from planner.kernels import (
     _crosses,  # segments_cross for one pair
     geodesic_query,
-    local_geodesic_kept,
+    local_geodesic,
 )
 from planner.kernels import _seg_dist as _point_segment  # point_segment_distance, one pair
 
@@ -272,7 +272,7 @@ def moves(  # noqa: ANN201, PLR0913 - a numba kernel
     cand[0, 0], cand[0, 1] = pos[0], pos[1]
     cand[1 : 1 + ahead.shape[0]] = ahead
     cand[1 + ahead.shape[0] :] = side
-    built = local_geodesic_kept(
+    built = local_geodesic(
         points.reshape(1, points.shape[0], 2),
         dist.reshape(1, dist.shape[0]),
         pos.reshape(1, 2),

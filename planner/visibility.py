@@ -372,7 +372,7 @@ class LocalCostToGo:
             c(graph.edges, dtype=float).reshape(-1, 2, 2),
             graph.tol * graph.tol,
         )
-        pts, dist, n_pts, pu, pe, n_pairs, ptr, side, perm, score_lo = out
+        pts, dist, n_pts, pu, pe, n_pairs, ptr, side, perm, score_lo, _ = out
         eps = graph.tol * graph.tol
         return cls(pts, dist, n_pts, pu, pe, n_pairs, eps, centres, ptr, side, perm, score_lo)
 

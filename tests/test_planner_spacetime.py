@@ -253,12 +253,17 @@ def test_a_start_inside_the_planning_margin_can_leave() -> None:
     assert np.all(d[np.linalg.norm(traj[1:] - start, axis=1) > V] > r)  # out of it after
 
 
-def test_the_compiled_map_and_occupancy_tests_give_the_references_bits() -> None:
-    # random moves on a crowded map, from free poses and from poses inside the margin
+def _crowded_view() -> tuple[Scenario, StepPlanner, MapView]:
+    """``clutter-30x25-s0`` planned with the HIL radius: the scenario, planner and view."""
     sc = load_scenario("clutter-30x25-s0")
     world = PlanningWorld(sc, 38.0)
     pl = StepPlanner(sc, PlannerConfig(radius=38.0, coordination="spacetime"), world=world)
-    view = MapView(world, pl.spacetime_params())
+    return sc, pl, MapView(world, pl.spacetime_params())
+
+
+def test_the_compiled_map_and_occupancy_tests_give_the_references_bits() -> None:
+    # random moves on a crowded map, from free poses and from poses inside the margin
+    sc, _, view = _crowded_view()
     rng = np.random.default_rng(7)
     traj = rng.uniform(0, [sc.width, sc.height], (40, 12, 2))
     standing = rng.uniform(0, [sc.width, sc.height], (6, 2))
@@ -278,10 +283,7 @@ def test_the_compiled_map_and_occupancy_tests_give_the_references_bits() -> None
 def test_the_compiled_moves_give_the_references_bits() -> None:
     # the search's moves from random poses towards three goals: on the graph, off it (D
     # inf: inside an obstacle's margin), at the goal; end points, D, waypoints, lengths
-    sc = load_scenario("clutter-30x25-s0")
-    world = PlanningWorld(sc, 38.0)
-    pl = StepPlanner(sc, PlannerConfig(radius=38.0, coordination="spacetime"), world=world)
-    view = MapView(world, pl.spacetime_params())
+    sc, pl, view = _crowded_view()
     rng = np.random.default_rng(11)
     kinds = set()
     for goal in pl.goals[:3]:
