@@ -132,6 +132,7 @@ class MapView:
         r = params.radius
         self._geo = np.array([r, v, params.contact_margin, self.width, self.height])
         self._pushes = np.array(PUSHES) * r
+        self._advances = np.array(ADVANCES)
 
     def ctg(self, goal: NDArray) -> CostToGo:
         return self.world.cost_to_go(goal)
@@ -201,7 +202,7 @@ class MapView:
             out = kernels.moves(
                 as_points(pos), float(d), int(wp), points, dist, pred, canon, goal,
                 self._edges, self._graph_edges, self._graph_eps, self._offsets,
-                np.array(ADVANCES), self._pushes, self._geo, float(self.p.goal_tol),
+                self._advances, self._pushes, self._geo, float(self.p.goal_tol),
             )  # fmt: skip
         else:
             out = self.moves_numpy(ctg, pos, d, wp)
