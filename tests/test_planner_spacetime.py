@@ -314,16 +314,7 @@ def test_robots_starting_a_hair_inside_contact_are_planned_apart() -> None:
     # a HIL re-plan from measured poses: two robots 75.99 mm apart, 0.09 mm inside the
     # contact distance of 38 mm discs, every move and every wait counted as contact, the
     # plan failed at every step and the run stalled (clutter-30x15-s1 over serial)
-    sc = Scenario(
-        name="hair",
-        width=1200.0,
-        height=600.0,
-        obstacles=(),
-        robots=(
-            RobotSpec((300.0, 300.0, 0.0), (900.0, 250.0)),
-            RobotSpec((300.0, 375.99, 0.0), (900.0, 420.0)),
-        ),
-    )
+    sc = _scenario([((300.0, 300.0), (900.0, 250.0)), ((300.0, 375.99), (900.0, 420.0))], h=600.0)
     pl = StepPlanner(sc, PlannerConfig(radius=38.0, coordination="spacetime"))
     res = pl.run()
     assert res.success and not pl.spacetime_failed and pl.spacetime_plans == 1
@@ -335,13 +326,7 @@ def test_a_played_out_plan_with_a_robot_short_of_its_goal_is_made_again() -> Non
     # a HIL run: the plan's last position within ε of the goal, the measured pose 0.3 mm
     # further, outside ε; the plan's waypoint was that last position, a move under the
     # executive's 0.5 mm, never made: the run stalled (clutter-10x5-s9)
-    sc = Scenario(
-        name="short",
-        width=1000.0,
-        height=600.0,
-        obstacles=(),
-        robots=(RobotSpec((200.0, 300.0, 0.0), (700.0, 300.0)),),
-    )
+    sc = _scenario([((200.0, 300.0), (700.0, 300.0))], w=1000.0, h=600.0)
     pl = StepPlanner(sc, PlannerConfig(radius=38.0, goal_tol=3.0, coordination="spacetime"))
     pl.run()
     plan = pl.spacetime_plan
@@ -359,13 +344,7 @@ def test_a_robot_starting_a_hair_inside_an_obstacles_margin_is_planned_out() -> 
     # graph sees no waypoint (D = inf): its search gave up at once, every re-plan failed,
     # reserve took over and the run stalled at step 67
     block = Obstacle(((500.0, 400.0), (700.0, 400.0), (700.0, 800.0), (500.0, 800.0)))
-    sc = Scenario(
-        name="margin",
-        width=1200.0,
-        height=1200.0,
-        obstacles=(block,),
-        robots=(RobotSpec((462.6, 600.0, 0.0), (900.0, 600.0)),),
-    )
+    sc = _scenario([((462.6, 600.0), (900.0, 600.0))], (block,))
     pl = StepPlanner(sc, PlannerConfig(radius=38.0, coordination="spacetime"))
     assert not np.isfinite(pl.world.cost_to_go(pl.goals[0]).query(pl.pos[:1])[0])
     res = pl.run()
