@@ -28,7 +28,13 @@ from khsim.base.body import BODY_RADIUS_MM, CONTROL_DT, IR_COUNT
 from khsim.base.errors import KhsimError
 from khsim.sim._pybullet import pb
 from khsim.sim.scenario import Obstacle, Scenario
-from khsim.sim.sensors import EXACT_MARGIN_MM, LIGHT_OUTWARD, kernels, obstacle_edges
+from khsim.sim.sensors import (
+    EXACT_MARGIN_MM,
+    LIGHT_OUTWARD,
+    kernels,
+    obstacle_edges,
+    obstacle_heights,
+)
 from khsim.sim.sensors.ambient import AmbientSensors
 from khsim.sim.simulation import Simulation
 from khsim.sim.world import MM_PER_UNIT, ROBOT_Z_MM, WALL_HEIGHT_MM
@@ -107,12 +113,12 @@ def tile_scenario(tiles: list[Scenario]) -> tuple[Scenario, NDArray[np.float64]]
     )
 
 
-def tile_edges(tiles: list[Scenario]) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+def tile_edges(tiles: list[Scenario]) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
     """Each table's obstacle boundaries in its own frame, for
-    :func:`khsim.sim.sensors.kernels.light_rays_to_cast`: every table's range of boxes
-    ``(T, 2)``, the table's size, and the edges and boxes of all (tables with the same
-    obstacles share them)."""
-    edges, boxes, ranges, seen = [], [], [], {}
+    :func:`khsim.sim.sensors.kernels.light_ray_verdicts`: every table's range of boxes
+    ``(T, 2)``, the table's size, and the edges, boxes and heights of all (tables with
+    the same obstacles share them)."""
+    edges, boxes, heights, ranges, seen = [], [], [], [], {}
     for t in tiles:
         if t.obstacles not in seen:
             e, b = obstacle_edges(t)
@@ -122,6 +128,7 @@ def tile_edges(tiles: list[Scenario]) -> tuple[NDArray, NDArray, NDArray, NDArra
             seen[t.obstacles] = (first, first + len(b))
             edges.append(e)
             boxes.append(b)
+            heights.append(obstacle_heights(t))
         ranges.append(seen[t.obstacles])
     size = np.array([tiles[0].width, tiles[0].height])
     return (
@@ -129,6 +136,7 @@ def tile_edges(tiles: list[Scenario]) -> tuple[NDArray, NDArray, NDArray, NDArra
         size,
         np.concatenate(edges).reshape(-1, 4),
         np.concatenate(boxes).reshape(-1, 6),
+        np.concatenate(heights),
     )
 
 
@@ -170,10 +178,10 @@ class Arena:
         self.sim = Simulation(
             scenario, seed=int(sim_seed.generate_state(1)[0]), sensing=False, slip_std=slip_std
         )
-        self._shift = np.zeros((self.n, 3))
-        self._shift[:, :2] = self.offsets[self.table_of]
+        self.shift = np.zeros((self.n, 3))  # each robot's table offset: world = table + shift
+        self.shift[:, :2] = self.offsets[self.table_of]
         self._ambient = AmbientSensors(self.n, lights, ROBOT_Z_MM, np.random.default_rng(amb_seed))
-        self._ray_shift = np.repeat(self._shift, self._ambient.rays_per_robot, axis=0)
+        self._ray_shift = np.repeat(self.shift, self._ambient.rays_per_robot, axis=0)
         self._ray_shift[:, 2] = 0.0  # each light ray's table offset (world = table + shift)
         self._body_robot = {b: i for i, b in enumerate(self.sim.world.robot_ids)}
         none = np.zeros((self.n, IR_COUNT), np.int64)
@@ -185,7 +193,7 @@ class Arena:
     # ----------------------------------------------------------------- state
     def poses(self) -> NDArray[np.float64]:
         """Every robot's pose ``(n, 3)`` in its table's frame."""
-        return self.sim.poses() - self._shift
+        return self.sim.poses() - self.shift
 
     def place(self, k: int, x_mm: float, y_mm: float, heading_rad: float) -> None:
         """Teleport robot ``k`` (table frame), stopped."""
@@ -223,8 +231,8 @@ class Arena:
         noise = self._ambient.noise.next()[0]
         lit, start, end, geometry = self._ambient.lit_rays_and_geometry(local)
         fractions = np.ones(self.n * self._ambient.rays_per_robot)
-        if len(lit) and not self._movers:  # the rays that meet nothing are not cast
-            cast = kernels.light_rays_to_cast(
+        if len(lit) and not self._movers:  # rays decided without a cast are not cast
+            verdict = kernels.light_ray_verdicts(
                 start,
                 end,
                 lit // self._ambient.rays_per_robot,
@@ -235,6 +243,8 @@ class Arena:
                 BODY_RADIUS_MM,
                 LIGHT_OUTWARD,
             )
+            fractions[lit[verdict == kernels.LIGHT_BLOCKED]] = 0.0
+            cast = verdict == kernels.LIGHT_CAST
             lit, start, end = lit[cast], start[cast], end[cast]
         if len(lit):
             shift = self._ray_shift[lit]

@@ -71,7 +71,8 @@ class RayCaster(Protocol):
 
 def obstacle_edges(scenario: Scenario) -> tuple[NDArray, NDArray]:
     """The obstacles' boundary segments ``(E, 4)`` and, per obstacle, its bounding box and
-    range of segments ``(O, 6)`` (for ``kernels.plan_rays``)."""
+    range of segments ``(O, 6)`` (for ``kernels.plan_rays``); their heights are
+    :func:`obstacle_heights`."""
     edges, boxes = [], []
     for o in scenario.obstacles:
         ring = np.asarray(o.polygon, dtype=float).reshape(-1, 2)
@@ -82,6 +83,11 @@ def obstacle_edges(scenario: Scenario) -> tuple[NDArray, NDArray]:
         # An obstacle listed with no edges counts as near wherever its box is near.
         boxes.append((lo[0], lo[1], hi[0], hi[1], first, len(edges)))
     return np.array(edges, dtype=float).reshape(-1, 4), np.array(boxes, dtype=float).reshape(-1, 6)
+
+
+def obstacle_heights(scenario: Scenario) -> NDArray[np.float64]:
+    """Each obstacle's height ``(O,)`` (mm), in :func:`obstacle_edges`' order."""
+    return np.array([o.height for o in scenario.obstacles], dtype=float)
 
 
 def _has_movers(rays: object) -> bool:
@@ -167,7 +173,8 @@ class SensorSuite:
         self._quick_geometry = (field.inv, PAD_MM * field.inv, field.nx, field.ny)
         self._lights = bool(self.ambient.rays_per_robot)
         self._edges, self._boxes = obstacle_edges(scenario)
-        self._one_table = np.zeros(n, np.int64)  # (light_rays_to_cast's tables: this one)
+        self._heights = obstacle_heights(scenario)
+        self._one_table = np.zeros(n, np.int64)  # (light_ray_verdicts' tables: this one)
         self._all_boxes = np.array([[0, len(self._boxes)]], np.int64)
         start, end = self.ir.start_local, self.ir.end_local
         self._local = np.ascontiguousarray(
@@ -304,9 +311,12 @@ class SensorSuite:
         robot, ray, start, end, n_static, n_robot, check = planned
         self._last_robot = robot
         lit, light_start, light_end, geometry = self._light_rays(poses)
-        facing = len(lit)  # sensors facing a light (their rays that meet nothing: not cast)
+        facing = len(lit)  # sensors facing a light (their rays decided without a cast: not cast)
+        shaded = _NO_ROBOTS
         if facing and self.cull and movers is None:
-            lit, light_start, light_end = self._light_to_cast(poses, lit, light_start, light_end)
+            lit, light_start, light_end, shaded = self._light_to_cast(
+                poses, lit, light_start, light_end
+            )
         self.last_cast = n_static + n_robot
         if not len(ray) and not facing:
             return prox, amb
@@ -326,6 +336,7 @@ class SensorSuite:
         if self.ambient.rays_per_robot:
             lights = np.ones(self.n * self.ambient.rays_per_robot)
             lights[lit] = light
+            lights[shaded] = 0.0
             amb = self.ambient.readings(poses, lights, geometry, amb_noise)
         return prox, amb
 
@@ -336,16 +347,18 @@ class SensorSuite:
         lit, start, end, geometry = self._light_rays(poses)
         if not len(lit):
             return dark
-        lit, start, end = self._light_to_cast(poses, lit, start, end)
+        lit, start, end, shaded = self._light_to_cast(poses, lit, start, end)
         lights = np.ones(self.n * self.ambient.rays_per_robot)
         if len(lit):
             lights[lit] = as_caster(rays).ray_fractions(start, end)
+        lights[shaded] = 0.0
         return self.ambient.readings(poses, lights, geometry, noise)
 
     def _light_to_cast(self, poses: NDArray, lit: NDArray, start: NDArray, end: NDArray):
-        """The light rays of ``lit`` (with their starts and ends) that may meet a body
-        (``kernels.light_rays_to_cast``); the others meet nothing (fraction 1.0)."""
-        cast = kernels.light_rays_to_cast(
+        """The light rays of ``lit`` (with their starts and ends) that must be cast, and
+        those that surely meet an obstacle (``kernels.light_ray_verdicts``; a fraction of
+        0.0 stands for theirs); the others meet nothing (fraction 1.0)."""
+        verdict = kernels.light_ray_verdicts(
             start,
             end,
             lit // self.ambient.rays_per_robot,
@@ -355,11 +368,13 @@ class SensorSuite:
             self._table,
             self._edges,
             self._boxes,
+            self._heights,
             EXACT_MARGIN_MM,
             BODY_RADIUS_MM,
             LIGHT_OUTWARD,
         )
-        return lit[cast], start[cast], end[cast]
+        cast = verdict == kernels.LIGHT_CAST
+        return lit[cast], start[cast], end[cast], lit[verdict == kernels.LIGHT_BLOCKED]
 
     def _quiet(self, poses: NDArray) -> bool:
         """Whether no robot of a small fleet has anything within ray reach (the kernels'

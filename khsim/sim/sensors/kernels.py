@@ -477,8 +477,69 @@ def ambient_readings(
     return out
 
 
+LIGHT_CLEAR, LIGHT_CAST, LIGHT_BLOCKED = 0, 1, 2  # light_ray_verdicts' answers
+
+
 @njit(cache=True)
-def light_rays_to_cast(
+def _side_of(px, py, edges, lo, hi, m2) -> int:
+    """Where point p lies against the polygon of edges ``lo:hi``: 1 inside and -1
+    outside, farther than ``sqrt(m2)`` from its boundary; 0 nearer."""
+    crossings = 0
+    for k in range(lo, hi):
+        ax, ay, bx, by = edges[k, 0], edges[k, 1], edges[k, 2], edges[k, 3]
+        if _segment_distance2(px, py, px, py, ax, ay, bx, by) <= m2:
+            return 0
+        if (ay > py) != (by > py) and px < ax + (py - ay) * (bx - ax) / (by - ay):
+            crossings += 1
+    return 1 if crossings % 2 == 1 else -1
+
+
+@njit(cache=True)
+def _segment_blocked(start, end, edges, boxes, heights, margin) -> bool:
+    """Whether the ray ``start``-``end`` (3D) surely meets an obstacle: it starts outside
+    an obstacle's prism, farther than ``margin`` from its side, and a point of it lies
+    inside the prism farther than ``margin`` from every face (inside the footprint by
+    more, above the table and below the top by more). Such a ray enters the obstacle
+    before that point, so a ray test hits it (its fraction is below 1.0). The points
+    tried: the middle of every piece the footprint's edges cut the ray into."""
+    sx, sy, sz, ex, ey, ez = start[0], start[1], start[2], end[0], end[1], end[2]
+    dx, dy, dz = ex - sx, ey - sy, ez - sz
+    m2 = margin * margin
+    for o in range(len(boxes)):
+        if (
+            boxes[o, 0] > max(sx, ex)
+            or boxes[o, 2] < min(sx, ex)
+            or boxes[o, 1] > max(sy, ey)
+            or boxes[o, 3] < min(sy, ey)
+        ):
+            continue
+        lo, hi = int(boxes[o, 4]), int(boxes[o, 5])
+        top = heights[o] - margin
+        if lo == hi or (sz >= top and ez >= top) or _side_of(sx, sy, edges, lo, hi, m2) != -1:
+            continue
+        cuts = np.empty(hi - lo + 2)
+        cuts[0], count = 0.0, 1
+        for k in range(lo, hi):
+            ax, ay = edges[k, 0], edges[k, 1]
+            vx, vy = edges[k, 2] - ax, edges[k, 3] - ay
+            den = dx * vy - dy * vx
+            if den != 0.0:
+                t = ((ax - sx) * vy - (ay - sy) * vx) / den
+                if 0.0 < t < 1.0:
+                    cuts[count] = t
+                    count += 1
+        cuts[count] = 1.0
+        cuts = np.sort(cuts[: count + 1])
+        for q in range(count):
+            t = 0.5 * (cuts[q] + cuts[q + 1])
+            z = sz + t * dz
+            if margin < z < top and _side_of(sx + t * dx, sy + t * dy, edges, lo, hi, m2) == 1:
+                return True
+    return False
+
+
+@njit(cache=True)
+def light_ray_verdicts(
     start: NDArray,
     end: NDArray,
     owner: NDArray,
@@ -488,37 +549,43 @@ def light_rays_to_cast(
     table: NDArray,
     edges: NDArray,
     boxes: NDArray,
+    heights: NDArray,
     margin: float,
     radius: float,
     outward: float,
 ) -> NDArray:
-    """Which light rays (starts and ends ``(r, 3)``, of robots ``owner``, in their
-    table's frame) must be cast: those that may meet something. A ray is clear (it hits
-    nothing: its fraction is 1.0) when, in the plane, it leaves its own robot's body
-    (its direction at least ``outward`` in cosine away from the body's centre, so it
-    never comes back), passes farther than ``margin`` from every wall and obstacle
-    boundary of its table (``box_ranges[t]``: table ``t``'s obstacles in ``boxes``) and
-    lies in no obstacle, and passes farther than ``radius + margin`` from every other
-    robot of its table (poses ``(n, 3)``, ``table_of`` per robot). Conservative in the
-    plane: a body's height never clears a ray."""
-    cast = np.zeros(len(start), np.bool_)
+    """What each light ray (starts and ends ``(r, 3)``, of robots ``owner``, in their
+    table's frame) needs: ``LIGHT_BLOCKED`` when it surely meets an obstacle of its
+    table (:func:`_segment_blocked`, obstacle heights ``heights``: the sensor sees no
+    light along it whatever else it meets); ``LIGHT_CLEAR`` when it surely meets
+    nothing (its fraction is 1.0): in the plane it leaves its own robot's body (its
+    direction at least ``outward`` in cosine away from the body's centre, so it never
+    comes back), passes farther than ``margin`` from every wall and obstacle boundary of
+    its table (``box_ranges[t]``: table ``t``'s obstacles in ``boxes``) and lies in no
+    obstacle, and passes farther than ``radius + margin`` from every other robot of its
+    table (poses ``(n, 3)``, ``table_of`` per robot), a test conservative in the plane;
+    else ``LIGHT_CAST``: it must be cast."""
+    verdict = np.zeros(len(start), np.int8)
     reach2 = (radius + margin) * (radius + margin)
     for r in range(len(start)):
         i = owner[r]
+        t = table_of[i]
+        lo, hi = box_ranges[t, 0], box_ranges[t, 1]
+        if _segment_blocked(start[r], end[r], edges, boxes[lo:hi], heights[lo:hi], margin):
+            verdict[r] = LIGHT_BLOCKED
+            continue
         sx, sy, ex, ey = start[r, 0], start[r, 1], end[r, 0], end[r, 1]
         ux, uy, dx, dy = sx - poses[i, 0], sy - poses[i, 1], ex - sx, ey - sy
         if ux * dx + uy * dy <= outward * np.sqrt((ux * ux + uy * uy) * (dx * dx + dy * dy)):
-            cast[r] = True
+            verdict[r] = LIGHT_CAST
             continue
-        t = table_of[i]
-        lo, hi = box_ranges[t, 0], box_ranges[t, 1]
         if _segment_near_static(sx, sy, ex, ey, table, edges, boxes[lo:hi], margin):
-            cast[r] = True
+            verdict[r] = LIGHT_CAST
             continue
         for j in range(len(poses)):
             if j != i and table_of[j] == t:
                 px, py = poses[j, 0], poses[j, 1]
                 if _segment_distance2(sx, sy, ex, ey, px, py, px, py) < reach2:
-                    cast[r] = True
+                    verdict[r] = LIGHT_CAST
                     break
-    return cast
+    return verdict
