@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from khsim.base.body import BODY_RADIUS_MM, IR_COUNT, MM_PER_PULSE, WHEEL_BASE_MM
@@ -155,6 +156,36 @@ def check_options(task: str, control_period: float, max_speed_mm_s: float, max_s
         raise EnvError(
             f"control_period must be a whole number of 10 ms ticks, not {control_period}"
         )
+
+
+@njit(cache=True)
+def odometry_update(estimate: NDArray, counted: NDArray, encoders: NDArray, mm: float) -> None:
+    """Odometry poses ``estimate`` ``(n, 3)`` moved by the counter steps from ``counted``
+    to ``encoders`` (``(n, 2)``, pulses; ``counted`` then holds them), in place: the
+    formula of ``planner.hil.odometry.Odometry`` (its arithmetic, in its order)."""
+    for k in range(len(estimate)):
+        left = (float(encoders[k, 0]) - counted[k, 0]) * mm
+        right = (float(encoders[k, 1]) - counted[k, 1]) * mm
+        counted[k, 0], counted[k, 1] = float(encoders[k, 0]), float(encoders[k, 1])
+        dist = 0.5 * (left + right)
+        dth = (right - left) / WHEEL_BASE_MM
+        h = estimate[k, 2]
+        mid = h + 0.5 * dth
+        estimate[k, 0] += dist * np.cos(mid)
+        estimate[k, 1] += dist * np.sin(mid)
+        estimate[k, 2] = (h + dth + math.pi) % (2 * math.pi) - math.pi
+
+
+@njit(cache=True)
+def goal_distances(world_poses: NDArray, shift: NDArray, goals: NDArray) -> NDArray:
+    """Each robot's true distance to its goal (mm): ``world_poses`` ``(n, 3)`` less
+    ``shift`` (its table's offset), against ``goals`` ``(n, 2)`` in the table's frame."""
+    out = np.empty(len(goals))
+    for k in range(len(goals)):
+        dx = (world_poses[k, 0] - shift[k, 0]) - goals[k, 0]
+        dy = (world_poses[k, 1] - shift[k, 1]) - goals[k, 1]
+        out[k] = np.hypot(dx, dy)
+    return out
 
 
 class Episodes:
@@ -312,20 +343,12 @@ class Episodes:
     def _odometry(self) -> None:
         """Fold this period's counter steps into the odometry poses (the formula of
         ``planner.hil.odometry.Odometry``, for all robots at once)."""
-        enc = self.arena.encoders().astype(float)
-        d = (enc - self._enc) * MM_PER_PULSE
-        self._enc = enc
-        dist = 0.5 * (d[:, 0] + d[:, 1])
-        dth = (d[:, 1] - d[:, 0]) / WHEEL_BASE_MM
-        mid = self.estimate[:, 2] + 0.5 * dth
-        self.estimate[:, 0] += dist * np.cos(mid)
-        self.estimate[:, 1] += dist * np.sin(mid)
-        self.estimate[:, 2] = (self.estimate[:, 2] + dth + math.pi) % (2 * math.pi) - math.pi
+        odometry_update(self.estimate, self._enc, self.arena.encoders(), MM_PER_PULSE)
 
     def _true_distance(self) -> NDArray[np.float64]:
         if self.task != "goal":
             return np.zeros(self.n)
-        return np.hypot(*(self.arena.poses()[:, :2] - self.goals).T)
+        return goal_distances(self.arena.sim.poses(), self.arena.shift, self.goals)
 
     def _observe(self, wheels: NDArray) -> NDArray[np.float32]:
         prox, amb = self.arena.sense()

@@ -125,13 +125,40 @@ def observation(
 ) -> NDArray[np.float32]:
     """The task's observation rows ``(n, obs_size)`` (``gripper``: the forage task's
     ``(n, 3)`` turret readings)."""
+    if task == "goal":
+        return _goal_observation(
+            np.ascontiguousarray(prox),
+            np.ascontiguousarray(amb),
+            np.ascontiguousarray(wheels, dtype=float),
+            estimate,
+            goals,
+        )
     parts = [prox, amb, wheels]
     if task == "forage":
         parts.append(gripper)
-    if task == "goal":
-        bearing, distance = goal_terms(estimate, goals)
-        parts += [bearing[:, None], distance[:, None]]
     return np.concatenate(parts, axis=1).astype(np.float32)
+
+
+@njit(cache=True)
+def _goal_observation(
+    prox: NDArray, amb: NDArray, wheels: NDArray, estimate: NDArray, goals: NDArray
+) -> NDArray:
+    """The goal task's observation rows, compiled: the readings, the wheels and
+    :func:`goal_terms` (its arithmetic, in its order), as float32."""
+    n = len(prox)
+    out = np.empty((n, 2 * IR_COUNT + 4), np.float32)
+    for k in range(n):
+        for j in range(IR_COUNT):
+            out[k, j] = prox[k, j]
+            out[k, IR_COUNT + j] = amb[k, j]
+        out[k, 2 * IR_COUNT] = wheels[k, 0]
+        out[k, 2 * IR_COUNT + 1] = wheels[k, 1]
+        dx = goals[k, 0] - estimate[k, 0]
+        dy = goals[k, 1] - estimate[k, 1]
+        bearing = np.arctan2(dy, dx) - estimate[k, 2]
+        out[k, 2 * IR_COUNT + 2] = (bearing + math.pi) % (2.0 * math.pi) - math.pi
+        out[k, 2 * IR_COUNT + 3] = min(np.hypot(dx, dy), MAX_DISTANCE_MM)
+    return out
 
 
 def reward(
