@@ -17,10 +17,19 @@ def test_bench_rl_reports_every_case_with_its_bare_baseline() -> None:
     assert [rows[c]["robots"] for c in rows] == [1, 16, 6]
     for r in rows.values():
         assert r["agent_steps_per_s"] > 0 and r["bare_agent_steps_per_s"] > 0
-        ratio = r["bare_agent_steps_per_s"] / r["agent_steps_per_s"]
+        # the ratios compare robots stepped: the same bodies for the same periods
+        ratio = r["bare_agent_steps_per_s"] / r["robot_steps_per_s"]
         assert abs(r["cost_ratio"] - ratio) < 0.01 * ratio + 0.002
-        resting = r["bare_resting_agent_steps_per_s"] / r["agent_steps_per_s"]
+        resting = r["bare_resting_agent_steps_per_s"] / r["robot_steps_per_s"]
         assert abs(r["cost_ratio_resting"] - resting) < 0.01 * resting + 0.002
+        floor = r["bare_agent_steps_per_s"] / r["bare_steered_agent_steps_per_s"]
+        assert abs(r["cost_ratio_floor"] - floor) < 0.01 * floor + 0.002
+    # every robot of one env and of the vector env is an agent stepping; the PettingZoo
+    # env's world also steps the robots of agents whose episodes ended
+    for case in ("single", "vector-16"):
+        assert rows[case]["robot_steps_per_s"] == rows[case]["agent_steps_per_s"]
+    par = rows["parallel-paper-table1"]
+    assert par["robot_steps_per_s"] >= par["agent_steps_per_s"]
     # 24 IR rays per robot, and 8 to the one lamp of paper-table1
     assert rows["vector-16"]["rays_per_period"] == 16 * 32
 
@@ -40,5 +49,5 @@ def test_bench_rl_reports_the_steered_baseline() -> None:
     assert out.returncode == 0, out.stderr
     (row,) = map(json.loads, out.stdout.splitlines())
     assert row["bare_steered_agent_steps_per_s"] > 0
-    steered = row["bare_steered_agent_steps_per_s"] / row["agent_steps_per_s"]
+    steered = row["bare_steered_agent_steps_per_s"] / row["robot_steps_per_s"]
     assert abs(row["cost_ratio_steered"] - steered) < 0.01 * steered + 0.002

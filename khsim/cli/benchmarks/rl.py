@@ -9,6 +9,11 @@ Cases, each at the default 100 ms control period with seeded random actions:
 * ``parallel-paper-table1``: ``khsim.rl.parallel_env()``, six agents to their goals
   (agent-steps: the agents that stepped).
 
+Two rates per env: ``agent_steps_per_s``, the steps of live agents (what a learner gets),
+and ``robot_steps_per_s``, the robots stepped (every body of the world, every period). They
+differ only for the PettingZoo env, whose world goes on stepping an agent's robot, stopped,
+after its episode ended, until the last agent's has.
+
 Beside each, in the same run, **bare** PyBullet driving a fresh world of the same bodies
 (the same tiled scenario) with the same rays: per 10 ms tick one ``resetBaseVelocity``
 per robot (its turn rate from the same random actions: the robots turn on the spot, so
@@ -17,8 +22,9 @@ control period one ``getBasePositionAndOrientation`` per robot (what rays from t
 robots need) and one ``rayTestBatch`` holding every robot's 24 IR rays and its rays to
 the lamps, from the poses the env's robots had half-way through. That is the least a
 program driving robots in PyBullet calls: bodies never commanded are not the world the
-env steps. ``cost_ratio = bare_agent_steps_per_s / agent_steps_per_s`` (1.0 = nothing
-beyond PyBullet's cost). The earlier baseline, the bodies resting (10 ``stepSimulation``
+env steps. ``cost_ratio = bare_agent_steps_per_s / robot_steps_per_s`` (1.0 = nothing
+beyond PyBullet's cost): the same bodies stepped for the same periods on both sides (the
+bare sides count every robot of every period). The earlier baseline, the bodies resting (10 ``stepSimulation``
 and the ray batch per period, nothing commanded or read), is timed too:
 ``bare_resting_agent_steps_per_s`` and ``cost_ratio_resting``. A third, **steered**, does
 per 10 ms tick what any differential-drive simulation in PyBullet must: it reads every
@@ -26,8 +32,10 @@ robot's heading (``getBasePositionAndOrientation``: PyBullet takes velocities in
 frame) and sets its velocity along it (the speed and turn rate of the same random
 actions), then steps; the ray batch as above: ``bare_steered_agent_steps_per_s`` and
 ``cost_ratio_steered``. The robots of the driven baseline turn on the spot, which needs no
-heading: no program that drives them forward can do less. Each side is timed
-``--repeat`` times, alternating; the best run counts.
+heading: no program that drives them forward can do less. So ``cost_ratio_floor =
+bare_agent_steps_per_s / bare_steered_agent_steps_per_s`` is the least ``cost_ratio`` an
+env whose robots drive along their headings can have. Each side is timed ``--repeat``
+times, alternating; the best run counts.
 """
 
 from __future__ import annotations
@@ -83,8 +91,9 @@ def _arena(env):
     return env.unwrapped.episodes.arena if hasattr(env, "unwrapped") else env.episodes.arena
 
 
-def time_env(case: str, agent_steps: int) -> tuple[float, np.ndarray, object]:
-    """Agent-steps per second of the case's env; poses half-way (world frame); scenario."""
+def time_env(case: str, agent_steps: int) -> tuple[tuple[float, float], np.ndarray, object]:
+    """Agent-steps and robot-steps per second of the case's env; poses half-way (world
+    frame); scenario."""
     env, n = _make(case)
     rng = np.random.default_rng(SEED)
     parallel = case.startswith("parallel")
@@ -119,7 +128,7 @@ def time_env(case: str, agent_steps: int) -> tuple[float, np.ndarray, object]:
         lights = arena.tiles[0].lights, arena.offsets[arena.table_of]
     finally:
         env.close()
-    return done / wall, poses, (scenario, lights)
+    return (done / wall, periods * n / wall), poses, (scenario, lights)
 
 
 def _bare_rays(poses: np.ndarray, lights, offsets: np.ndarray):
@@ -234,11 +243,12 @@ def time_bare(
 
 
 def measure(case: str, agent_steps: int, repeat: int) -> dict:
-    best_env = best_bare = best_resting = best_steered = 0.0
+    best_agents = best_env = best_bare = best_resting = best_steered = 0.0
     rays = 0
     for _ in range(max(1, repeat)):
-        rate, poses, (scenario, lights) = time_env(case, agent_steps)
-        best_env = max(best_env, rate)
+        (agents, robots), poses, (scenario, lights) = time_env(case, agent_steps)
+        if robots > best_env:  # the two rates of one run
+            best_agents, best_env = agents, robots
         bare, rays = time_bare(scenario, lights, poses, agent_steps)
         best_bare = max(best_bare, bare)
         resting, _ = time_bare(scenario, lights, poses, agent_steps, mode="resting")
@@ -247,13 +257,15 @@ def measure(case: str, agent_steps: int, repeat: int) -> dict:
         best_steered = max(best_steered, steered)
     return {
         "case": case,
-        "agent_steps_per_s": round(best_env, 1),
+        "agent_steps_per_s": round(best_agents, 1),
+        "robot_steps_per_s": round(best_env, 1),
         "bare_agent_steps_per_s": round(best_bare, 1),
         "cost_ratio": round(best_bare / best_env, 3),
         "bare_resting_agent_steps_per_s": round(best_resting, 1),
         "cost_ratio_resting": round(best_resting / best_env, 3),
         "bare_steered_agent_steps_per_s": round(best_steered, 1),
         "cost_ratio_steered": round(best_steered / best_env, 3),
+        "cost_ratio_floor": round(best_bare / best_steered, 3),
         "robots": len(poses),
         "rays_per_period": int(rays),
         "control_period_s": 0.1,
@@ -264,7 +276,8 @@ def measure(case: str, agent_steps: int, repeat: int) -> dict:
 def main(args: argparse.Namespace) -> int:
     if not args.json:
         print(
-            f"{'case':<22} {'agent-steps/s':>14} {'bare PyBullet':>14} {'cost':>7}"
+            f"{'case':<22} {'agent-steps/s':>14} {'robot-steps/s':>14}"
+            f" {'bare PyBullet':>14} {'cost':>7}"
             f" {'bare resting':>13} {'cost':>7} {'bare steered':>13} {'cost':>7}"
         )
     for case in args.cases:
@@ -273,8 +286,9 @@ def main(args: argparse.Namespace) -> int:
             print(json.dumps(row), flush=True)
         else:
             print(
-                f"{case:<22} {row['agent_steps_per_s']:>14.0f} "
-                f"{row['bare_agent_steps_per_s']:>14.0f} {row['cost_ratio']:>6.2f}x"
+                f"{case:<22} {row['agent_steps_per_s']:>14.0f}"
+                f" {row['robot_steps_per_s']:>14.0f}"
+                f" {row['bare_agent_steps_per_s']:>14.0f} {row['cost_ratio']:>6.2f}x"
                 f" {row['bare_resting_agent_steps_per_s']:>13.0f}"
                 f" {row['cost_ratio_resting']:>6.2f}x"
                 f" {row['bare_steered_agent_steps_per_s']:>13.0f}"
