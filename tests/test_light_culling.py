@@ -108,6 +108,8 @@ def test_vector_env_observes_the_same_with_every_light_ray_cast(monkeypatch):
     when every lit ray is cast."""
     culled = _vector_run(150)
     monkeypatch.setattr(
-        kernels, "light_ray_verdicts", lambda start, *rest: np.ones(len(start), np.int8)
+        kernels,
+        "light_ray_verdicts",
+        lambda start, *rest: (np.arange(len(start)), np.zeros(0, int)),
     )
     assert _vector_run(150) == culled

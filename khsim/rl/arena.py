@@ -232,7 +232,7 @@ class Arena:
         lit, start, end, geometry = self._ambient.lit_rays_and_geometry(local)
         fractions = np.ones(self.n * self._ambient.rays_per_robot)
         if len(lit) and not self._movers:  # rays decided without a cast are not cast
-            verdict = kernels.light_ray_verdicts(
+            cast, blocked = kernels.light_ray_verdicts(
                 start,
                 end,
                 lit // self._ambient.rays_per_robot,
@@ -243,8 +243,7 @@ class Arena:
                 BODY_RADIUS_MM,
                 LIGHT_OUTWARD,
             )
-            fractions[lit[verdict == kernels.LIGHT_BLOCKED]] = 0.0
-            cast = verdict == kernels.LIGHT_CAST
+            fractions[lit[blocked]] = 0.0
             lit, start, end = lit[cast], start[cast], end[cast]
         if len(lit):
             shift = self._ray_shift[lit]

@@ -358,7 +358,7 @@ class SensorSuite:
         """The light rays of ``lit`` (with their starts and ends) that must be cast, and
         those that surely meet an obstacle (``kernels.light_ray_verdicts``; a fraction of
         0.0 stands for theirs); the others meet nothing (fraction 1.0)."""
-        verdict = kernels.light_ray_verdicts(
+        cast, blocked = kernels.light_ray_verdicts(
             start,
             end,
             lit // self.ambient.rays_per_robot,
@@ -373,8 +373,7 @@ class SensorSuite:
             BODY_RADIUS_MM,
             LIGHT_OUTWARD,
         )
-        cast = verdict == kernels.LIGHT_CAST
-        return lit[cast], start[cast], end[cast], lit[verdict == kernels.LIGHT_BLOCKED]
+        return lit[cast], start[cast], end[cast], lit[blocked]
 
     def _quiet(self, poses: NDArray) -> bool:
         """Whether no robot of a small fleet has anything within ray reach (the kernels'

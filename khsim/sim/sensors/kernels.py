@@ -477,7 +477,7 @@ def ambient_readings(
     return out
 
 
-LIGHT_CLEAR, LIGHT_CAST, LIGHT_BLOCKED = 0, 1, 2  # light_ray_verdicts' answers
+_CAST, _BLOCKED = 1, 2  # light_ray_verdicts' answers (0: clear)
 
 
 @njit(cache=True)
@@ -495,13 +495,14 @@ def _side_of(px, py, edges, lo, hi, m2) -> int:
 
 
 @njit(cache=True)
-def _segment_blocked(start, end, edges, boxes, heights, margin) -> bool:
+def _segment_blocked(start, end, edges, boxes, heights, margin, cuts) -> bool:
     """Whether the ray ``start``-``end`` (3D) surely meets an obstacle: it starts outside
     an obstacle's prism, farther than ``margin`` from its side, and a point of it lies
     inside the prism farther than ``margin`` from every face (inside the footprint by
     more, above the table and below the top by more). Such a ray enters the obstacle
     before that point, so a ray test hits it (its fraction is below 1.0). The points
-    tried: the middle of every piece the footprint's edges cut the ray into."""
+    tried: the middle of every piece the footprint's edges cut the ray into (``cuts``:
+    room for the most edges of one obstacle, plus 2)."""
     sx, sy, sz, ex, ey, ez = start[0], start[1], start[2], end[0], end[1], end[2]
     dx, dy, dz = ex - sx, ey - sy, ez - sz
     m2 = margin * margin
@@ -517,7 +518,6 @@ def _segment_blocked(start, end, edges, boxes, heights, margin) -> bool:
         top = heights[o] - margin
         if lo == hi or (sz >= top and ez >= top) or _side_of(sx, sy, edges, lo, hi, m2) != -1:
             continue
-        cuts = np.empty(hi - lo + 2)
         cuts[0], count = 0.0, 1
         for k in range(lo, hi):
             ax, ay = edges[k, 0], edges[k, 1]
@@ -525,11 +525,14 @@ def _segment_blocked(start, end, edges, boxes, heights, margin) -> bool:
             den = dx * vy - dy * vx
             if den != 0.0:
                 t = ((ax - sx) * vy - (ay - sy) * vx) / den
-                if 0.0 < t < 1.0:
-                    cuts[count] = t
+                if 0.0 < t < 1.0:  # insertion sort: a few cuts
+                    q = count
+                    while cuts[q - 1] > t:
+                        cuts[q] = cuts[q - 1]
+                        q -= 1
+                    cuts[q] = t
                     count += 1
         cuts[count] = 1.0
-        cuts = np.sort(cuts[: count + 1])
         for q in range(count):
             t = 0.5 * (cuts[q] + cuts[q + 1])
             z = sz + t * dz
@@ -553,39 +556,40 @@ def light_ray_verdicts(
     margin: float,
     radius: float,
     outward: float,
-) -> NDArray:
-    """What each light ray (starts and ends ``(r, 3)``, of robots ``owner``, in their
-    table's frame) needs: ``LIGHT_BLOCKED`` when it surely meets an obstacle of its
-    table (:func:`_segment_blocked`, obstacle heights ``heights``: the sensor sees no
-    light along it whatever else it meets); ``LIGHT_CLEAR`` when it surely meets
-    nothing (its fraction is 1.0): in the plane it leaves its own robot's body (its
-    direction at least ``outward`` in cosine away from the body's centre, so it never
-    comes back), passes farther than ``margin`` from every wall and obstacle boundary of
-    its table (``box_ranges[t]``: table ``t``'s obstacles in ``boxes``) and lies in no
-    obstacle, and passes farther than ``radius + margin`` from every other robot of its
-    table (poses ``(n, 3)``, ``table_of`` per robot), a test conservative in the plane;
-    else ``LIGHT_CAST``: it must be cast."""
+) -> tuple[NDArray, NDArray]:
+    """Which light rays (starts and ends ``(r, 3)``, of robots ``owner``, in their
+    table's frame) must be cast, and which surely meet an obstacle of their table
+    (:func:`_segment_blocked`, obstacle heights ``heights``: the sensor sees no light
+    along them whatever else they meet); returned as two index arrays into the rays.
+    The others surely meet nothing (fraction 1.0): in the plane each leaves its own
+    robot's body (its direction at least ``outward`` in cosine away from the body's
+    centre, so it never comes back), passes farther than ``margin`` from every wall and
+    obstacle boundary of its table (``box_ranges[t]``: table ``t``'s obstacles in
+    ``boxes``) and lies in no obstacle, and passes farther than ``radius + margin`` from
+    every other robot of its table (poses ``(n, 3)``, ``table_of`` per robot), a test
+    conservative in the plane."""
     verdict = np.zeros(len(start), np.int8)
     reach2 = (radius + margin) * (radius + margin)
+    cuts = np.empty(len(edges) + 2)
     for r in range(len(start)):
         i = owner[r]
         t = table_of[i]
         lo, hi = box_ranges[t, 0], box_ranges[t, 1]
-        if _segment_blocked(start[r], end[r], edges, boxes[lo:hi], heights[lo:hi], margin):
-            verdict[r] = LIGHT_BLOCKED
-            continue
         sx, sy, ex, ey = start[r, 0], start[r, 1], end[r, 0], end[r, 1]
+        if _segment_near_static(sx, sy, ex, ey, table, edges, boxes[lo:hi], margin):
+            blocked = _segment_blocked(
+                start[r], end[r], edges, boxes[lo:hi], heights[lo:hi], margin, cuts
+            )
+            verdict[r] = _BLOCKED if blocked else _CAST
+            continue
         ux, uy, dx, dy = sx - poses[i, 0], sy - poses[i, 1], ex - sx, ey - sy
         if ux * dx + uy * dy <= outward * np.sqrt((ux * ux + uy * uy) * (dx * dx + dy * dy)):
-            verdict[r] = LIGHT_CAST
-            continue
-        if _segment_near_static(sx, sy, ex, ey, table, edges, boxes[lo:hi], margin):
-            verdict[r] = LIGHT_CAST
+            verdict[r] = _CAST
             continue
         for j in range(len(poses)):
             if j != i and table_of[j] == t:
                 px, py = poses[j, 0], poses[j, 1]
                 if _segment_distance2(sx, sy, ex, ey, px, py, px, py) < reach2:
-                    verdict[r] = LIGHT_CAST
+                    verdict[r] = _CAST
                     break
-    return verdict
+    return np.flatnonzero(verdict == _CAST), np.flatnonzero(verdict == _BLOCKED)
