@@ -63,3 +63,22 @@ def test_the_goal_observation_holds_the_readings_and_the_goal_terms() -> None:
     assert np.array_equal(obs[:, :16], want[:, :16])
     assert np.allclose(obs[:, 16:], want[:, 16:], rtol=1e-6, atol=1e-6)
     assert obs[0, 19] == np.float32(tasks.MAX_DISTANCE_MM)
+
+
+def test_goal_rewards_are_progress_bonus_and_penalty() -> None:
+    """Progress per 100 mm, +10 on arriving (a live robot within 50 mm), -10 on a
+    contact; arrivals and contacts end the episode: numpy's formula within 1e-12."""
+    rng = np.random.default_rng(7)
+    n = 64
+    before = rng.uniform(0, 400, n)
+    after = np.clip(before + rng.uniform(-60, 60, n), 0, None)
+    after[:8] = rng.uniform(0, tasks.GOAL_RADIUS_MM, 8)  # some arrive
+    hit, live = rng.random(n) < 0.2, rng.random(n) < 0.8
+    live[:4], live[4:8], hit[:2] = True, False, True  # arrivals; not live; a hit on arrival
+    rew, terminated = tasks.goal_rewards(before, after, hit, live)
+    arrived = (after < tasks.GOAL_RADIUS_MM) & live
+    want = (before - after) / tasks.PROGRESS_MM
+    want = want + tasks.GOAL_BONUS * arrived - tasks.COLLISION_PENALTY * hit
+    assert np.allclose(rew, want, rtol=0, atol=1e-12)
+    assert np.array_equal(terminated, hit | arrived)
+    assert arrived[:4].all() and not arrived[4:8].any()

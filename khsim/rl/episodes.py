@@ -245,6 +245,7 @@ class Episodes:
         self.prox = np.zeros((n, IR_COUNT), np.int64)
         tasks.fm_fitness(np.zeros((1, 2)), self.prox[:1], self.max_speed)  # compiled now
         tasks.wheel_commands(np.zeros((1, 2)), self.max_speed)
+        tasks.goal_rewards(np.zeros(1), np.zeros(1), np.zeros(1, np.bool_), np.ones(1, np.bool_))
         one, no = np.ones(1, np.bool_), np.zeros(1, np.bool_)
         tasks.settle(one, no, np.zeros(1), np.zeros(1, np.int64), 1, np.zeros(1), one.copy())
         self.grippers = None
@@ -321,20 +322,15 @@ class Episodes:
         hit = self.arena.contacts()
         if not everyone:
             hit &= live
-        terminated = hit.copy()
         if goal:
             before = self.distance
             self.distance = self._true_distance()
-            rew = tasks.reward("goal", wheels, self.prox, self.max_speed, before, self.distance)
-            arrived = (self.distance < tasks.GOAL_RADIUS_MM) & live
-            rew = rew + tasks.GOAL_BONUS * arrived
-            terminated |= arrived
-            rew = rew - tasks.COLLISION_PENALTY * hit
+            rew, terminated = tasks.goal_rewards(before, self.distance, hit, live)
         elif self.grippers is not None:  # touching is part of foraging: it ends nothing
             rew, everything_in = self.grippers.rewards(live)
             terminated = live & everything_in
         else:
-            rew = tasks.fm_fitness(wheels, self.prox, self.max_speed)
+            rew, terminated = tasks.fm_fitness(wheels, self.prox, self.max_speed), hit
         rew, truncated = tasks.settle(
             live, terminated, rew, self.steps, self.max_steps, self.fitness, self.active
         )

@@ -176,6 +176,26 @@ def reward(
 
 
 @njit(cache=True)
+def goal_rewards(
+    before_mm: NDArray, after_mm: NDArray, hit: NDArray, live: NDArray
+) -> tuple[NDArray, NDArray]:
+    """The goal task's period, robot by robot: the reward (progress as :func:`reward`'s,
+    plus ``GOAL_BONUS`` on arriving within ``GOAL_RADIUS_MM``, less ``COLLISION_PENALTY``
+    on a contact ``hit``) and the terminations (a contact or an arrival of a ``live``
+    robot). numpy's operations on the arrays, in their order, in one call."""
+    n = len(after_mm)
+    rew = np.empty(n)
+    terminated = np.empty(n, np.bool_)
+    for k in range(n):
+        arrived = after_mm[k] < GOAL_RADIUS_MM and live[k]
+        r = (before_mm[k] - after_mm[k]) / PROGRESS_MM
+        r = r + GOAL_BONUS * (1.0 if arrived else 0.0)
+        rew[k] = r - COLLISION_PENALTY * (1.0 if hit[k] else 0.0)
+        terminated[k] = hit[k] or arrived
+    return rew, terminated
+
+
+@njit(cache=True)
 def settle(
     live: NDArray,
     terminated: NDArray,
