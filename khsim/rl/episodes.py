@@ -246,6 +246,12 @@ class Episodes:
         tasks.fm_fitness(np.zeros((1, 2)), self.prox[:1], self.max_speed)  # compiled now
         tasks.wheel_commands(np.zeros((1, 2)), self.max_speed)
         tasks.goal_rewards(np.zeros(1), np.zeros(1), np.zeros(1, np.bool_), np.ones(1, np.bool_))
+        pose, row = np.zeros((1, 3)), np.zeros((1, 2))
+        odometry_update(pose, row.copy(), np.zeros((1, 2), np.int64), MM_PER_PULSE)
+        goal_distances(pose, pose, row)
+        tasks.observation(
+            "goal", np.zeros((1, 8), np.int64), np.zeros((1, 8), np.int64), row, pose, row
+        )
         one, no = np.ones(1, np.bool_), np.zeros(1, np.bool_)
         tasks.settle(one, no, np.zeros(1), np.zeros(1, np.int64), 1, np.zeros(1), one.copy())
         self.grippers = None
