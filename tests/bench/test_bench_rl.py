@@ -30,6 +30,11 @@ def test_bench_rl_reports_every_case_with_its_bare_baseline() -> None:
         assert rows[case]["robot_steps_per_s"] == rows[case]["agent_steps_per_s"]
     par = rows["parallel-paper-table1"]
     assert par["robot_steps_per_s"] >= par["agent_steps_per_s"]
+    # the least Gymnasium env of one robot: timed for the single case only
+    one = rows["single"]
+    floor = one["bare_agent_steps_per_s"] / one["bare_gym_agent_steps_per_s"]
+    assert abs(one["cost_ratio_gym_floor"] - floor) < 0.01 * floor + 0.002
+    assert "cost_ratio_gym_floor" not in par and "cost_ratio_gym_floor" not in rows["vector-16"]
     # 24 IR rays per robot, and 8 to the one lamp of paper-table1
     assert rows["vector-16"]["rays_per_period"] == 16 * 32
 

@@ -34,8 +34,14 @@ actions), then steps; the ray batch as above: ``bare_steered_agent_steps_per_s``
 ``cost_ratio_steered``. The robots of the driven baseline turn on the spot, which needs no
 heading: no program that drives them forward can do less. So ``cost_ratio_floor =
 bare_agent_steps_per_s / bare_steered_agent_steps_per_s`` is the least ``cost_ratio`` an
-env whose robots drive along their headings can have. Each side is timed ``--repeat``
-times, alternating; the best run counts.
+env whose robots drive along their headings can have. For ``single``, a fourth side,
+**gym**: the least Gymnasium env of that robot, wrapped as ``gym.make`` wraps an env
+(``OrderEnforcing``, ``PassiveEnvChecker``), whose ``step`` turns the action into the
+speed and turn rate on Python floats, does the steered side's ticks and ray batch and
+returns the rays' fractions as the observation (:func:`time_gym`):
+``bare_gym_agent_steps_per_s`` and ``cost_ratio_gym_floor = bare_agent_steps_per_s /
+bare_gym_agent_steps_per_s``, the least ``cost_ratio`` any Gymnasium env of one steered
+robot can have. Each side is timed ``--repeat`` times, alternating; the best run counts.
 """
 
 from __future__ import annotations
@@ -242,8 +248,61 @@ def time_bare(
     return periods * n / wall, len(a)
 
 
+def _floor_env(world, a: np.ndarray, b: np.ndarray):
+    """The least Gymnasium env of ``world``'s one robot (see the module's doc), wrapped."""
+    import gymnasium as gym
+    from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker
+
+    from khsim.base.body import WHEEL_BASE_MM
+    from khsim.sim.world import MM_PER_UNIT
+
+    ids, cid, n = world.robot_ids, world.client, len(a)
+
+    class FloorEnv(gym.Env):
+        observation_space = gym.spaces.Box(0.0, 1.0, (n,), np.float64)
+        action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            return np.ones(n), {}
+
+        def step(self, action):
+            left, right = (min(max(float(x), -1.0), 1.0) * 200.0 for x in action)
+            speed, spin = (
+                [0.5 * (left + right) / MM_PER_UNIT],
+                [(0.0, 0.0, (right - left) / WHEEL_BASE_MM)],
+            )
+            for _ in range(10):
+                _steer(ids, speed, spin, cid)
+            hits = pb.rayTestBatch(a, b, numThreads=1, physicsClientId=cid)
+            return np.fromiter((h[2] for h in hits), float, n), 0.0, False, False, {}
+
+    return OrderEnforcing(PassiveEnvChecker(FloorEnv()))
+
+
+def time_gym(scenario, lights, poses: np.ndarray, agent_steps: int) -> float:
+    """Agent-steps per second of the least Gymnasium env of one robot (``single``)."""
+    from khsim.sim.world import World
+
+    a, b = _bare_rays(poses, *lights)
+    world = World(scenario)
+    try:
+        world.set_pose(0, *poses[0].tolist())
+        env = _floor_env(world, a, b)
+        env.reset(seed=SEED)
+        periods = max(2, agent_steps)
+        actions = np.random.default_rng(SEED).uniform(-1, 1, (periods, 2)).astype(np.float32)
+        t0 = time.perf_counter()
+        for action in actions:
+            env.step(action)
+        wall = time.perf_counter() - t0
+    finally:
+        world.close()
+    return periods / wall
+
+
 def measure(case: str, agent_steps: int, repeat: int) -> dict:
-    best_agents = best_env = best_bare = best_resting = best_steered = 0.0
+    best_agents = best_env = best_bare = best_resting = best_steered = best_gym = 0.0
     rays = 0
     for _ in range(max(1, repeat)):
         (agents, robots), poses, (scenario, lights) = time_env(case, agent_steps)
@@ -255,7 +314,9 @@ def measure(case: str, agent_steps: int, repeat: int) -> dict:
         best_resting = max(best_resting, resting)
         steered, _ = time_bare(scenario, lights, poses, agent_steps, mode="steered")
         best_steered = max(best_steered, steered)
-    return {
+        if case == "single":
+            best_gym = max(best_gym, time_gym(scenario, lights, poses, agent_steps))
+    row = {
         "case": case,
         "agent_steps_per_s": round(best_agents, 1),
         "robot_steps_per_s": round(best_env, 1),
@@ -271,6 +332,10 @@ def measure(case: str, agent_steps: int, repeat: int) -> dict:
         "control_period_s": 0.1,
         "agent_steps": agent_steps,
     }
+    if best_gym:
+        row["bare_gym_agent_steps_per_s"] = round(best_gym, 1)
+        row["cost_ratio_gym_floor"] = round(best_bare / best_gym, 3)
+    return row
 
 
 def main(args: argparse.Namespace) -> int:
@@ -295,4 +360,13 @@ def main(args: argparse.Namespace) -> int:
                 f" {row['cost_ratio_steered']:>6.2f}x",
                 flush=True,
             )
+            _print_floors(row)
     return 0
+
+
+def _print_floors(row: dict) -> None:
+    print(f"{'':<22} floor: driven / steered {row['cost_ratio_floor']:.2f}x", end="")
+    if "cost_ratio_gym_floor" in row:
+        gym_rate, floor = row["bare_gym_agent_steps_per_s"], row["cost_ratio_gym_floor"]
+        print(f"; the least Gymnasium env {gym_rate:.0f}/s, driven / it {floor:.2f}x", end="")
+    print(flush=True)
