@@ -30,7 +30,7 @@ from khsim.sim.calibration import RAY_START_MM, SATURATION, STEP
 from khsim.sim.scenario import Scenario
 from khsim.sim.scenario.profile import robot_calibrations
 from khsim.sim.sensors import kernels
-from khsim.sim.sensors.ambient import AmbientSensors
+from khsim.sim.sensors.ambient import BRIGHT, DARK, NOISE_STD, REF_MM, AmbientSensors
 from khsim.sim.sensors.contact import HULL_MARGIN_MM, StartInside
 from khsim.sim.sensors.culling import (
     PAD_MM,
@@ -57,6 +57,7 @@ MOVER_MARGIN_MM = 5.0
 LIGHT_OUTWARD = 0.2
 _NO_PAIRS = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.bool_))
 _NO_ROBOTS = np.zeros(0, np.int64)
+_NO_FRACTIONS = np.zeros(0)
 
 
 class RayCaster(Protocol):
@@ -176,6 +177,23 @@ class SensorSuite:
         self._heights = obstacle_heights(scenario)
         self._one_table = np.zeros(n, np.int64)  # (light_ray_verdicts' tables: this one)
         self._all_boxes = np.array([[0, len(self._boxes)]], np.int64)
+        # the light rays planned and their readings computed in one call each (culled
+        # sensing of a few lights: kernels.light_plan, kernels.ambient_readings_at)
+        self._fused_lights = self.cull and self.ambient.compiled_readings
+        self._light_plan_args = (
+            *self.ambient.kernel_geometry(),
+            RAY_START_MM,
+            self._one_table,
+            self._all_boxes,
+            self._table,
+            self._edges,
+            self._boxes,
+            self._heights,
+            EXACT_MARGIN_MM,
+            BODY_RADIUS_MM,
+            LIGHT_OUTWARD,
+        )
+        self._reading_args = (REF_MM, BRIGHT, DARK, NOISE_STD)
         start, end = self.ir.start_local, self.ir.end_local
         self._local = np.ascontiguousarray(
             np.concatenate((start, end, (end - start) / RAY_LENGTH_MM), axis=1)
@@ -208,6 +226,11 @@ class SensorSuite:
         self.ambient.warm_up()
         noise = np.zeros((1, IR_COUNT))
         noise.flags.writeable = False  # as the noise block's rows are
+        if self._fused_lights:
+            planned = kernels.light_plan(one, np.ones(1), np.zeros(1), *self._light_plan_args)
+            dist, cos, _, lit, _, _, shaded = planned
+            light = np.ones(len(lit))
+            kernels.ambient_readings_at(lit, light, shaded, dist, cos, noise, *self._reading_args)
         no_hits = np.zeros(0, np.int64)
         kernels.readings(
             np.zeros((1, IR_COUNT), np.int64),
@@ -310,13 +333,19 @@ class SensorSuite:
         planned = self._plan_rays(poses, c, s, (pi, pj, pt), not self.cull, movers)
         robot, ray, start, end, n_static, n_robot, check = planned
         self._last_robot = robot
-        lit, light_start, light_end, geometry = self._light_rays(poses)
-        facing = len(lit)  # sensors facing a light (their rays decided without a cast: not cast)
-        shaded = _NO_ROBOTS
-        if facing and self.cull and movers is None:
-            lit, light_start, light_end, shaded = self._light_to_cast(
-                poses, lit, light_start, light_end
+        fused = self._fused_lights and movers is None
+        if fused:  # facing: sensors facing a light; their rays decided without a cast: not cast
+            dist, cos, facing, lit, light_start, light_end, shaded = kernels.light_plan(
+                poses, c, s, *self._light_plan_args
             )
+        else:
+            lit, light_start, light_end, geometry = self._light_rays(poses)
+            facing = len(lit)
+            shaded = _NO_ROBOTS
+            if facing and self.cull and movers is None:
+                lit, light_start, light_end, shaded = self._light_to_cast(
+                    poses, lit, light_start, light_end
+                )
         self.last_cast = n_static + n_robot
         if not len(ray) and not facing:
             return prox, amb
@@ -333,7 +362,12 @@ class SensorSuite:
             f[objects.contains(start)] = 0.0
         if len(ray):
             prox = self._readings(robot, ray, f, ir_noise, prox)
-        if self.ambient.rays_per_robot:
+        if fused:
+            noise = np.ascontiguousarray(amb_noise)
+            amb = kernels.ambient_readings_at(
+                lit, light, shaded, dist, cos, noise, *self._reading_args
+            )
+        elif self.ambient.rays_per_robot:
             lights = np.ones(self.n * self.ambient.rays_per_robot)
             lights[lit] = light
             lights[shaded] = 0.0
@@ -344,6 +378,18 @@ class SensorSuite:
         """The ambient readings when no IR ray is cast: the lit light rays in one batch,
         as the full pass casts them after its (here empty) IR rays; ``dark`` if no
         sensor faces a light."""
+        if self._fused_lights:
+            p = np.ascontiguousarray(poses)
+            dist, cos, facing, lit, start, end, shaded = kernels.light_plan(
+                p, np.cos(p[:, 2]), np.sin(p[:, 2]), *self._light_plan_args
+            )
+            if not facing:
+                return dark
+            light = as_caster(rays).ray_fractions(start, end) if len(lit) else _NO_FRACTIONS
+            noise = np.ascontiguousarray(noise)
+            return kernels.ambient_readings_at(
+                lit, light, shaded, dist, cos, noise, *self._reading_args
+            )
         lit, start, end, geometry = self._light_rays(poses)
         if not len(lit):
             return dark

@@ -55,6 +55,17 @@ class AmbientSensors:
         self._points = BODY_RADIUS_MM * np.column_stack((np.cos(polar), np.sin(polar)))
         self._look = np.column_stack((np.cos(look), np.sin(look)))
 
+    def kernel_geometry(self) -> tuple[NDArray, NDArray, NDArray, float]:
+        """The sensors' points and axes (robot frame), the lights ``(m, 3)`` and the
+        sensors' height: what :func:`khsim.sim.sensors.kernels.light_plan` takes."""
+        return self._points, self._look, self._lights, self._z
+
+    @property
+    def compiled_readings(self) -> bool:
+        """Whether the readings' compiled form serves these lights (some, and few enough
+        that numpy sums them one after another)."""
+        return 0 < len(self._lights) < _SEQUENTIAL_SUM
+
     @property
     def rays_per_robot(self) -> int:
         return IR_COUNT * len(self._lights)

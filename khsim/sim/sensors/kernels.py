@@ -593,3 +593,70 @@ def light_ray_verdicts(
                     verdict[r] = _CAST
                     break
     return np.flatnonzero(verdict == _CAST), np.flatnonzero(verdict == _BLOCKED)
+
+
+@njit(cache=True)
+def light_plan(
+    poses: NDArray,
+    c: NDArray,
+    s: NDArray,
+    points: NDArray,
+    look: NDArray,
+    lights: NDArray,
+    z: float,
+    ray_start: float,
+    table_of: NDArray,
+    box_ranges: NDArray,
+    table: NDArray,
+    edges: NDArray,
+    boxes: NDArray,
+    heights: NDArray,
+    margin: float,
+    radius: float,
+    outward: float,
+) -> tuple:
+    """:func:`ambient_rays` and :func:`light_ray_verdicts` in one call: each sensor's
+    distance and cosine to each light ``(n, 8, lights)``, how many rays face their light,
+    the rays to cast (flat ray indices, starts, ends) and those surely blocked (flat ray
+    indices)."""
+    start, end, dist, cos, lit = ambient_rays(poses, c, s, points, look, lights, z, ray_start)
+    lit_start, lit_end = start[lit], end[lit]
+    owner = lit // (len(points) * len(lights))
+    cast, blocked = light_ray_verdicts(
+        lit_start,
+        lit_end,
+        owner,
+        poses,
+        table_of,
+        box_ranges,
+        table,
+        edges,
+        boxes,
+        heights,
+        margin,
+        radius,
+        outward,
+    )
+    return dist, cos, len(lit), lit[cast], lit_start[cast], lit_end[cast], lit[blocked]
+
+
+@njit(cache=True)
+def ambient_readings_at(
+    cast: NDArray,
+    cast_fractions: NDArray,
+    blocked: NDArray,
+    dist: NDArray,
+    cos: NDArray,
+    noise: NDArray,
+    ref: float,
+    bright: float,
+    dark: float,
+    noise_std: float,
+) -> NDArray:
+    """:func:`ambient_readings` of the light rays ``cast`` (flat indices; their hit
+    fractions ``cast_fractions``) and ``blocked`` (fraction 0); every other ray meets
+    nothing (1.0)."""
+    fractions = np.ones(dist.size)
+    fractions[cast] = cast_fractions
+    fractions[blocked] = 0.0
+    return ambient_readings(fractions, dist, cos, noise, ref, bright, dark, noise_std)
