@@ -180,9 +180,7 @@ class SensorSuite:
         # the light rays planned and their readings computed in one call each (culled
         # sensing of a few lights: kernels.light_plan, kernels.ambient_readings_at)
         self._fused_lights = self.cull and self.ambient.compiled_readings
-        self._light_plan_args = (
-            *self.ambient.kernel_geometry(),
-            RAY_START_MM,
+        self._verdict_args = (  # kernels.light_ray_verdicts' table geometry and margins
             self._one_table,
             self._all_boxes,
             self._table,
@@ -193,6 +191,8 @@ class SensorSuite:
             BODY_RADIUS_MM,
             LIGHT_OUTWARD,
         )
+        geometry = self.ambient.kernel_geometry()
+        self._light_plan_args = (*geometry, RAY_START_MM, *self._verdict_args)
         self._reading_args = (REF_MM, BRIGHT, DARK, NOISE_STD)
         start, end = self.ir.start_local, self.ir.end_local
         self._local = np.ascontiguousarray(
@@ -404,21 +404,8 @@ class SensorSuite:
         """The light rays of ``lit`` (with their starts and ends) that must be cast, and
         those that surely meet an obstacle (``kernels.light_ray_verdicts``; a fraction of
         0.0 stands for theirs); the others meet nothing (fraction 1.0)."""
-        cast, blocked = kernels.light_ray_verdicts(
-            start,
-            end,
-            lit // self.ambient.rays_per_robot,
-            poses,
-            self._one_table,
-            self._all_boxes,
-            self._table,
-            self._edges,
-            self._boxes,
-            self._heights,
-            EXACT_MARGIN_MM,
-            BODY_RADIUS_MM,
-            LIGHT_OUTWARD,
-        )
+        owner = lit // self.ambient.rays_per_robot
+        cast, blocked = kernels.light_ray_verdicts(start, end, owner, poses, *self._verdict_args)
         return lit[cast], start[cast], end[cast], lit[blocked]
 
     def _quiet(self, poses: NDArray) -> bool:
