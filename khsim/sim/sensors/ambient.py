@@ -110,7 +110,7 @@ class AmbientSensors:
     def warm_up(self) -> None:
         """Compile the kernels now (or load them from numba's cache), not at the first
         sensing tick."""
-        if 0 < len(self._lights) < _SEQUENTIAL_SUM:
+        if self.compiled_readings:
             start, _, dist, cos, _ = self._compiled_rays(np.zeros((1, 3)))
             no_noise = np.zeros((1, IR_COUNT))
             kernels.ambient_readings(np.ones(len(start)), dist, cos, no_noise, 1.0, 1.0, 1.0, 1.0)
@@ -174,7 +174,7 @@ class AmbientSensors:
         n, m = len(poses), len(self._lights)
         if noise is None:
             noise = self.noise.next()[0]
-        if 0 < m < _SEQUENTIAL_SUM and geometry is not None:
+        if self.compiled_readings and geometry is not None:
             f = np.ascontiguousarray(fractions, dtype=float).reshape(-1)
             args = (REF_MM, BRIGHT, DARK, NOISE_STD)
             return kernels.ambient_readings(f, *geometry, np.ascontiguousarray(noise), *args)
