@@ -188,6 +188,17 @@ def goal_distances(world_poses: NDArray, shift: NDArray, goals: NDArray) -> NDAr
     return out
 
 
+def _warm_goal_kernels() -> None:
+    """Compile the goal task's kernels now (or load them from numba's cache), not at the
+    first step."""
+    pose, row = np.zeros((1, 3)), np.zeros((1, 2))
+    tasks.goal_rewards(np.zeros(1), np.zeros(1), np.zeros(1, np.bool_), np.ones(1, np.bool_))
+    odometry_update(pose, row.copy(), np.zeros((1, 2), np.int64), MM_PER_PULSE)
+    goal_distances(pose, pose, row)
+    readings = np.zeros((1, IR_COUNT), np.int64)
+    tasks.observation("goal", readings, readings, row, pose, row)
+
+
 class Episodes:
     """One episode per robot of ``tiles`` (tables of one size), stepped together.
 
@@ -245,13 +256,8 @@ class Episodes:
         self.prox = np.zeros((n, IR_COUNT), np.int64)
         tasks.fm_fitness(np.zeros((1, 2)), self.prox[:1], self.max_speed)  # compiled now
         tasks.wheel_commands(np.zeros((1, 2)), self.max_speed)
-        tasks.goal_rewards(np.zeros(1), np.zeros(1), np.zeros(1, np.bool_), np.ones(1, np.bool_))
-        pose, row = np.zeros((1, 3)), np.zeros((1, 2))
-        odometry_update(pose, row.copy(), np.zeros((1, 2), np.int64), MM_PER_PULSE)
-        goal_distances(pose, pose, row)
-        tasks.observation(
-            "goal", np.zeros((1, 8), np.int64), np.zeros((1, 8), np.int64), row, pose, row
-        )
+        if task == "goal":
+            _warm_goal_kernels()
         one, no = np.ones(1, np.bool_), np.zeros(1, np.bool_)
         tasks.settle(one, no, np.zeros(1), np.zeros(1, np.int64), 1, np.zeros(1), one.copy())
         self.grippers = None
